@@ -1,0 +1,133 @@
+"""The one CAN bus factory every kestrel process uses.
+
+Configuration comes, in order, from explicit arguments (the ``--can-interface`` /
+``--can-channel`` flags), then python-can's own configuration: the ``CAN_INTERFACE``,
+``CAN_CHANNEL`` and ``CAN_BITRATE`` environment variables and the ``can.ini`` / ``~/.canrc``
+files (see python-can's "Configuration" docs). With nothing configured the bus is python-can's
+in-process ``virtual`` bus on channel ``kestrel``, the embedded default for single-process runs.
+
+Back-ends kestrel supports and tests:
+
+``virtual``
+    In-process; every bus opened on the same channel in one process sees the others' frames.
+``remote``
+    python-can-remote: a real bus shared by several processes over a websocket. Start the
+    server bound to loopback, then point clients at it::
+
+        python -m can_remote -i virtual -c 0 -H 127.0.0.1 -p 54701
+        onboard monitor --can-interface remote --can-channel ws://127.0.0.1:54701/ ...
+``socketcan``
+    The Linux kernel's CAN stack, e.g. a virtual ``vcan0`` device::
+
+        sudo modprobe vcan
+        sudo ip link add dev vcan0 type vcan
+        sudo ip link set up vcan0
+        firmware-sim charger --stream --pack-seed 1 --can-interface socketcan --can-channel vcan0
+
+    It needs a kernel with ``AF_CAN``; :func:`socketcan_available` tells whether this host has
+    it and the factory refuses with that reason otherwise.
+
+python-can's ``udp_multicast`` interface is refused: it sends to multicast addresses.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import socket
+from typing import Any
+
+import can
+
+DEFAULT_INTERFACE = "virtual"
+DEFAULT_CHANNEL = "kestrel"
+BITRATE = 250_000
+REFUSED_INTERFACES = {"udp_multicast": "it sends to multicast addresses; use 'remote' instead"}
+
+
+class BusConfigError(ValueError):
+    """The bus could not be opened as configured (one-line reason in ``str(exc)``)."""
+
+
+def socketcan_available() -> tuple[bool, str]:
+    """Whether this host's kernel offers ``AF_CAN`` raw sockets, and why not if it does not."""
+    if not hasattr(socket, "AF_CAN"):
+        return False, "this Python has no socket.AF_CAN (not Linux?)"
+    try:
+        s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+    except OSError as exc:
+        return False, f"the kernel has no CAN support (AF_CAN: {exc.strerror})"
+    s.close()
+    return True, ""
+
+
+def resolve_config(interface: str | None = None, channel: str | None = None) -> dict[str, Any]:
+    """Merge explicit settings over python-can's configuration, with kestrel's defaults."""
+    given: dict[str, Any] = {}
+    if interface:
+        given["interface"] = interface
+    if channel:
+        given["channel"] = channel
+    try:
+        cfg = dict(can.util.load_config(config=given))
+    except can.CanInterfaceNotImplementedError as exc:
+        if interface:
+            raise BusConfigError(f"CAN interface: {exc}") from None
+        cfg = dict(given)  # nothing configured anywhere: kestrel's default below
+    cfg.setdefault("interface", DEFAULT_INTERFACE)
+    if cfg.get("channel") in (None, ""):
+        if cfg["interface"] == DEFAULT_INTERFACE:
+            cfg["channel"] = DEFAULT_CHANNEL
+        elif cfg["interface"] == "remote":
+            cfg["channel"] = "ws://127.0.0.1:54701/"
+    return cfg
+
+
+def open_bus(
+    interface: str | None = None,
+    channel: str | None = None,
+    *,
+    receive_own_messages: bool = False,
+    **kwargs: Any,
+) -> can.BusABC:
+    """Open the configured bus; use it as a context manager.
+
+    Raises :class:`BusConfigError` with a one-line reason if it cannot be opened.
+    """
+    cfg = resolve_config(interface, channel)
+    name = str(cfg["interface"])
+    if name in REFUSED_INTERFACES:
+        raise BusConfigError(f"CAN interface {name!r} is not allowed: {REFUSED_INTERFACES[name]}")
+    if name == "socketcan":
+        ok, why = socketcan_available()
+        if not ok:
+            raise BusConfigError(f"socketcan unavailable: {why}")
+    if name == "virtual":
+        cfg.setdefault("preserve_timestamps", True)
+    if name == "remote":
+        cfg.setdefault("bitrate", BITRATE)
+    cfg.update(kwargs)
+    cfg.pop("interface")
+    chan = cfg.pop("channel")
+    try:
+        return can.Bus(
+            interface=name, channel=chan, receive_own_messages=receive_own_messages, **cfg
+        )
+    except (can.CanError, OSError, ValueError, ImportError) as exc:
+        raise BusConfigError(f"cannot open CAN bus {name}:{chan}: {exc}") from None
+
+
+def add_can_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--can-interface`` and ``--can-channel`` (defaults from python-can config)."""
+    g = parser.add_argument_group("CAN bus")
+    g.add_argument(
+        "--can-interface",
+        default=os.environ.get("CAN_INTERFACE"),
+        help="python-can interface: virtual (default), remote, socketcan",
+    )
+    g.add_argument(
+        "--can-channel",
+        default=os.environ.get("CAN_CHANNEL"),
+        help="channel: virtual name (default 'kestrel'), ws://127.0.0.1:PORT/ for remote, "
+        "vcan0 for socketcan",
+    )
