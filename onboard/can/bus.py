@@ -2,7 +2,7 @@
 
 Configuration comes, in order, from explicit arguments (the ``--can-interface`` /
 ``--can-channel`` flags), then python-can's own configuration: the ``CAN_INTERFACE``,
-``CAN_CHANNEL`` and ``CAN_BITRATE`` environment variables and the ``can.ini`` / ``~/.canrc``
+``CAN_CHANNEL`` and ``CAN_BITRATE`` environment variables and ``~/.canrc``, ``~/can.conf``
 files (see python-can's "Configuration" docs). With nothing configured the bus is python-can's
 in-process ``virtual`` bus on channel ``kestrel``, the embedded default for single-process runs.
 

@@ -1,0 +1,107 @@
+"""The DBC codec and its end-to-end protection (onboard.can.codec / e2e)."""
+
+from __future__ import annotations
+
+import can
+import cantools
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from onboard.can import DBC_PATH, FrameCodec
+from onboard.can.e2e import CounterStatus, CounterTracker, crc8_sae_j1850
+
+TELEMETRY = {"PackId": 3, "Phase": 2, "Voltage": 16.234, "Temperature": 31.5, "Current": -1.2}
+
+
+def test_crc8_matches_the_catalogue_check_value():
+    # CRC-8/SAE-J1850 check value from the CRC catalogue.
+    assert crc8_sae_j1850(b"123456789") == 0x4B
+    assert crc8_sae_j1850(b"") == 0x00
+
+
+def test_dbc_defines_the_elcon_charger_frames():
+    db = cantools.database.load_file(str(DBC_PATH))
+    cmd = db.get_message_by_frame_id(0x1806E5F4)
+    status = db.get_message_by_frame_id(0x18FF50E5)
+    assert cmd.is_extended_frame and status.is_extended_frame
+    # Elcon convention: big-endian 0.1 V / 0.1 A; 14.4 V 2.5 A -> 0x0090, 0x0019
+    data = cmd.encode({"MaxChargeVoltage": 14.4, "MaxChargeCurrent": 2.5, "Control": 0})
+    assert data[:5] == bytes([0x00, 0x90, 0x00, 0x19, 0x00])
+
+
+def test_round_trip_of_every_protected_message_fills_counter_and_crc():
+    tx, rx = FrameCodec(), FrameCodec()
+    for i in range(20):
+        msg = tx.encode("PackTelemetry", TELEMETRY, timestamp=float(i))
+        frame = rx.decode(msg)
+        assert frame is not None
+        assert frame.signals["Counter"] == i % 16
+        assert frame.signals["Voltage"] == pytest.approx(16.234)
+        assert frame.timestamp == float(i)
+    assert rx.stats.ok == 20 and rx.stats.bad == 0 and rx.stats.lost == 0
+
+
+def test_corruption_loss_duplicates_and_unknown_ids_are_counted():
+    tx, rx = FrameCodec(), FrameCodec()
+    msgs = [tx.encode("PackTelemetry", TELEMETRY) for _ in range(6)]
+    assert rx.decode(msgs[0]) is not None
+    assert rx.decode(msgs[0]) is None  # replayed
+    assert rx.stats.duplicate == 1
+    bad = bytearray(msgs[1].data)
+    bad[2] ^= 0x01
+    corrupted = can.Message(arbitration_id=msgs[1].arbitration_id, data=bad, is_extended_id=True)
+    assert rx.decode(corrupted) is None
+    assert rx.stats.bad_crc == 1
+    assert rx.decode(msgs[4]) is not None  # 1..3 never arrived (1 was corrupted)
+    assert rx.stats.lost == 3
+    assert rx.decode(can.Message(arbitration_id=0x123, data=b"\x00" * 8)) is None
+    assert rx.stats.unknown_id == 1
+    short = can.Message(arbitration_id=msgs[5].arbitration_id, data=msgs[5].data[:7],
+                        is_extended_id=True)
+    assert rx.decode(short) is None
+    assert rx.stats.bad_dlc == 1
+
+
+def test_out_of_range_values_are_rejected_even_with_a_valid_crc():
+    tx, rx = FrameCodec(), FrameCodec()
+    # Phase is 4 bits (0..15 encodable) but the DBC range is 0..4.
+    m = tx.message("PackTelemetry")
+    raw = dict(TELEMETRY, Phase=9, Counter=0, CRC=0)
+    data = bytearray(m.encode(raw, strict=False))
+    data[-1] = crc8_sae_j1850(m.frame_id.to_bytes(4, "big") + bytes(data[:-1]))
+    msg = can.Message(arbitration_id=m.frame_id, data=bytes(data), is_extended_id=True)
+    assert rx.decode(msg) is None
+    assert rx.stats.out_of_range == 1
+
+
+def test_counters_are_per_pack():
+    tx, rx = FrameCodec(), FrameCodec()
+    for pack in (1, 2, 1, 2):
+        assert rx.decode(tx.encode("PackTelemetry", dict(TELEMETRY, PackId=pack))) is not None
+    assert rx.stats.lost == 0 and rx.stats.duplicate == 0
+
+
+def test_counter_tracker_semantics():
+    tr = CounterTracker()
+    assert tr.check("a", 14) == (CounterStatus.FIRST, 0)
+    assert tr.check("a", 15) == (CounterStatus.OK, 0)
+    assert tr.check("a", 0) == (CounterStatus.OK, 0)  # wraps
+    assert tr.check("a", 0) == (CounterStatus.DUPLICATE, 0)
+    assert tr.check("a", 3) == (CounterStatus.LOST, 2)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    arb=st.one_of(st.sampled_from([0x18FF1450, 0x18FF1550, 0x18FF50E5, 0x1806E5F4, 0x18FF2FA0]),
+                  st.integers(0, 0x1FFFFFFF)),
+    data=st.binary(min_size=0, max_size=8),
+    ext=st.booleans(),
+)
+def test_decoder_never_raises_on_arbitrary_frames(arb, data, ext):
+    rx = FrameCodec()
+    if not ext:
+        arb &= 0x7FF
+    rx.decode(can.Message(arbitration_id=arb, data=data, is_extended_id=ext))
+    total = rx.stats.ok + rx.stats.bad
+    assert total == 1
