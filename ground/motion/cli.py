@@ -1,9 +1,259 @@
-"""Sub-commands of this package (being written)."""
+"""``ground`` motion-model commands: train, predict-eval, clusters, tracks-from-ais.
+
+- ``ground train --tracks FILE --out MODEL [--seed S] [--sweeps N]`` — fit a DPGP
+  (thesis §3.2.2, Algorithm 1) and save the versioned model file.
+- ``ground predict-eval --train FILE --test FILE --horizons 60,300,600,1200
+  [--methods dpgp,markov,knn,knnv,gp,pursuit,cv] [--seed S] --json OUT [--plots DIR]
+  [--cuts N]`` — the prediction benchmark of :mod:`ground.motion.evaluate`.
+- ``ground clusters --tracks FILE [--labels FILE] [--seed S] --json OUT [--plots DIR]`` —
+  online pattern counts and co-clustering rates (:mod:`ground.motion.clusters`).
+- ``ground tracks-from-ais --traj FILE --out CSV [...]`` — AIS ``.traj`` → trip CSV
+  (:mod:`ground.data.ais`).
+"""
 
 from __future__ import annotations
 
 import argparse
+import inspect
+import json
+import logging
+import sys
+
+import numpy as np
+
+from onboard.cli_support import InputError, common_options
+
+log = logging.getLogger(__name__)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add this package's sub-commands to ``sub``."""
+    co = common_options()
+
+    p = sub.add_parser("train", parents=[co], help="fit a DPGP motion model to trajectories")
+    p.add_argument("--tracks", required=True, help="trajectory CSV (track_id,t_s,x_m,y_m)")
+    p.add_argument("--out", required=True, help="model file to write")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--sweeps", type=int, default=None, help="Gibbs sweeps (default: model's)")
+    p.set_defaults(func=_train)
+
+    p = sub.add_parser("predict-eval", parents=[co],
+                       help="benchmark DPGP and baselines on held-out tracks")
+    p.add_argument("--train", required=True, help="training trajectory CSV")
+    p.add_argument("--test", required=True, help="test trajectory CSV")
+    p.add_argument("--horizons", default="60,300,600,1200", help="seconds, comma-separated")
+    p.add_argument("--methods", default="dpgp,markov,knn,knnv,gp,pursuit,cv",
+                   help="comma-separated: dpgp, markov[:coarse|fine|METRES], knn, knnv, gp, "
+                        "pursuit, cv")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", required=True, help="results JSON to write")
+    p.add_argument("--plots", help="directory for ADE/FDE-vs-horizon PNGs")
+    p.add_argument("--cuts", type=int, default=3, help="cut points per test track")
+    p.add_argument("--ade-step-s", type=float, default=30.0,
+                   help="spacing of the ADE evaluation grid (s)")
+    p.add_argument("--max-train", type=int, default=None,
+                   help="use a random subset (seeded) of at most this many training tracks")
+    p.add_argument("--max-test", type=int, default=None,
+                   help="use a random subset (seeded) of at most this many test tracks")
+    p.add_argument("--dpgp-model", help="use this trained DPGP model file instead of fitting")
+    p.add_argument("--sweeps", type=int, default=None, help="DPGP Gibbs sweeps when fitting")
+    p.set_defaults(func=_predict_eval)
+
+    p = sub.add_parser("clusters", parents=[co],
+                       help="online DPGP pattern counts and co-clustering error rates")
+    p.add_argument("--tracks", required=True, help="trajectory CSV, in the order to add")
+    p.add_argument("--labels", help="true labels CSV (track_id,pattern)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", required=True)
+    p.add_argument("--plots", help="directory for the patterns-vs-trajectories PNG")
+    p.set_defaults(func=_clusters)
+
+    p = sub.add_parser("tracks-from-ais", parents=[co],
+                       help="convert tracktable .traj AIS tracks to the trajectory CSV")
+    p.add_argument("--traj", required=True, help="tracktable .traj file (may be gzipped)")
+    p.add_argument("--out", required=True, help="trajectory CSV to write (.gz → gzip)")
+    p.add_argument("--downsample-s", type=float, default=0.0,
+                   help="keep at most one fix per this many seconds (0 = all; 60 ≈ 1/min)")
+    p.add_argument("--stop-minutes", type=float, default=5.0,
+                   help="a stop this long ends a trip")
+    p.add_argument("--stop-speed-mps", type=float, default=0.5,
+                   help="below this speed a vessel counts as stopped")
+    p.add_argument("--max-gap-minutes", type=float, default=10.0,
+                   help="a gap in the fixes longer than this ends a trip")
+    p.add_argument("--max-speed-mps", type=float, default=30.0,
+                   help="fixes implying a faster speed are dropped as impossible")
+    p.add_argument("--reversal-deg", type=float, default=150.0,
+                   help="a heading reversal at least this large ends a trip")
+    p.add_argument("--min-points", type=int, default=5, help="drop shorter trips")
+    p.add_argument("--min-minutes", type=float, default=5.0, help="drop shorter trips")
+    p.add_argument("--days", help="keep only trips starting on these UTC dates "
+                                  "(YYYY-MM-DD, comma-separated)")
+    p.add_argument("--origin", help="frame origin LON,LAT in degrees (default: mean of all "
+                                    "fixes in the file)")
+    p.set_defaults(func=_tracks_from_ais)
+
+
+# -- helpers --------------------------------------------------------------------------------
+def _write_json(path: str, doc: dict) -> None:
+    from ground.data.atomic import write_atomic
+
+    write_atomic(path, json.dumps(doc, indent=2, allow_nan=True) + "\n", gzip_by_suffix=False)
+
+
+def _dpgp_kwargs(sweeps: int | None) -> dict:
+    """Map ``--sweeps`` to the DPGP constructor's parameter name (if it has one)."""
+    if sweeps is None:
+        return {}
+    if sweeps < 0:
+        raise InputError("--sweeps must be >= 0")
+    from ground.motion.dpgp import DPGP
+
+    params = inspect.signature(DPGP).parameters
+    for name in ("n_sweeps", "sweeps", "n_gibbs_sweeps", "max_sweeps"):
+        if name in params:
+            return {name: sweeps}
+    raise InputError("this DPGP has no sweeps parameter")
+
+
+def _subset(tracks: list, n: int | None, seed: int, what: str) -> list:
+    if n is None or n >= len(tracks):
+        return tracks
+    if n < 1:
+        raise InputError(f"--max-{what} must be >= 1")
+    rng = np.random.default_rng(seed)
+    idx = np.sort(rng.choice(len(tracks), size=n, replace=False))
+    return [tracks[i] for i in idx]
+
+
+def _require_dpgp() -> None:
+    try:
+        import ground.motion.dpgp  # noqa: F401
+    except ImportError as exc:
+        raise InputError(f"DPGP model is not available ({exc})") from None
+
+
+# -- commands -------------------------------------------------------------------------------
+def _train(args: argparse.Namespace) -> int:
+    from ground.data.tracks import read_tracks
+
+    _require_dpgp()
+    from ground.motion.dpgp import DPGP
+    from ground.motion.model_io import save_model
+
+    tracks = read_tracks(args.tracks)
+    model = DPGP(random_state=args.seed, **_dpgp_kwargs(args.sweeps)).fit(tracks)
+    save_model(model, args.out)
+    if not args.quiet:
+        sys.stderr.write(f"trained DPGP on {len(tracks)} tracks: {model.n_patterns_} "
+                         f"patterns → {args.out}\n")
+    return 0
+
+
+def _predict_eval(args: argparse.Namespace) -> int:
+    from ground.data.tracks import read_tracks
+    from ground.motion.evaluate import plot_results, run_predict_eval
+
+    try:
+        horizons = [float(x) for x in args.horizons.split(",") if x.strip()]
+    except ValueError:
+        raise InputError(f"--horizons must be comma-separated seconds, got {args.horizons!r}"
+                         ) from None
+    if not horizons or any(h <= 0 or not np.isfinite(h) for h in horizons):
+        raise InputError("--horizons must be positive seconds")
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    if not methods:
+        raise InputError("--methods is empty")
+    if len(set(methods)) != len(methods):
+        raise InputError("--methods lists a method twice")
+    if args.cuts < 1:
+        raise InputError("--cuts must be >= 1")
+    if args.ade_step_s <= 0:
+        raise InputError("--ade-step-s must be > 0")
+    from ground.motion.evaluate import make_method
+
+    for m in methods:  # validate names before any expensive work
+        if m != "dpgp":
+            make_method(m)
+    models = {}
+    if "dpgp" in methods:
+        _require_dpgp()
+        if args.dpgp_model:
+            from ground.motion.model_io import load_model
+
+            models["dpgp"] = load_model(args.dpgp_model)
+    train = _subset(read_tracks(args.train), args.max_train, args.seed, "train")
+    test = _subset(read_tracks(args.test), args.max_test, args.seed + 1, "test")
+    if "dpgp" in methods and "dpgp" not in models and args.sweeps is not None:
+        from ground.motion.dpgp import DPGP
+
+        models["dpgp"] = DPGP(random_state=args.seed, **_dpgp_kwargs(args.sweeps)).fit(train)
+    doc = run_predict_eval(train, test, horizons, methods=methods, seed=args.seed,
+                           n_cuts=args.cuts, ade_step_s=args.ade_step_s, models=models,
+                           quiet=args.quiet)
+    doc["train_file"], doc["test_file"] = args.train, args.test
+    _write_json(args.json, doc)
+    if args.plots:
+        plot_results(doc, args.plots)
+    if not args.quiet:
+        _print_table(doc)
+    return 0
+
+
+def _print_table(doc: dict) -> None:
+    hs = list(next(iter(doc["methods"].values()))["ade"])
+    sys.stderr.write(f"{doc['n_cuts']} cuts on {doc['n_tracks']} tracks; ADE (m) by horizon\n")
+    sys.stderr.write("method        " + "".join(f"{h:>9}" for h in hs) + "   fit_s  pred_ms\n")
+    for name, m in doc["methods"].items():
+        row = "".join(f"{m['ade'].get(h, float('nan')):9.1f}" for h in hs)
+        sys.stderr.write(f"{name:<14}{row}{m['fit_s']:8.2f}{m['predict_ms']:9.2f}\n")
+
+
+def _clusters(args: argparse.Namespace) -> int:
+    from ground.data.tracks import read_labels, read_tracks
+    from ground.motion.clusters import plot_counts, run_clusters
+
+    _require_dpgp()
+    tracks = read_tracks(args.tracks)
+    labels = read_labels(args.labels) if args.labels else None
+    doc = run_clusters(tracks, labels, seed=args.seed, quiet=args.quiet)
+    doc["tracks_file"] = args.tracks
+    _write_json(args.json, doc)
+    if args.plots:
+        plot_counts(doc, args.plots)
+    if not args.quiet:
+        msg = f"{len(tracks)} tracks → {doc['final_n_patterns']} patterns"
+        if "co_clustering" in doc:
+            c = doc["co_clustering"]
+            msg += (f"; same-pattern split {c['same_pattern_split']:.3f}, different-patterns "
+                    f"merged {c['different_patterns_merged']:.3f} (thesis 0.26 / 0.16)")
+        sys.stderr.write(msg + "\n")
+    return 0
+
+
+def _tracks_from_ais(args: argparse.Namespace) -> int:
+    from ground.data.ais import LocalFrame, TripParams, ais_trips, read_traj
+    from ground.data.tracks import write_tracks
+
+    params = TripParams(
+        max_speed_mps=args.max_speed_mps, downsample_s=args.downsample_s,
+        max_gap_s=60.0 * args.max_gap_minutes, stop_speed_mps=args.stop_speed_mps,
+        stop_s=60.0 * args.stop_minutes, reversal_deg=args.reversal_deg,
+        min_points=args.min_points, min_duration_s=60.0 * args.min_minutes)
+    frame = None
+    if args.origin:
+        try:
+            lon0, lat0 = (float(x) for x in args.origin.split(","))
+        except ValueError:
+            raise InputError(f"--origin must be LON,LAT, got {args.origin!r}") from None
+        frame = LocalFrame(lon0, lat0)
+    days = {d.strip() for d in args.days.split(",") if d.strip()} if args.days else None
+    vessels = read_traj(args.traj)
+    trips, extras, frame = ais_trips(vessels, params, frame=frame, days=days)
+    if not trips:
+        raise InputError(f"{args.traj}: no trips left after cleaning and splitting")
+    write_tracks(args.out, trips, extras, extra_columns=["vessel_id", "day", "lon0", "lat0"])
+    if not args.quiet:
+        sys.stderr.write(f"{len(vessels)} vessels → {len(trips)} trips, "
+                         f"{sum(len(t) for t in trips)} fixes; origin lon0={frame.lon0:.6f} "
+                         f"lat0={frame.lat0:.6f} → {args.out}\n")
+    return 0

@@ -1,9 +1,128 @@
-"""Sub-commands of this package (being written)."""
+"""``onboard train`` and ``onboard evaluate``: the battery-health model of thesis ch. 4.
+
+    onboard train --cycles FILE --packs FILE --out MODEL [--seed S] [--sweeps N] [--quiet]
+    onboard evaluate --cycles FILE --packs FILE [--seed S] --json OUT [--plots DIR]
+                     [--sweeps N] [--jobs J] [--ks 1,2,5,...] [--quiet]
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import sys
+import tempfile
+from typing import Any
+
+from onboard.cli_support import InputError, common_options
+from onboard.progress import progress
+
+
+def _add_data_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--cycles", required=True, help="cooling_cycles.csv (may be gzipped)")
+    p.add_argument("--packs", required=True, help="packs.csv (may be gzipped)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--sweeps", type=int, default=30, help="Gibbs sweeps (default 30)")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add this package's sub-commands to ``sub``."""
+    """Add ``train`` and ``evaluate`` to the ``onboard`` dispatcher."""
+    common = common_options()
+    p = sub.add_parser("train", parents=[common], help="train the cooling-behaviour DP model",
+                       description="Fit the DP mixture of cooling behaviours (thesis §4.1.2) "
+                                   "to a test-stand dataset and save it as JSON.")
+    _add_data_args(p)
+    p.add_argument("--out", required=True, help="model file to write (JSON)")
+    p.set_defaults(func=cmd_train)
+    p = sub.add_parser("evaluate", parents=[common],
+                       help="leave-one-pack-out evaluation vs baselines (thesis §4.2)",
+                       description="Leave-one-pack-out MAE and replacement ROC of the DP model "
+                                   "and the naive / linear / k-NN / k-means baselines.")
+    _add_data_args(p)
+    p.add_argument("--json", required=True, help="write the metrics JSON here")
+    p.add_argument("--plots", help="directory for PNG plots (Figs. 4-5..4-7)")
+    p.add_argument("--jobs", type=int, default=1, help="parallel folds (default 1)")
+    p.add_argument("--ks", default=None,
+                   help="comma-separated k sweep for k-NN and k-means "
+                        "(default 1,2,5,10,20,50,100,200,300)")
+    p.set_defaults(func=cmd_evaluate)
+
+
+def _check_sweeps(args: argparse.Namespace) -> None:
+    if args.sweeps < 1:
+        raise InputError(f"--sweeps must be >= 1, got {args.sweeps}")
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from onboard.health.data import load_dataset
+    from onboard.health.dpmixture import CoolingBehaviourModel
+
+    _check_sweeps(args)
+    cycles, packs, rem = load_dataset(args.cycles, args.packs)
+    model = CoolingBehaviourModel(n_sweeps=args.sweeps, random_state=args.seed)
+    model.fit(cycles, rem, progress=lambda it: progress(it, total=args.sweeps, desc="sweeps",
+                                                         quiet=args.quiet))
+    model.save(args.out)
+    if not args.quiet:
+        print(f"trained on {len(packs)} packs, {len(cycles)} cycles: "
+              f"{model.n_behaviours_} behaviours, alpha={model.alpha_:.3g} -> {args.out}")
+    return 0
+
+
+def _write_json_atomic(path: str, obj: Any) -> None:
+    d = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=".eval-", suffix=".tmp", dir=d)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            json.dump(obj, fh, indent=1)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _fmt(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:.1f}"
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from onboard.health.data import load_dataset
+    from onboard.health.evaluate import evaluate, point_predictions
+
+    _check_sweeps(args)
+    if args.jobs < 1:
+        raise InputError(f"--jobs must be >= 1, got {args.jobs}")
+    from onboard.health.baselines import DEFAULT_KS
+
+    ks = DEFAULT_KS
+    if args.ks:
+        try:
+            ks = tuple(int(x) for x in args.ks.split(","))
+        except ValueError:
+            raise InputError(f"--ks must be comma-separated integers, got {args.ks!r}") from None
+        if not ks or min(ks) < 1:
+            raise InputError(f"--ks values must be >= 1, got {args.ks!r}")
+    cycles, packs, rem = load_dataset(args.cycles, args.packs)
+    if len({c.pack_id for c in cycles}) < 2:
+        raise InputError(f"{args.cycles}: leave-one-pack-out needs at least two packs")
+    summary, folds = evaluate(
+        cycles, rem, seed=args.seed, dp_params={"n_sweeps": args.sweeps}, jobs=args.jobs, ks=ks,
+        progress=lambda it, total: progress(it, total=total, desc="folds", quiet=args.quiet))
+    _write_json_atomic(args.json, summary)
+    if args.plots:
+        from onboard.health.plots import plot_all
+
+        plot_all(point_predictions(folds, summary), summary, args.plots)
+    if not args.quiet:
+        for name, m in summary["methods"].items():
+            roc50 = next((r for r in m["roc"] if r["w"] == 50), None)
+            k = f" k={m['k']}" if "k" in m else ""
+            extra = (f" tpr@50={roc50['tpr']:.3f} fpr@50={roc50['fpr']:.3f}"
+                     if roc50 and roc50["tpr"] is not None and roc50["fpr"] is not None else "")
+            print(f"{name:13s}{k:7s} mae={_fmt(m['mae'])} "
+                  f"mae<100={_fmt(m['mae_remaining_lt_100'])} "
+                  f"mae<300={_fmt(m['mae_remaining_lt_300'])}{extra}", file=sys.stdout)
+    return 0

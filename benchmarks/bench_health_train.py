@@ -1,0 +1,128 @@
+"""Benchmark: DP cooling-behaviour training on a 13-pack stand and the per-cycle tracker update.
+
+    .venv/bin/python benchmarks/bench_health_train.py [--data DIR] [--packs 13] [--seed 0]
+
+Data: ``--data DIR`` (a stand written by ``firmware-sim charger --out-dir DIR``), otherwise the
+simulator ``firmware_sim.charger.dataset.simulate_stand`` if it is importable, otherwise the
+synthetic generative model of ``onboard.health.synthetic``. Prints wall-clock numbers and ratios
+against baselines measured in the same run:
+
+* training vs the k-means baseline (k = 50, 10 restarts) fitted on the same cycles;
+* the vectorised likelihood matrix (all trajectories × all behaviours, what one Gibbs sweep
+  uses) vs a naive per-trajectory, per-behaviour evaluation from the raw samples.
+Targets (issue 2): training < 60 s, per-cycle update < 5 ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from onboard.health.baselines import KMeansBaseline
+from onboard.health.data import load_dataset, remaining_lives
+from onboard.health.dpmixture import CoolingBehaviourModel
+from onboard.health.life import RemainingLifeTracker
+
+
+def get_data(args: argparse.Namespace):
+    if args.data:
+        cyc, _, rem = load_dataset(os.path.join(args.data, "cooling_cycles.csv"),
+                                   os.path.join(args.data, "packs.csv"))
+        return cyc, rem, f"stand in {args.data}"
+    try:
+        from firmware_sim.charger.dataset import simulate_stand, write_stand
+    except ImportError:
+        from onboard.health.synthetic import synthetic_stand
+
+        cyc, packs = synthetic_stand(args.packs, args.seed)
+        return cyc, remaining_lives(cyc, packs), "synthetic generative model"
+    t0 = time.perf_counter()
+    rows, packs = simulate_stand(args.packs, args.seed)
+    with tempfile.TemporaryDirectory() as d:
+        cp, pp = write_stand(d, rows, packs)
+        cyc, _, rem = load_dataset(cp, pp)
+    print(f"simulated {args.packs}-pack stand (seed {args.seed}) in "
+          f"{time.perf_counter() - t0:.1f} s")
+    return cyc, rem, "firmware_sim.charger simulator"
+
+
+def naive_loglik(model: CoolingBehaviourModel, cycles, n_traj: int) -> np.ndarray:
+    """Per-trajectory, per-behaviour log-likelihood from the raw samples (reference loop)."""
+    p = model.params_
+    grid = model._grid()
+    out = np.empty((n_traj, model.n_behaviours_))
+    for i, c in enumerate(cycles[:n_traj]):
+        tn, vn, en = model.norm_.apply(c.t, c.v, c.e)
+        for j in range(model.n_behaviours_):
+            mv = p["b0"][j] + p["c"][j] * np.exp(grid[p["g"][j]] * tn)
+            me = np.polyval(p["d"][j][::-1], tn)
+            out[i, j] = (0.5 * len(tn) * np.log(p["s_v"][j] / (2 * np.pi))
+                         - 0.5 * p["s_v"][j] * np.sum((vn - mv) ** 2)
+                         + 0.5 * len(tn) * np.log(p["s_e"][j] / (2 * np.pi))
+                         - 0.5 * p["s_e"][j] * np.sum((en - me) ** 2))
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--data")
+    ap.add_argument("--packs", type=int, default=13)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--sweeps", type=int, default=30)
+    args = ap.parse_args()
+    cycles, rem, source = get_data(args)
+    n_samples = sum(len(c.t) for c in cycles)
+    print(f"data: {source}: {len({c.pack_id for c in cycles})} packs, {len(cycles)} cycles, "
+          f"{n_samples} samples; {os.cpu_count()} CPUs")
+
+    t0 = time.perf_counter()
+    model = CoolingBehaviourModel(n_sweeps=args.sweeps, random_state=args.seed).fit(cycles, rem)
+    t_train = time.perf_counter() - t0
+    print(f"DP training ({args.sweeps} sweeps): {t_train:.2f} s -> {model.n_behaviours_} "
+          f"behaviours, alpha={model.alpha_:.3g}   [target < 60 s]")
+
+    t0 = time.perf_counter()
+    KMeansBaseline(50, random_state=0).fit(cycles, rem)
+    t_km = time.perf_counter() - t0
+    print(f"baseline k-means fit (k=50, 10 restarts, incl. curve features): {t_km:.2f} s; "
+          f"DP/k-means time ratio {t_train / t_km:.1f}")
+
+    st = model._stats_for(cycles)
+    reps = 5
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        ll = model._loglik(st, model.params_)
+    t_vec = (time.perf_counter() - t0) / reps
+    n_naive = min(300, len(cycles))
+    t0 = time.perf_counter()
+    ll_naive = naive_loglik(model, cycles, n_naive)
+    t_naive = (time.perf_counter() - t0) * len(cycles) / n_naive
+    err = float(np.max(np.abs(ll[:n_naive] - ll_naive) / np.maximum(1.0, np.abs(ll_naive))))
+    print(f"likelihood matrix {len(cycles)}x{model.n_behaviours_}: vectorised {t_vec * 1e3:.1f} ms"
+          f", naive loop {t_naive * 1e3:.0f} ms (extrapolated from {n_naive} rows); speed-up "
+          f"{t_naive / t_vec:.0f}x; max rel. difference {err:.1e}")
+
+    tracker = RemainingLifeTracker(model)
+    pack = sorted({c.pack_id for c in cycles})[0]
+    mine = [c for c in cycles if c.pack_id == pack]
+    times = []
+    for c in mine:
+        t0 = time.perf_counter()
+        tracker.update(c.t, c.v, c.e, c.cycle)
+        times.append(time.perf_counter() - t0)
+    times_ms = np.array(times) * 1e3
+    print(f"tracker update per cycle (classify + filter, pack {pack}, {len(mine)} cycles): "
+          f"median {np.median(times_ms):.2f} ms, p99 {np.percentile(times_ms, 99):.2f} ms  "
+          f"[target < 5 ms]")
+    ok = t_train < 60 and np.median(times_ms) < 5
+    print("targets met" if ok else "TARGETS NOT MET")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,206 @@
+"""Stream one pack's life on the test stand onto a CAN bus (DBC frames, simulated time).
+
+Per stand sample (see :mod:`firmware_sim.charger.stand`) the data-acquisition node sends
+
+* ``PackTiming`` (PackId, Counter, Cycle, PhaseTime) and then
+* ``PackTelemetry`` (PackId, Counter, Phase, Voltage, Temperature, Current)
+
+with the same PackId and the same rolling Counter (this module sets the counter of both
+explicitly, so they stay in step whatever else the codec has encoded). At sample instants at
+least ``charger_interval_s`` of simulated time apart the charger pair is sent too
+(Elcon/TC convention, ~1 Hz at most): ``ChargerCommand`` (BMS → charger: max voltage, max
+current, Control 0 = charge / 1 = stop) and ``ChargerStatus`` (output voltage and current,
+status bits). The stand samples every 20–60 s, so in practice every sample carries a charger
+pair. After the pack dies a last ``PackTiming``/``PackTelemetry`` pair with Phase 4 (dead) is
+sent.
+
+All frames are built by :class:`onboard.can.FrameCodec` from ``kestrel.dbc`` (no hand-packed
+bytes) and carry the *simulated* time in ``timestamp``. Values outside the DBC ranges are
+saturated as a real sensor front end would (e.g. a temperature spike above 120 °C).
+
+By default frames go out as fast as the host allows. ``rate`` caps the frame rate (frames per
+wall-clock second) and ``realtime`` paces simulated time at ``realtime`` × wall-clock time.
+``log_path`` records the traffic with ``can.Logger`` (format from the extension: candump
+``.log``, ``.asc``, ``.blf``, ...).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import can
+
+from firmware_sim.charger.pack import PackDesign
+from firmware_sim.charger.stand import CHARGE, DEAD, Sample, StandConfig, TestStand
+from onboard.can import FrameCodec
+from onboard.cli_support import InputError
+
+
+@dataclass(frozen=True)
+class StreamSummary:
+    """What :func:`stream_pack` sent."""
+
+    pack_id: int
+    frames_sent: int
+    samples: int
+    cycles: int  # last cycle number streamed
+    death_cycle: int | None  # None if the cycle limit stopped the pack first
+    sim_time_s: float
+    wall_s: float
+
+    @property
+    def frames_per_s(self) -> float:
+        return self.frames_sent / self.wall_s if self.wall_s > 0 else math.inf
+
+    def line(self) -> str:
+        death = f"died at cycle {self.death_cycle}" if self.death_cycle else "still alive"
+        return (f"pack {self.pack_id}: {self.frames_sent} frames, {self.samples} samples, "
+                f"{self.cycles} cycles, {death}; {self.sim_time_s / 86400:.1f} simulated days "
+                f"in {self.wall_s:.1f} s ({self.frames_per_s:.0f} frames/s)")
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    return lo if x < lo else hi if x > hi else x
+
+
+def open_can_logger(path: str | os.PathLike[str]) -> can.Listener:
+    """A python-can ``Logger`` for ``path``; :class:`InputError` on an unknown format."""
+    try:
+        return can.Logger(str(path))
+    except ValueError as exc:
+        raise InputError(f"--log {path}: {exc}") from None
+
+
+class _Pacer:
+    """Sleep so that frames do not exceed ``rate``/s and sim time runs ≤ ``realtime``×."""
+
+    def __init__(self, rate: float | None, realtime: float | None) -> None:
+        self.rate, self.realtime = rate, realtime
+        self.t0 = time.perf_counter()
+        self.sim0: float | None = None
+
+    def wait(self, frames: int, sim_t: float) -> None:
+        target = 0.0
+        if self.rate:
+            target = frames / self.rate
+        if self.realtime:
+            if self.sim0 is None:
+                self.sim0 = sim_t
+            target = max(target, (sim_t - self.sim0) / self.realtime)
+        ahead = target - (time.perf_counter() - self.t0)
+        if ahead > 0.001:
+            time.sleep(ahead)
+
+
+def stream_pack(
+    bus: can.BusABC,
+    pack_seed: int,
+    pack_id: int = 1,
+    max_cycles: int | None = None,
+    *,
+    rate: float | None = None,
+    realtime: float | None = None,
+    log_path: str | os.PathLike[str] | None = None,
+    codec: FrameCodec | None = None,
+    design: PackDesign | None = None,
+    config: StandConfig | None = None,
+    charger_interval_s: float = 1.0,
+    stop: threading.Event | None = None,
+    on_sample: Callable[[Sample], None] | None = None,
+) -> StreamSummary:
+    """Cycle pack ``pack_seed`` on the stand and send its frames on ``bus``.
+
+    Parameters
+    ----------
+    bus: an open python-can bus (e.g. from :func:`onboard.can.open_bus`).
+    pack_seed: the pack's seed (the same seed is the same pack as ``TestStand(pack_seed)``).
+    pack_id: 0..255, the ``PackId`` of the frames.
+    max_cycles: stop after this many cycles (``None``: run until the pack dies).
+    rate: cap on frames per wall-clock second (``None``: as fast as possible).
+    realtime: simulated seconds per wall-clock second (``None``: as fast as possible).
+    log_path: also record every frame to this python-can log file.
+    codec: the frame codec to use (a fresh one by default).
+    stop: set this event to stop streaming early (the summary says how far it got).
+    on_sample: called with each stand sample before its frames are sent.
+    """
+    if not 0 <= pack_id <= 255:
+        raise InputError(f"pack id must be in 0..255, got {pack_id}")
+    if max_cycles is not None and max_cycles < 1:
+        raise InputError(f"cycles must be >= 1, got {max_cycles}")
+    for name, v in (("rate", rate), ("realtime", realtime)):
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise InputError(f"{name} must be a positive number, got {v}")
+    codec = codec or FrameCodec()
+    design = design or PackDesign()
+    config = config or StandConfig()
+    stand = TestStand(pack_seed, pack_id, design, config, max_cycles=max_cycles)
+    logger = open_can_logger(log_path) if log_path is not None else None
+    pacer = _Pacer(rate, realtime)
+    max_v = round(1.6 * design.n_cells, 1)
+    frames = samples = 0
+    cycle = 0
+    last_charger = -math.inf
+    sim_t = 0.0
+    wall0 = time.perf_counter()
+
+    def send(msg: can.Message) -> None:
+        nonlocal frames
+        bus.send(msg)
+        if logger is not None:
+            logger.on_message_received(msg)
+        frames += 1
+        if rate or realtime:
+            pacer.wait(frames, msg.timestamp)
+
+    try:
+        for s in stand.samples():
+            if stop is not None and stop.is_set():
+                break
+            if on_sample is not None:
+                on_sample(s)
+            sim_t, cycle = s.sim_time_s, s.cycle
+            v = _clip(s.voltage_v, 0.0, 40.0)
+            temp = _clip(s.temp_c, -40.0, 120.0)
+            if s.sim_time_s - last_charger >= charger_interval_s:
+                last_charger = s.sim_time_s
+                charging = s.phase == CHARGE
+                send(codec.encode("ChargerCommand", {
+                    "MaxChargeVoltage": max_v,
+                    "MaxChargeCurrent": config.charge_current_a if charging else 0.0,
+                    "Control": 0 if charging else 1,
+                }, timestamp=sim_t))
+                send(codec.encode("ChargerStatus", {
+                    "OutputVoltage": v if charging else 0.0,
+                    "OutputCurrent": _clip(s.current_a, 0.0, 6553.5) if charging else 0.0,
+                    "HardwareFailure": 0,
+                    "OverTemperature": int(temp >= config.max_charge_temp_c),
+                    "InputVoltageFault": 0,
+                    "BatteryNotConnected": 0,
+                    "CommunicationTimeout": 0,
+                }, timestamp=sim_t))
+            counter = samples % 16
+            send(codec.encode("PackTiming", {
+                "PackId": pack_id,
+                "Cycle": min(s.cycle, 65535),
+                "PhaseTime": _clip(s.phase_time_s, 0.0, 167772.15),
+            }, timestamp=sim_t, counter=counter))
+            send(codec.encode("PackTelemetry", {
+                "PackId": pack_id,
+                "Phase": s.phase,
+                "Voltage": v,
+                "Temperature": temp,
+                "Current": _clip(s.current_a, -12.8, 12.7),
+            }, timestamp=sim_t, counter=counter))
+            samples += 1
+            if s.phase == DEAD:
+                break
+    finally:
+        if logger is not None:
+            logger.stop()
+    return StreamSummary(pack_id, frames, samples, cycle, stand.death_cycle, sim_t,
+                         time.perf_counter() - wall0)

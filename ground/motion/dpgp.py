@@ -1,0 +1,850 @@
+"""DPGP: a Dirichlet-process mixture of Gaussian-process motion patterns (thesis §3.1–3.2).
+
+Model (§3.1.1). Each trajectory ``tⁱ`` belongs to one motion pattern ``z_i``; a pattern is a
+GP flow field (:mod:`ground.motion.gp`, eqs. 3.4–3.5) from positions to trajectory
+derivatives; the patterns' prior weights come from a Dirichlet process with concentration α
+(eqs. 3.2, 3.6–3.7), so the number of patterns is inferred.
+
+Likelihood of a trajectory under a pattern (eq. 3.3). The product over the trajectory's points
+of the predictive density of each derivative given the pattern's *other* trajectories and the
+trajectory's own earlier points ``x_{1:t}``. By the chain rule this product is the *joint* GP
+predictive density of all the trajectory's derivatives given the other trajectories,
+computed exactly (:func:`ground.motion.gp.joint_log_predictive`); for a trajectory that is a
+member of the pattern it is the leave-self-out density, which for patterns small enough to be
+factorised once is read off the cached inverse (block leave-one-out, R&W §5.4.2)::
+
+    log p(y_i | y_−i) = −½ α_iᵀ P_ii⁻¹ α_i + ½ log|P_ii| − m/2 log 2π,  P = K⁻¹, α = K⁻¹ y.
+
+N_max approximation (§3.2.2, footnote 7). For a pattern with more than ``n_max`` other
+trajectories, only the ``n_max`` trajectories nearest to the query (mean over the query's
+descriptor points of the distance to the nearest descriptor point of the member) are
+conditioned on. This bounds the cost of one likelihood by ``O((n_max·m)³)`` whatever the
+pattern size. Deviation (cost bound on long tracks): if those trajectories hold more than
+``max_cond_points`` points, each is thinned to every k-th point.
+
+Inference (Algorithm 1, §3.2.2). Gibbs sweeps: each ``z_i`` is resampled from eq. 3.8 /
+eq. 3.9; the new-pattern integral of eq. 3.9 is Monte Carlo over ``n_mc`` draws of the
+hyperparameter prior (:class:`~ground.motion.dpgp_prior.HyperPrior`) using the GP prior
+predictive (no data); a new pattern's hyperparameters are drawn from those samples weighted
+by their likelihood (importance resampling, the posterior given that trajectory). After each
+sweep every pattern's hyperparameters are set to maximum likelihood (gradient ascent, §3.2.2)
+and α is resampled by the auxiliary-variable method of Escobar & West (1995, §6, eqs. 13–14),
+the "standard Gibbs sampling technique" of Rasmussen (2000) the thesis cites, under a
+Gamma(a, b) prior (shape a, rate b).
+
+Online use (§3.2.3). :meth:`DPGP.add_trajectory` assigns a new trajectory to its most likely
+pattern (eqs. 3.8–3.9; possibly a new one) and every ``refit_every`` additions runs
+``n_sweeps`` full sweeps. ``fit`` uses the same sequential pass as its initialisation, then
+``n_sweeps`` sweeps. A pattern's hyperparameters are also refitted when its size reaches a
+power of two during the sequential pass (amortised O(1) refits per trajectory).
+
+Prediction (§3.2.2 "Classification and Prediction"). :meth:`DPGP.pattern_posterior` applies
+eqs. 3.8–3.9 to a partial trajectory; :meth:`DPGP.predict` integrates the flow forward from
+the history's last point with moment matching (:mod:`ground.motion.moment_matching`), one
+Gaussian per pattern mixed with the posterior weights (``mode="average"``) or only the most
+likely pattern (``mode="map"``, footnote 8). Prediction uses, per pattern, a fixed subset of
+at most ``max_support`` support points (greedy farthest-point subset, "subset of data",
+R&W §8.3.1) so that one propagation step is cheap.
+
+Units: positions in metres, time in seconds (any consistent units work: every default is
+scaled to the data, see :mod:`ground.motion.dpgp_prior`).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import cholesky, solve_triangular
+from scipy.special import logsumexp
+
+from ground.motion.base import Prediction
+from ground.motion.dpgp_prior import DataScale, HyperPrior
+from ground.motion.gp import (
+    LOG_2PI,
+    OutputFactor,
+    joint_log_predictive,
+    marginal_log_predictive,
+    optimize_output,
+)
+from ground.motion.gp_threads import single_threaded
+from ground.motion.moment_matching import PatternSupport, mix_gaussians, propagate_pattern
+from ground.motion.trajectory import Trajectory
+
+log = logging.getLogger(__name__)
+
+N_DESC = 8          # descriptor points per trajectory (nearest-trajectory distance)
+WEIGHT_FLOOR = 1e-4  # mixture components below this posterior weight are dropped
+
+
+def prepare(traj: Trajectory, dt: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """Flow-field tuples of one track: positions (m, 2) and derivatives (m, 2) from
+    consecutive *observed* points (§3.1.1), after optional resampling to a fixed ``dt``."""
+    tr = traj.observed_part() if not traj.observed.all() else traj
+    if len(tr) < 2:
+        return np.zeros((0, 2)), np.zeros((0, 2))
+    if dt is not None:
+        tt = np.arange(tr.t[0], tr.t[-1] + 1e-9 * max(1.0, dt), dt)
+        if len(tt) < 2:
+            tt = np.array([tr.t[0], tr.t[-1]])
+        tr = Trajectory(tr.track_id, tt, tr.position_at(tt))
+    return tr.derivatives()
+
+
+def descriptor(X: np.ndarray) -> np.ndarray:
+    """``N_DESC`` points (N_DESC, 2) spread along a trajectory's positions (index order)."""
+    if len(X) == 0:
+        return np.zeros((N_DESC, 2))
+    idx = np.round(np.linspace(0, len(X) - 1, N_DESC)).astype(int)
+    return X[idx]
+
+
+def traj_distance(q: np.ndarray, D: np.ndarray) -> np.ndarray:
+    """Distance from a query descriptor ``q (P, 2)`` to member descriptors ``D (M, P, 2)``:
+    mean over the query points of the distance to the member's nearest point; (M,)."""
+    diff = q[None, :, None, :] - D[:, None, :, :]          # (M, P, P, 2)
+    d = np.sqrt((diff * diff).sum(-1)).min(axis=2)          # (M, P)
+    return d.mean(axis=1)
+
+
+@dataclass
+class _Cache:
+    """Exact factorisation of all of a small pattern's points (both outputs)."""
+
+    X: np.ndarray
+    facs: list[OutputFactor]
+    P: list[np.ndarray]
+    offsets: dict[int, tuple[int, int]]
+
+
+@dataclass
+class _Pattern:
+    members: list[int]
+    log_hyp: np.ndarray                 # (2, 4)
+    cache: _Cache | None = None
+    support: PatternSupport | None = None
+    fitted_size: int = 0                # size at the last hyperparameter fit
+    extra: dict = field(default_factory=dict)
+
+    def invalidate(self) -> None:
+        self.cache = None
+        self.support = None
+
+
+class DPGP:
+    """Dirichlet-process mixture of GP motion patterns (module docstring has the maths).
+
+    Parameters
+    ----------
+    alpha_prior : (a, b)
+        Gamma prior on α, shape ``a`` and rate ``b`` (mean a/b).
+    n_sweeps : int
+        Gibbs sweeps in :meth:`fit` and at every online refit (thesis: 5, "samples generally
+        stopped changing after the first 2 sweeps").
+    n_mc : int
+        Monte Carlo draws of the hyperparameter prior for eq. 3.9.
+    n_max : int
+        N_max of §3.2.2: at most this many nearest trajectories of a pattern are conditioned on.
+    dt : float or None
+        If given, tracks are resampled to this interval and prediction integrates with it;
+        otherwise the integration step is the median sampling interval of the training data.
+    hyper_prior : HyperPrior or None
+        Prior of a new pattern's hyperparameters (default :class:`HyperPrior()`, data-scaled).
+    refit_every : int
+        Online: run ``n_sweeps`` sweeps after every ``refit_every`` added trajectories
+        (thesis: 10). 0 disables.
+    random_state : int or None
+        Seed (``numpy.random.default_rng``).
+    max_cond_points : int
+        Cap on conditioning points per likelihood (thinning, see module docstring).
+    max_fit_points : int
+        Cap on points used to fit one pattern's hyperparameters (random members, thinned).
+    max_support : int
+        Support points per pattern for prediction / propagation.
+    min_noise_rel : float
+        Lower bound of σ_n relative to the derivative RMS (numerical conditioning).
+    include_noise : bool
+        Add σ_n² to the derivative variance when propagating (the target's own variation).
+    likelihood : "joint" or "marginal"
+        ``"joint"`` (default): eq. 3.3 read literally — each derivative conditioned on the
+        pattern's other trajectories *and* the query's own earlier points, i.e. the joint GP
+        predictive. ``"marginal"``: the product of pointwise predictive densities given the
+        other trajectories only (ignores within-trajectory correlation; merges more). On
+        BLOCKS (100 tracks, resampled to dt = 30 s) joint gave 8 patterns with co-clustering
+        errors 0.32 / 0.02, marginal 4 patterns with 0.00 / 0.22 (thesis: 0.26 / 0.16).
+
+    Attributes
+    ----------
+    patterns_ : list of dict ``{"members": int array, "hyperparameters": (2, 4)}``
+    assignments_ : (N,) pattern index of each training trajectory (−1: too short to use)
+    alpha_ : float
+    n_patterns_ : int
+    history_n_patterns_ : list[int], pattern count after each added trajectory
+    dt_ : float, integration step
+    scale_ : DataScale
+    """
+
+    def __init__(self, alpha_prior: tuple[float, float] = (1.0, 1.0), n_sweeps: int = 5,
+                 n_mc: int = 20, n_max: int = 10, dt: float | None = None,
+                 hyper_prior: HyperPrior | None = None, refit_every: int = 10,
+                 random_state: int | None = None, max_cond_points: int = 300,
+                 max_fit_points: int = 300, max_support: int = 64,
+                 min_noise_rel: float = 0.01, include_noise: bool = True,
+                 likelihood: str = "joint") -> None:
+        self.alpha_prior = alpha_prior
+        self.n_sweeps = n_sweeps
+        self.n_mc = n_mc
+        self.n_max = n_max
+        self.dt = dt
+        self.hyper_prior = hyper_prior
+        self.refit_every = refit_every
+        self.random_state = random_state
+        self.max_cond_points = max_cond_points
+        self.max_fit_points = max_fit_points
+        self.max_support = max_support
+        self.min_noise_rel = min_noise_rel
+        self.include_noise = include_noise
+        self.likelihood = likelihood
+        self._validate()
+
+    # ------------------------------------------------------------------ configuration
+    def _validate(self) -> None:
+        a, b = self.alpha_prior
+        if not (a > 0 and b > 0):
+            raise ValueError("alpha_prior must be (shape > 0, rate > 0)")
+        for name in ("n_sweeps", "refit_every"):
+            if int(getattr(self, name)) < 0:
+                raise ValueError(f"{name} must be >= 0")
+        for name in ("n_mc", "n_max", "max_cond_points", "max_fit_points", "max_support"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be >= 1")
+        if self.dt is not None and not self.dt > 0:
+            raise ValueError("dt must be > 0 or None")
+        if self.likelihood not in ("marginal", "joint"):
+            raise ValueError("likelihood must be 'marginal' or 'joint'")
+        if self.hyper_prior is not None and not isinstance(self.hyper_prior, HyperPrior):
+            raise ValueError("hyper_prior must be a HyperPrior or None")
+
+    @property
+    def prior_(self) -> HyperPrior:
+        return self.hyper_prior if self.hyper_prior is not None else HyperPrior()
+
+    # ------------------------------------------------------------------ data bookkeeping
+    def _reset(self) -> None:
+        self._rng = np.random.default_rng(self.random_state)
+        self._X: list[np.ndarray] = []
+        self._Y: list[np.ndarray] = []
+        self._desc = np.zeros((0, N_DESC, 2))
+        self._ids: list[str] = []
+        self._dts: list[np.ndarray] = []
+        self._lnew = np.zeros(0)
+        self._lnew_s = np.zeros((0, self.n_mc))
+        self._z: list[int] = []          # pattern label per trajectory (−1: unusable)
+        self._patterns: dict[int, _Pattern] = {}
+        self._next_label = 0
+        self.alpha_ = float(self.alpha_prior[0] / self.alpha_prior[1])
+        self.history_n_patterns_: list[int] = []
+        self.scale_: DataScale | None = None
+        self._mc_hyp = np.zeros((0, 2, 4))
+        self.dt_ = float(self.dt) if self.dt is not None else 1.0
+        self.completion_models_: list[tuple[float, DPGP]] = []
+
+    def _ensure_init(self) -> None:
+        if not hasattr(self, "_rng"):
+            self._reset()
+
+    def _bounds(self, d: int) -> np.ndarray:
+        s = self.scale_
+        assert s is not None
+        r, e = float(s.rms[d]), s.extent
+        return np.log(np.array([[1e-2 * r, 1e2 * r], [self.min_noise_rel * r, 1e1 * r],
+                                [1e-3 * e, 1e2 * e], [1e-3 * e, 1e2 * e]]))
+
+    def _set_scale(self, X: np.ndarray, Y: np.ndarray) -> None:
+        """(Re)derive data scales and the eq. 3.9 Monte Carlo draws; recompute new-pattern
+        likelihoods of all trajectories."""
+        self.scale_ = DataScale.from_data(X, Y)
+        self._mc_hyp = self.prior_.sample(self.n_mc, self.scale_, self._rng)
+        lo = np.exp(self._bounds(0)[1, 0]), np.exp(self._bounds(1)[1, 0])
+        self._mc_hyp[:, 0, 1] = np.maximum(self._mc_hyp[:, 0, 1], lo[0])
+        self._mc_hyp[:, 1, 1] = np.maximum(self._mc_hyp[:, 1, 1], lo[1])
+        self._prior_median = self.prior_.median(self.scale_)
+        n = len(self._X)
+        self._lnew_s = np.zeros((n, self.n_mc))
+        for i in range(n):
+            self._lnew_s[i] = self._new_loglik_samples(self._X[i], self._Y[i])
+        self._lnew = logsumexp(self._lnew_s, axis=1) - np.log(self.n_mc) if n else np.zeros(0)
+
+    def _new_loglik_samples(self, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+        """log l(b_new; t) for each prior draw (n_mc,) — the GP prior predictive, eq. 3.9."""
+        out = np.zeros(self.n_mc)
+        if len(X) == 0:
+            return out
+        for s in range(self.n_mc):
+            out[s] = sum(self._lp(X, None, self._mc_hyp[s, d], X, Y[:, d]) for d in range(2))
+        return out
+
+    def _ingest(self, traj: Trajectory) -> int:
+        X, Y = prepare(traj, self.dt)
+        i = len(self._X)
+        self._X.append(X)
+        self._Y.append(Y)
+        self._ids.append(str(traj.track_id))
+        self._desc = np.concatenate([self._desc, descriptor(X)[None]], axis=0)
+        tt = traj.observed_part().t if not traj.observed.all() else traj.t
+        self._dts.append(np.diff(tt))
+        self._z.append(-1)
+        if self.scale_ is not None:
+            ls = self._new_loglik_samples(X, Y)
+            self._lnew_s = np.vstack([self._lnew_s, ls[None]])
+            self._lnew = np.append(self._lnew, logsumexp(ls) - np.log(self.n_mc))
+        return i
+
+    def _set_track_data(self, i: int, X: np.ndarray, Y: np.ndarray) -> None:
+        """Replace trajectory i's flow tuples (used by partial-trajectory completion)."""
+        self._X[i], self._Y[i] = X, Y
+        self._desc[i] = descriptor(X)
+        ls = self._new_loglik_samples(X, Y)
+        self._lnew_s[i] = ls
+        self._lnew[i] = logsumexp(ls) - np.log(self.n_mc)
+        if self._z[i] >= 0:
+            self._patterns[self._z[i]].invalidate()
+
+    # ------------------------------------------------------------------ likelihoods
+    def _gather(self, idx: Sequence[int], cap: int) -> tuple[np.ndarray, np.ndarray]:
+        """Concatenate the points of trajectories ``idx``, thinned to about ``cap`` points."""
+        total = sum(len(self._X[k]) for k in idx)
+        stride = max(1, int(np.ceil(total / cap)))
+        X = np.concatenate([self._X[k][::stride] for k in idx]) if idx else np.zeros((0, 2))
+        Y = np.concatenate([self._Y[k][::stride] for k in idx]) if idx else np.zeros((0, 2))
+        return X, Y
+
+    def _hyp(self, p: _Pattern) -> np.ndarray:
+        return np.exp(p.log_hyp)
+
+    def _build_cache(self, p: _Pattern) -> _Cache | None:
+        total = sum(len(self._X[k]) for k in p.members)
+        if len(p.members) > self.n_max + 1 or total > self.max_cond_points or total == 0:
+            return None
+        X, Y = self._gather(p.members, 10 ** 9)
+        hyp = self._hyp(p)
+        facs = [OutputFactor.build(X, Y[:, d], hyp[d]) for d in range(2)]
+        offsets, o = {}, 0
+        for k in p.members:
+            offsets[k] = (o, o + len(self._X[k]))
+            o += len(self._X[k])
+        return _Cache(X, facs, [f.inverse() for f in facs], offsets)
+
+    def _nearest(self, desc: np.ndarray, members: list[int]) -> list[int]:
+        if len(members) <= self.n_max:
+            return members
+        d = traj_distance(desc, self._desc[members])
+        order = np.argsort(d, kind="stable")[: self.n_max]
+        return [members[j] for j in order]
+
+    def _loglik(self, X: np.ndarray, Y: np.ndarray, desc: np.ndarray, p: _Pattern,
+                exclude: int | None) -> float:
+        """log l(b_j; t) of eq. 3.3 for query tuples (X, Y) under pattern ``p``, leaving
+        trajectory ``exclude`` out of the conditioning set."""
+        if len(X) == 0:
+            return 0.0
+        hyp = self._hyp(p)
+        others = [k for k in p.members if k != exclude]
+        if not others:
+            return sum(self._lp(X, None, hyp[d], X, Y[:, d]) for d in range(2))
+        small = len(p.members) <= self.n_max + (1 if exclude in p.members else 0)
+        if small:
+            if p.cache is None:
+                p.cache = self._build_cache(p)
+            c = p.cache
+            if c is not None:
+                if exclude is not None and exclude in c.offsets:
+                    return self._loo(c, exclude, hyp)
+                return sum(self._lp(c.X, c.facs[d], hyp[d], X, Y[:, d]) for d in range(2))
+        near = self._nearest(desc, others)
+        Xc, Yc = self._gather(near, self.max_cond_points)
+        tot = 0.0
+        for d in range(2):
+            fac = OutputFactor.build(Xc, Yc[:, d], hyp[d])
+            tot += self._lp(Xc, fac, hyp[d], X, Y[:, d])
+        return tot
+
+    def _loo(self, c: _Cache, i: int, hyp: np.ndarray) -> float:
+        """Block leave-one-out log p(y_i | y_−i) from the cached inverse (module docstring)."""
+        a, b = c.offsets[i]
+        m = b - a
+        tot = 0.0
+        for d in range(2):
+            Pii = c.P[d][a:b, a:b]
+            al = c.facs[d].alpha[a:b]
+            try:
+                Lp = cholesky(Pii, lower=True, check_finite=False)
+            except np.linalg.LinAlgError:
+                others = [k for k in c.offsets if k != i]
+                Xc, Yc = self._gather(others, 10 ** 9)
+                fac = OutputFactor.build(Xc, Yc[:, d], hyp[d])
+                tot += self._lp(Xc, fac, hyp[d], self._X[i], self._Y[i][:, d])
+                continue
+            if self.likelihood == "joint":
+                # α_iᵀ P_ii⁻¹ α_i = |L_p⁻¹ α_i|²,  log|P_ii| = 2 Σ log diag L_p
+                u = solve_triangular(Lp, al, lower=True, check_finite=False)
+                tot += float(-0.5 * u @ u + np.log(np.diag(Lp)).sum() - 0.5 * m * LOG_2PI)
+            else:
+                # Σ = P_ii⁻¹ (conditional covariance), residual y_i − μ = Σ α_i
+                Li = solve_triangular(Lp, np.eye(m), lower=True, check_finite=False)
+                Sig = Li.T @ Li
+                r = Sig @ al
+                var = np.diag(Sig)
+                tot += float(-0.5 * np.sum(r * r / var + np.log(var)) - 0.5 * m * LOG_2PI)
+        return tot
+
+    def _lp(self, X: np.ndarray, fac: OutputFactor | None, hyp: np.ndarray, Xq: np.ndarray,
+            yq: np.ndarray) -> float:
+        if self.likelihood == "joint":
+            return joint_log_predictive(X, fac, hyp, Xq, yq)
+        return marginal_log_predictive(X, fac, hyp, Xq, yq)
+
+    def _log_weights(self, X: np.ndarray, Y: np.ndarray, desc: np.ndarray,
+                     exclude: int | None, lnew: float) -> tuple[list[int], np.ndarray]:
+        """Unnormalised log posterior of eqs. 3.8–3.9: (pattern labels, (K'+1,) with the
+        new pattern last). Counts exclude ``exclude``; its singleton pattern is omitted
+        (it is the new-pattern option)."""
+        labels, lw = [], []
+        for lab, p in self._patterns.items():
+            n = len(p.members) - (1 if exclude in p.members else 0)
+            if n == 0:
+                continue
+            labels.append(lab)
+            lw.append(np.log(n) + self._loglik(X, Y, desc, p, exclude))
+        lw.append(np.log(self.alpha_) + lnew)
+        return labels, np.asarray(lw)
+
+    # ------------------------------------------------------------------ assignments
+    def _new_pattern(self, i: int, how: str) -> int:
+        """Create a pattern for trajectory i with hyperparameters drawn from the eq. 3.9
+        samples weighted by their likelihood (``how="sample"``) or the best one (``"max"``)."""
+        ls = self._lnew_s[i]
+        if how == "max":
+            s = int(np.argmax(ls))
+        else:
+            w = np.exp(ls - ls.max())
+            s = int(self._rng.choice(self.n_mc, p=w / w.sum()))
+        lab = self._next_label
+        self._next_label += 1
+        self._patterns[lab] = _Pattern([], np.log(self._mc_hyp[s]))
+        return lab
+
+    def _move(self, i: int, lab: int) -> None:
+        old = self._z[i]
+        if old == lab:
+            return
+        if old >= 0:
+            p = self._patterns[old]
+            p.members.remove(i)
+            p.invalidate()
+            if not p.members:
+                del self._patterns[old]
+        if lab >= 0:
+            p = self._patterns[lab]
+            p.members.append(i)
+            p.invalidate()
+        self._z[i] = lab
+
+    def _gibbs_step(self, i: int) -> None:
+        """Resample z_i from eqs. 3.8–3.9."""
+        if len(self._X[i]) == 0:
+            return
+        labels, lw = self._log_weights(self._X[i], self._Y[i], self._desc[i], i,
+                                       float(self._lnew[i]))
+        w = np.exp(lw - lw.max())
+        k = int(self._rng.choice(len(w), p=w / w.sum()))
+        if k == len(labels):
+            cur = self._z[i]
+            if cur >= 0 and len(self._patterns[cur].members) == 1:
+                return  # already alone: the new-pattern option is its own singleton
+            lab = self._new_pattern(i, "sample")
+        else:
+            lab = labels[k]
+        self._move(i, lab)
+
+    def _sweep(self) -> None:
+        """One Gibbs sweep (Algorithm 1): assignments, then hyperparameters, then α."""
+        for i in self._rng.permutation(len(self._X)):
+            self._gibbs_step(int(i))
+        for p in self._patterns.values():
+            self._fit_hyper(p)
+        self._resample_alpha()
+
+    def _fit_hyper(self, p: _Pattern) -> None:
+        """Maximum-likelihood hyperparameters of one pattern (§3.2.2), warm-started from the
+        current values (plus a data-driven start for patterns not fitted before)."""
+        members = list(p.members)
+        if sum(len(self._X[k]) for k in members) > self.max_fit_points and len(members) > 1:
+            members = list(self._rng.permutation(members))
+            keep, tot = [], 0
+            for k in members:
+                keep.append(int(k))
+                tot += len(self._X[k])
+                if tot >= self.max_fit_points:
+                    break
+            members = keep
+        X, Y = self._gather(members, self.max_fit_points)
+        if len(X) < 2:
+            return
+        new_lh = np.empty((2, 4))
+        assert self.scale_ is not None
+        for d in range(2):
+            b = self._bounds(d)
+            starts = [p.log_hyp[d]]
+            if p.fitted_size == 0:
+                s = self.scale_
+                starts.append(np.log([s.rms[d], 0.3 * s.rms[d], 0.1 * s.extent,
+                                      0.1 * s.extent]))
+            new_lh[d], _ = optimize_output(X, Y[:, d], np.array(starts), b, maxiter=100)
+        p.log_hyp = new_lh
+        p.fitted_size = len(p.members)
+        p.invalidate()
+
+    def _resample_alpha(self) -> None:
+        """Escobar & West (1995) auxiliary-variable update of α under Gamma(a, b)::
+
+            η ~ Beta(α + 1, N);   π/(1 − π) = (a + K − 1) / (N (b − log η))
+            α ~ π Gamma(a + K, b − log η) + (1 − π) Gamma(a + K − 1, b − log η)
+        """
+        N = sum(1 for z in self._z if z >= 0)
+        K = len(self._patterns)
+        if N == 0:
+            return
+        a, b = self.alpha_prior
+        eta = self._rng.beta(self.alpha_ + 1.0, N)
+        rate = b - np.log(eta)
+        odds = (a + K - 1) / (N * rate)
+        shape = a + K if self._rng.random() < odds / (1 + odds) else a + K - 1
+        self.alpha_ = float(max(self._rng.gamma(max(shape, 1e-3), 1.0 / rate), 1e-6))
+
+    def _assign_sequential(self, i: int) -> None:
+        """Online assignment (§3.2.3): most likely pattern by eqs. 3.8–3.9."""
+        if len(self._X[i]) == 0:
+            return
+        labels, lw = self._log_weights(self._X[i], self._Y[i], self._desc[i], None,
+                                       float(self._lnew[i]))
+        k = int(np.argmax(lw))
+        lab = self._new_pattern(i, "max") if k == len(labels) else labels[k]
+        self._move(i, lab)
+        p = self._patterns[lab]
+        n = len(p.members)
+        if n >= 2 and (n & (n - 1)) == 0 and n > p.fitted_size:
+            self._fit_hyper(p)
+
+    # ------------------------------------------------------------------ public: training
+    @single_threaded
+    def fit(self, trajectories: Sequence[Trajectory]) -> DPGP:
+        """Learn patterns from complete trajectories (sequential pass, then ``n_sweeps``)."""
+        self._validate()
+        self._reset()
+        trajs = list(trajectories)
+        for tr in trajs:
+            self._ingest(tr)
+        self._finish_ingest()
+        for i in range(len(self._X)):
+            self._assign_sequential(i)
+            self.history_n_patterns_.append(len(self._patterns))
+        for _ in range(self.n_sweeps):
+            self._sweep()
+        self._publish()
+        return self
+
+    def _finish_ingest(self) -> None:
+        Xa = np.concatenate(self._X) if self._X else np.zeros((0, 2))
+        Ya = np.concatenate(self._Y) if self._Y else np.zeros((0, 2))
+        self._set_scale(Xa, Ya)
+        if self.dt is None:
+            dts = np.concatenate(self._dts) if self._dts else np.zeros(0)
+            self.dt_ = float(np.median(dts)) if len(dts) else 1.0
+
+    @single_threaded
+    def add_trajectory(self, trajectory: Trajectory) -> DPGP:
+        """Online update (§3.2.3): most-likely assignment; every ``refit_every`` additions
+        ``n_sweeps`` full sweeps (data scales and eq. 3.9 draws re-derived first)."""
+        self._ensure_init()
+        i = self._ingest(trajectory)
+        if self.scale_ is None or len(self._X) <= 2:
+            self._finish_ingest()
+        self._assign_sequential(i)
+        self.history_n_patterns_.append(len(self._patterns))
+        n = len(self._X)
+        if self.refit_every and n % self.refit_every == 0:
+            self._finish_ingest()
+            for _ in range(self.n_sweeps):
+                self._sweep()
+        self._publish()
+        return self
+
+    partial_fit = add_trajectory
+
+    def fit_partial(self, partial_trajectories: Sequence, n_completions: int = 3,
+                    max_tries: int = 50, weighting: str = "likelihood") -> DPGP:
+        """Algorithm 2 (§3.3.2) on :class:`~ground.motion.partial.PartialTrajectory` items;
+        see :func:`ground.motion.partial.fit_partial`."""
+        from ground.motion.partial import fit_partial
+
+        return fit_partial(self, partial_trajectories, n_completions, max_tries, weighting)
+
+    def add_partial(self, partial_trajectory, max_tries: int = 50) -> DPGP:
+        """Online update with one partially observed track
+        (:func:`ground.motion.partial.add_partial`)."""
+        from ground.motion.partial import add_partial
+
+        return add_partial(self, partial_trajectory, max_tries)
+
+    def _publish(self) -> None:
+        """Expose learned attributes with patterns ordered by size (largest first)."""
+        labs = sorted(self._patterns, key=lambda k: (-len(self._patterns[k].members),
+                                                     min(self._patterns[k].members)))
+        # keep internal label order in sync with the published order
+        self._order = labs
+        pos = {lab: j for j, lab in enumerate(labs)}
+        self.assignments_ = np.array([pos.get(z, -1) for z in self._z], dtype=int)
+        self.patterns_ = [{"members": np.array(sorted(self._patterns[lab].members), dtype=int),
+                           "hyperparameters": np.exp(self._patterns[lab].log_hyp)}
+                          for lab in labs]
+        self.n_patterns_ = len(labs)
+        self.track_ids_ = list(self._ids)
+
+    # ------------------------------------------------------------------ public: queries
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "patterns_"):
+            raise RuntimeError("DPGP is not fitted; call fit() or add_trajectory() first")
+
+    @single_threaded
+    def log_likelihoods(self, history: Trajectory) -> np.ndarray:
+        """log l(b_j; history) of eq. 3.3 for each pattern (K,) and the new-pattern integral
+        of eq. 3.9 (last entry): (K+1,)."""
+        self._check_fitted()
+        X, Y = prepare(history, self.dt)
+        desc = descriptor(X)
+        out = [self._loglik(X, Y, desc, self._patterns[lab], None) for lab in self._order]
+        ls = self._new_loglik_samples(X, Y)
+        out.append(float(logsumexp(ls) - np.log(self.n_mc)))
+        return np.asarray(out)
+
+    @single_threaded
+    def pattern_posterior(self, history: Trajectory) -> np.ndarray:
+        """Eqs. 3.8–3.9 on a (partial) trajectory: posterior over the K patterns (in
+        ``patterns_`` order) and a new pattern (last): (K+1,), sums to 1."""
+        ll = self.log_likelihoods(history)
+        n = np.array([len(self._patterns[lab].members) for lab in self._order], float)
+        lw = ll + np.log(np.append(n, self.alpha_))
+        return np.exp(lw - logsumexp(lw))
+
+    def _supports(self) -> list[PatternSupport]:
+        """Per pattern (``patterns_`` order), the prediction support (cached)."""
+        out = []
+        for lab in self._order:
+            p = self._patterns[lab]
+            if p.support is None:
+                X, Y = self._gather(p.members, 10 ** 9)
+                if len(X) > self.max_support:
+                    sel = farthest_point_subset(X, self.max_support)
+                    X, Y = X[sel], Y[sel]
+                p.support = PatternSupport.build(X, Y, self._hyp(p))
+            out.append(p.support)
+        return out
+
+    def _new_support(self) -> PatternSupport:
+        return PatternSupport.build(np.zeros((0, 2)), np.zeros((0, 2)), self._prior_median)
+
+    def _components(self, weights: np.ndarray | None) -> list[tuple[float, PatternSupport]]:
+        sups = self._supports()
+        K = len(sups)
+        if weights is None:
+            n = np.array([len(self._patterns[lab].members) for lab in self._order], float)
+            weights = np.append(n, self.alpha_)
+        w = np.asarray(weights, float).reshape(-1)
+        if len(w) not in (K, K + 1):
+            raise ValueError(f"weights must have length {K} or {K + 1}, got {len(w)}")
+        if np.any(w < 0) or w.sum() <= 0:
+            raise ValueError("weights must be non-negative and not all zero")
+        w = w / w.sum()
+        allsup = sups + ([self._new_support()] if len(w) == K + 1 else [])
+        comps = [(float(wj), s) for wj, s in zip(w, allsup, strict=True)
+                 if wj >= WEIGHT_FLOOR * w.max()]
+        tot = sum(c[0] for c in comps)
+        return [(wj / tot, s) for wj, s in comps]
+
+    @single_threaded
+    def flow(self, points: np.ndarray, weights: np.ndarray | None = None,
+             include_noise: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Expected trajectory derivative at ``points (N, 2)`` weighted over patterns
+        (§3.2.2): mean (N, 2) = Σ_j w_j μ_j and the mixture variance (N, 2) =
+        Σ_j w_j (σ_j² + μ_j²) − mean². ``weights`` (K,) or (K+1,) (last: new pattern, zero
+        flow with the prior variance); default the DP prior weights."""
+        self._check_fitted()
+        noise = self.include_noise if include_noise is None else include_noise
+        pts = np.asarray(points, float).reshape(-1, 2)
+        mean = np.zeros((len(pts), 2))
+        second = np.zeros((len(pts), 2))
+        for w, s in self._components(weights):
+            m, v = s.predict(pts, noise)
+            mean += w * m
+            second += w * (v + m * m)
+        return mean, np.maximum(second - mean * mean, 0.0)
+
+    def _grid(self, horizons_s: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        h = np.asarray(horizons_s, float).reshape(-1)
+        if np.any(h < 0) or not np.all(np.isfinite(h)):
+            raise ValueError("horizons must be finite and >= 0")
+        hmax = float(h.max()) if len(h) else 0.0
+        base = np.arange(dt, hmax + 1e-9 * dt, dt) if hmax > 0 else np.zeros(0)
+        grid = np.unique(np.concatenate([base, h[h > 0]]))
+        return grid, h
+
+    @single_threaded
+    def predict(self, history: Trajectory, horizons_s: np.ndarray, mode: str = "average",
+                weights: np.ndarray | None = None) -> Prediction:
+        """Positions ``horizons_s`` seconds after the last observed point of ``history``:
+        moment-matched Gaussians (one per pattern, L GP queries for L steps) mixed by the
+        pattern posterior (``mode="average"``) or the most likely pattern only (``"map"``,
+        footnote 8). Returns ``Prediction(mean (H, 2), cov (H, 2, 2))``."""
+        self._check_fitted()
+        if self.completion_models_:
+            return self._predict_bma(history, horizons_s, mode)
+        w = self._mode_weights(history, mode, weights)
+        obs = history.observed_part() if not history.observed.all() else history
+        if len(obs) == 0:
+            raise ValueError("history has no observed point")
+        x0 = obs.xy[-1]
+        grid, h = self._grid(horizons_s, self.dt_)
+        mean, cov = self._propagate_grid(x0, np.zeros((2, 2)), w, np.diff(grid, prepend=0.0))
+        return self._at_horizons(x0, grid, h, mean, cov)
+
+    def _mode_weights(self, history: Trajectory, mode: str,
+                      weights: np.ndarray | None) -> np.ndarray:
+        if mode not in ("average", "map"):
+            raise ValueError(f"mode must be 'average' or 'map', got {mode!r}")
+        w = self.pattern_posterior(history) if weights is None else np.asarray(weights, float)
+        if mode == "map":
+            w = np.eye(len(w))[int(np.argmax(w))]
+        return w
+
+    @staticmethod
+    def _at_horizons(x0: np.ndarray, grid: np.ndarray, h: np.ndarray, mean: np.ndarray,
+                     cov: np.ndarray) -> Prediction:
+        out_m = np.empty((len(h), 2))
+        out_c = np.zeros((len(h), 2, 2))
+        for j, hj in enumerate(h):
+            if hj <= 0:
+                out_m[j] = x0
+            else:
+                k = int(np.searchsorted(grid, hj - 1e-9 * max(1.0, hj)))
+                out_m[j], out_c[j] = mean[k], cov[k]
+        return Prediction(out_m, out_c)
+
+    def _propagate_grid(self, mu0: np.ndarray, S0: np.ndarray, weights: np.ndarray | None,
+                        dts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        comps = self._components(weights)
+        if len(dts) == 0:
+            return np.zeros((0, 2)), np.zeros((0, 2, 2))
+        ms, cs = [], []
+        for _, s in comps:
+            m, c = propagate_pattern(mu0, S0, s, dts, self.include_noise)
+            ms.append(m)
+            cs.append(c)
+        if len(comps) == 1:
+            return ms[0], cs[0]
+        return mix_gaussians(np.array([c[0] for c in comps]), np.stack(ms), np.stack(cs))
+
+    @single_threaded
+    def propagate(self, mean: np.ndarray, cov: np.ndarray, weights: np.ndarray | None,
+                  dt: float, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """Planner interface: push ``N(mean (2,), cov (2, 2))`` through ``n_steps`` moment-
+        matched steps of ``dt`` seconds per pattern, mixed with ``weights`` (K,) or (K+1,)
+        (default DP prior weights). Returns means (n_steps, 2), covs (n_steps, 2, 2)."""
+        self._check_fitted()
+        if not dt > 0 or n_steps < 0:
+            raise ValueError("dt must be > 0 and n_steps >= 0")
+        return self._propagate_grid(np.asarray(mean, float).reshape(2),
+                                    np.asarray(cov, float).reshape(2, 2), weights,
+                                    np.full(int(n_steps), float(dt)))
+
+    @single_threaded
+    def predict_samples(self, history: Trajectory, horizons_s: np.ndarray,
+                        n_samples: int = 200, random_state: int | None = None,
+                        mode: str = "average", weights: np.ndarray | None = None,
+                        return_samples: bool = False):
+        """Reference predictor of Joseph et al. (2010) (§3.1.1): draw a pattern per sample
+        from the posterior, then repeatedly draw a derivative from the GP predictive at the
+        current sampled position and step ``x ← x + f Δt`` (N·L GP queries). Returns a
+        :class:`Prediction` of the sample mean / covariance (and the samples (S, H, 2) if
+        ``return_samples``)."""
+        self._check_fitted()
+        rng = np.random.default_rng(random_state)
+        w = self._mode_weights(history, mode, weights)
+        comps = self._components(w)
+        obs = history.observed_part() if not history.observed.all() else history
+        x0 = obs.xy[-1]
+        grid, h = self._grid(horizons_s, self.dt_)
+        dts = np.diff(grid, prepend=0.0)
+        cw = np.array([c[0] for c in comps])
+        which = rng.choice(len(comps), size=n_samples, p=cw / cw.sum())
+        x = np.tile(np.asarray(x0, float), (n_samples, 1))
+        path = np.empty((len(grid), n_samples, 2))
+        for k, dtk in enumerate(dts):
+            f = np.empty_like(x)
+            for j, (_, s) in enumerate(comps):
+                sel = which == j
+                if sel.any():
+                    m, v = s.predict(x[sel], self.include_noise)
+                    f[sel] = m + np.sqrt(v) * rng.standard_normal(m.shape)
+            x = x + f * dtk
+            path[k] = x
+        samples = np.empty((n_samples, len(h), 2))
+        for j, hj in enumerate(h):
+            if hj <= 0:
+                samples[:, j] = x0
+            else:
+                samples[:, j] = path[int(np.searchsorted(grid, hj - 1e-9 * max(1.0, hj)))]
+        mean = samples.mean(axis=0)
+        dev = samples - mean
+        cov = np.einsum("shi,shj->hij", dev, dev) / max(n_samples - 1, 1)
+        pred = Prediction(mean, cov)
+        return (pred, samples) if return_samples else pred
+
+    def _predict_bma(self, history: Trajectory, horizons_s: np.ndarray,
+                     mode: str) -> Prediction:
+        """Bayesian model average over retained completion models (§3.3.2)."""
+        preds, ws = [], []
+        for w, model in self.completion_models_:
+            preds.append(model.predict(history, horizons_s, mode))
+            ws.append(w)
+        w = np.asarray(ws) / np.sum(ws)
+        mean, cov = mix_gaussians(w, np.stack([p.mean for p in preds]),
+                                  np.stack([p.cov for p in preds]))
+        return Prediction(mean, cov)
+
+    @single_threaded
+    def trajectory_log_likelihood(self, i: int) -> float:
+        """log l(b_{z_i}; tⁱ) of training trajectory i under its own pattern, leave-self-out."""
+        z = self._z[i]
+        if z < 0:
+            return 0.0
+        return self._loglik(self._X[i], self._Y[i], self._desc[i], self._patterns[z], i)
+
+
+def farthest_point_subset(X: np.ndarray, k: int) -> np.ndarray:
+    """Indices of ``k`` points of ``X (n, 2)`` chosen greedily to be far apart (k-centre),
+    starting from the point nearest the centroid; deterministic. O(n k)."""
+    n = len(X)
+    if k >= n:
+        return np.arange(n)
+    first = int(np.argmin(((X - X.mean(0)) ** 2).sum(1)))
+    sel = [first]
+    d = ((X - X[first]) ** 2).sum(1)
+    for _ in range(k - 1):
+        j = int(np.argmax(d))
+        sel.append(j)
+        d = np.minimum(d, ((X - X[j]) ** 2).sum(1))
+    return np.array(sel)
+

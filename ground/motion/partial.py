@@ -1,0 +1,288 @@
+"""Partially observed trajectories (thesis §3.3.2, Algorithm 2).
+
+An observer (the helicopter) sees the target only within radius ``r_obs``; a track therefore
+has gaps (``Trajectory.observed`` False) during which the target was *not near the observer*
+— negative information. Algorithm 2 Gibbs-samples the unobserved positions together with the
+pattern assignments:
+
+1. for each trajectory with gaps, draw the unobserved positions from the flow field of its
+   assigned pattern given the pattern's *other* trajectories (the prediction approach of
+   §3.2.2), rejecting any draw with a position inside the observer's radius at that time;
+2. set each pattern's GP hyperparameters and resample α;
+3. resample every z_i with eqs. 3.8–3.9;
+
+and keeps several completions for prediction, averaged by Bayesian model averaging.
+
+Gap filling (step 1), for a gap between observed indices a and b:
+``x_{k+1} = x_k + f_k Δt_k`` with ``f_k ~ N(μ(x_k), σ²(x_k) + σ_n²)`` (eq. 3.5) from x_a, then
+the *bridge correction* ``x̃_k = x_k + τ_k (x_b − x_b^sim)``, ``τ_k = (t_k − t_a)/(t_b − t_a)``,
+which joins the completion to the next observed point exactly (for a random walk with drift
+this is the exact Brownian bridge; here it is the standard approximation). Leading gaps are
+integrated backward from the first observed point, trailing gaps forward only. A draw is
+rejected if any gap position lies within ``r_obs`` of the observer at that time; after
+``max_tries`` rejections the draw with the fewest violations is kept and its violating points
+are moved radially onto the circle of radius ``r_obs`` (documented fallback; it keeps the
+"could not have been seen" constraint exact, at the cost of a small bias; counted in
+``n_fallback``).
+
+Model averaging: the model states after each of the last ``n_completions`` sweeps are
+retained (``DPGP.completion_models_``) with weights ∝ p(observed data | model) (the product
+over trajectories of eq. 3.3 for their observed parts), and :meth:`DPGP.predict` mixes their
+predictions with those weights (``weighting="likelihood"``, the thesis's Bayesian model
+averaging). Because the retained states are already posterior (Gibbs) samples,
+``weighting="equal"`` — the plain Monte Carlo average — is offered as well.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import logsumexp
+
+from ground.motion.dpgp import DPGP, descriptor, prepare
+from ground.motion.gp_threads import single_threaded
+from ground.motion.moment_matching import PatternSupport
+from ground.motion.trajectory import Trajectory
+
+
+@dataclass(frozen=True)
+class PartialTrajectory:
+    """A track with gaps and what the observer did meanwhile.
+
+    trajectory : Trajectory whose ``observed`` mask marks the seen fixes; the ``xy`` of
+        unseen fixes are placeholders (ignored), their times are the times to fill in.
+    observer_xy : (L, 2) observer position at each of the track's times (metres).
+    r_obs : observation radius (metres): a target within it would have been seen.
+    """
+
+    trajectory: Trajectory
+    observer_xy: np.ndarray
+    r_obs: float
+
+    def __post_init__(self) -> None:
+        obs = np.asarray(self.observer_xy, float).reshape(-1, 2)
+        if len(obs) != len(self.trajectory):
+            raise ValueError(f"track {self.trajectory.track_id}: observer_xy has {len(obs)} "
+                             f"rows for {len(self.trajectory)} fixes")
+        if not self.r_obs >= 0:
+            raise ValueError("r_obs must be >= 0")
+        if not self.trajectory.observed.any():
+            raise ValueError(f"track {self.trajectory.track_id}: no observed fix")
+        object.__setattr__(self, "observer_xy", obs)
+
+
+def _gaps(observed: np.ndarray) -> list[tuple[int, int]]:
+    """Maximal runs ``[s, e]`` (inclusive) of unobserved indices."""
+    out, k, L = [], 0, len(observed)
+    while k < L:
+        if not observed[k]:
+            s = k
+            while k < L and not observed[k]:
+                k += 1
+            out.append((s, k - 1))
+        else:
+            k += 1
+    return out
+
+
+def _push_out(xy: np.ndarray, obs: np.ndarray, r: float, idx: np.ndarray) -> np.ndarray:
+    """Move points ``xy[idx]`` that lie within ``r`` of ``obs[idx]`` radially onto radius
+    ``r (1 + 1e-6)``."""
+    d = xy[idx] - obs[idx]
+    n = np.linalg.norm(d, axis=1)
+    bad = n < r
+    if bad.any():
+        dirs = np.where(n[bad, None] > 1e-12, d[bad] / np.maximum(n[bad, None], 1e-12),
+                        np.array([1.0, 0.0]))
+        xy[idx[bad]] = obs[idx[bad]] + dirs * r * (1 + 1e-6)
+    return xy
+
+
+def initial_completion(pt: PartialTrajectory) -> np.ndarray:
+    """Linear interpolation in time across gaps (constant velocity beyond the ends), pushed
+    out of the observer's radius: (L, 2)."""
+    tr = pt.trajectory
+    m = tr.observed
+    to, xo = tr.t[m], tr.xy[m]
+    xy = tr.xy.copy()
+    if len(to) == 1:
+        xy[:] = xo[0]
+    else:
+        for d in range(2):
+            xy[:, d] = np.interp(tr.t, to, xo[:, d])
+        v0 = (xo[1] - xo[0]) / (to[1] - to[0])
+        v1 = (xo[-1] - xo[-2]) / (to[-1] - to[-2])
+        before, after = tr.t < to[0], tr.t > to[-1]
+        xy[before] = xo[0] + (tr.t[before] - to[0])[:, None] * v0
+        xy[after] = xo[-1] + (tr.t[after] - to[-1])[:, None] * v1
+    idx = np.flatnonzero(~m)
+    return _push_out(xy, pt.observer_xy, pt.r_obs, idx)
+
+
+def complete(pt: PartialTrajectory, support: PatternSupport, rng: np.random.Generator,
+             max_tries: int = 50, include_noise: bool = True) -> tuple[np.ndarray, int]:
+    """One Algorithm-2 draw of the unobserved positions from the flow field ``support``
+    (see module docstring); returns (completed xy (L, 2), number of gaps that needed the
+    fallback)."""
+    tr = pt.trajectory
+    t, obs_mask = tr.t, tr.observed
+    xy = tr.xy.copy()
+    n_fallback = 0
+    for s, e in _gaps(obs_mask):
+        idx = np.arange(s, e + 1)
+        forward = s > 0
+        best, best_bad = None, None
+        for _ in range(max_tries):
+            seg = _draw_gap(xy, t, s, e, forward, support, rng, include_noise)
+            n_bad = int(np.sum(np.linalg.norm(seg - pt.observer_xy[idx], axis=1) < pt.r_obs))
+            if best_bad is None or n_bad < best_bad:
+                best, best_bad = seg, n_bad
+            if n_bad == 0:
+                break
+        assert best is not None
+        xy[idx] = best
+        if best_bad:
+            n_fallback += 1
+            xy = _push_out(xy, pt.observer_xy, pt.r_obs, idx)
+    return xy, n_fallback
+
+
+def _draw_gap(xy: np.ndarray, t: np.ndarray, s: int, e: int, forward: bool,
+              sup: PatternSupport, rng: np.random.Generator, noise: bool) -> np.ndarray:
+    L = len(t)
+    n = e - s + 1
+    seg = np.empty((n, 2))
+    if forward:
+        a = s - 1
+        x = xy[a].copy()
+        has_end = e + 1 < L
+        steps = n + (1 if has_end else 0)
+        path = np.empty((steps, 2))
+        for k in range(steps):
+            m, v = sup.predict(x[None], noise)
+            f = m[0] + np.sqrt(v[0]) * rng.standard_normal(2)
+            x = x + f * (t[a + k + 1] - t[a + k])
+            path[k] = x
+        seg = path[:n]
+        if has_end:
+            b = e + 1
+            # bridge: x̃_k = x_k + τ_k (x_b − x_b^sim)
+            tau = (t[s:e + 1] - t[a]) / (t[b] - t[a])
+            seg = seg + tau[:, None] * (xy[b] - path[-1])[None, :]
+    else:
+        b = e + 1
+        x = xy[b].copy()
+        for k in range(n - 1, -1, -1):
+            m, v = sup.predict(x[None], noise)
+            f = m[0] + np.sqrt(v[0]) * rng.standard_normal(2)
+            x = x - f * (t[k + 1] - t[k])
+            seg[k] = x
+    return seg
+
+
+def _support_for(model: DPGP, i: int) -> PatternSupport:
+    """The flow field of trajectory i's pattern given the pattern's other trajectories
+    (N_max nearest), or its own current completion when it is alone."""
+    z = model._z[i]
+    p = model._patterns[z]
+    others = [k for k in p.members if k != i] or [i]
+    near = model._nearest(model._desc[i], others)
+    X, Y = model._gather(near, model.max_cond_points)
+    return PatternSupport.build(X, Y, np.exp(p.log_hyp))
+
+
+def _observed_loglik(model: DPGP, partials: Sequence[PartialTrajectory]) -> float:
+    """log p(observed data | model state): Σ_i log l(b_{z_i}; observed part of tⁱ)."""
+    tot = 0.0
+    for i, pt in enumerate(partials):
+        z = model._z[i]
+        if z < 0:
+            continue
+        X, Y = prepare(pt.trajectory.observed_part(), model.dt)
+        tot += model._loglik(X, Y, descriptor(X), model._patterns[z], i)
+    return tot
+
+
+def _snapshot(model: DPGP) -> DPGP:
+    snap = copy.copy(model)
+    snap.completion_models_ = []
+    snap._patterns = {k: copy.copy(p) for k, p in model._patterns.items()}
+    for p in snap._patterns.values():
+        p.members = list(p.members)
+    snap._X, snap._Y = list(model._X), list(model._Y)
+    snap._desc = model._desc.copy()
+    snap._z = list(model._z)
+    snap._lnew, snap._lnew_s = model._lnew.copy(), model._lnew_s.copy()
+    snap._publish()
+    return snap
+
+
+@single_threaded
+def fit_partial(model: DPGP, partials: Sequence[PartialTrajectory], n_completions: int = 3,
+                max_tries: int = 50, weighting: str = "likelihood") -> DPGP:
+    """Algorithm 2 on ``partials``; ``model.n_sweeps`` sweeps (at least ``n_completions``).
+    Sets ``completions_`` (per trajectory, the retained completions (L, 2)),
+    ``completion_models_`` (weight, model) and ``n_fallback_``."""
+    if weighting not in ("likelihood", "equal"):
+        raise ValueError("weighting must be 'likelihood' or 'equal'")
+    if n_completions < 1:
+        raise ValueError("n_completions must be >= 1")
+    partials = list(partials)
+    init = [Trajectory(p.trajectory.track_id, p.trajectory.t, initial_completion(p))
+            for p in partials]
+    sweeps = model.n_sweeps
+    model.n_sweeps = 0
+    try:
+        model.fit(init)
+    finally:
+        model.n_sweeps = sweeps
+    rng = model._rng
+    n_total = max(sweeps, n_completions)
+    kept: list[tuple[float, DPGP]] = []
+    completions: list[list[np.ndarray]] = [[] for _ in partials]
+    model.n_fallback_ = 0
+    with_gaps = [i for i, p in enumerate(partials) if not p.trajectory.observed.all()]
+    for sweep in range(n_total):
+        for i in with_gaps:
+            if model._z[i] < 0:
+                continue
+            xy, nf = complete(partials[i], _support_for(model, i), rng, max_tries,
+                              model.include_noise)
+            model.n_fallback_ += nf
+            tr = Trajectory(partials[i].trajectory.track_id, partials[i].trajectory.t, xy)
+            model._set_track_data(i, *prepare(tr, model.dt))
+            if sweep >= n_total - n_completions:
+                completions[i].append(xy)
+        model._sweep()
+        model._publish()
+        if sweep >= n_total - n_completions:
+            kept.append((_observed_loglik(model, partials), _snapshot(model)))
+    lw = np.array([k[0] for k in kept])
+    w = np.exp(lw - logsumexp(lw)) if weighting == "likelihood" else np.full(len(kept),
+                                                                             1 / len(kept))
+    model.completion_models_ = [(float(wj), m) for wj, (_, m) in zip(w, kept, strict=True)]
+    model.completions_ = completions
+    model._publish()
+    return model
+
+
+@single_threaded
+def add_partial(model: DPGP, pt: PartialTrajectory, max_tries: int = 50,
+                random_state: int | None = None) -> DPGP:
+    """Online (§3.3.3): complete a new partial track with the flow field of its most likely
+    pattern (classified from its observed part), then :meth:`DPGP.add_trajectory`."""
+    rng = np.random.default_rng(random_state) if random_state is not None else model._rng
+    xy = initial_completion(pt)
+    if hasattr(model, "patterns_") and model.n_patterns_ > 0 and len(
+            pt.trajectory.observed_part()) >= 2:
+        post = model.pattern_posterior(pt.trajectory.observed_part())
+        j = int(np.argmax(post))
+        if j < model.n_patterns_:
+            sup = model._supports()[j]
+            xy, nf = complete(pt, sup, rng, max_tries, model.include_noise)
+            model.n_fallback_ = getattr(model, "n_fallback_", 0) + nf
+    model.completion_models_ = []
+    return model.add_trajectory(Trajectory(pt.trajectory.track_id, pt.trajectory.t, xy))

@@ -1,0 +1,404 @@
+"""POMDP forward search with observation branching (Ross, Pineau, Paquet & Chaib-draa 2008).
+
+The thesis plans with "a standard forward search [Ross et al., 2008]" (§3.3.1): an
+AND-OR tree over beliefs, expanded to a depth ``D``; OR nodes choose the helicopter's action,
+AND nodes average over observations, values backed up by expectimax
+
+.. math:: V_d(b) = \\max_a \\Big[ R(b, a) + \\gamma \\sum_o P(o \\mid b, a)\\, V_{d-1}(\\tau(b, a, o))
+          \\Big],\\qquad V_0(b) = \\hat V(b)
+
+with :math:`\\hat V` a heuristic value at the fringe (Ross et al. §3: online algorithms
+evaluate fringe nodes with a bound or heuristic).
+
+Beliefs and observations here (§3.3.1–3.3.2):
+
+* a belief is, per target, a Gaussian :math:`\\mathcal N(m_t, P_t)` and :math:`q_t` =
+  P(not intercepted);
+* the belief moves by the motion model's predicted increments ``dm[d], dP[d]`` — computed
+  once per decision and shared by every node at depth ``d`` (the propagation does not depend
+  on the helicopter's action; only the observation branch conditions it). Deviation from
+  re-propagating every node through the model: first order, exact for a locally uniform flow;
+  it is what makes the search fast enough for 100 ms decisions;
+* the observation of target ``t`` is *seen* with probability :math:`p^{obs}_t` (Gaussian mass
+  within ``r_obs`` of the helicopter) or *unseen*; joint outcomes over targets are the
+  products; on *seen* the belief becomes the Gaussian restricted to the disc, on *unseen* the
+  Gaussian restricted to its complement (negative information), both moment-matched
+  (:mod:`ground.belief.disc`);
+* branching is limited to the ``max_branches`` most probable joint outcomes per AND node
+  (renormalised) — Ross et al.'s observation-sampling approximation made deterministic;
+  ``max_branches >= 2**T`` is exact expectimax.
+
+:class:`ForwardSearch` is anytime: iterative deepening 1, 2, ... ``max_depth``, each deeper
+level built from the previous frontier, stopping when the next level would exceed the
+per-decision budget; it returns the best action of the deepest completed depth. Everything
+is vectorised over the nodes of a level. :func:`expectimax_reference` is the same recursion
+written node by node (the brute-force reference for tests and the benchmark baseline).
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ground.belief.disc import MIN_VAR, chol2, split_by_disc, standard_normal_points
+from ground.planner.problem import PlanningProblem, RewardSpec
+
+# --------------------------------------------------------------------------------------------
+# Primitives shared by the vectorised search and the reference
+# --------------------------------------------------------------------------------------------
+
+
+def outcome_table(n_targets: int, full_information: bool) -> np.ndarray:
+    """(C, T) bool: every joint seen/unseen outcome (C = 2**T), or one all-seen row."""
+    if full_information or n_targets == 0:
+        return np.ones((1, n_targets), dtype=bool)
+    return np.array(list(itertools.product([True, False], repeat=n_targets)), dtype=bool)
+
+
+def outcome_probs(p_obs: np.ndarray, table: np.ndarray, full_information: bool) -> np.ndarray:
+    """(..., C) joint outcome probabilities :math:`\\prod_t p_t^{s_t}(1-p_t)^{1-s_t}`."""
+    if full_information:
+        return np.ones(p_obs.shape[:-1] + (1,))
+    p = p_obs[..., None, :]
+    return np.prod(np.where(table, p, 1.0 - p), axis=-1)
+
+
+def select_branches(probs: np.ndarray, max_branches: int, min_prob: float
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Keep the ``max_branches`` most probable outcomes (> ``min_prob``) per row, renormalised.
+
+    Returns (idx (..., K) outcome indices, w (..., K) weights summing to 1; 0 = pruned).
+    """
+    K = min(max_branches, probs.shape[-1])
+    order = np.argsort(-probs, axis=-1, kind="stable")[..., :K]
+    pk = np.take_along_axis(probs, order, axis=-1)
+    pk = np.where(pk > min_prob, pk, 0.0)
+    s = pk.sum(axis=-1, keepdims=True)
+    w = np.where(s > 0, pk / np.where(s > 0, s, 1.0), 0.0)
+    # If every outcome was pruned keep the single most likely one.
+    w[..., 0] = np.where(s[..., 0] > 0, w[..., 0], 1.0)
+    return order, w
+
+
+def step_reward(spec: RewardSpec, heli: np.ndarray, means: np.ndarray, covs: np.ndarray,
+                q: np.ndarray, p_obs: np.ndarray, p_int: np.ndarray) -> np.ndarray:
+    """(...,) expected reward over targets (module docstring of :mod:`.problem`).
+
+    p_obs, p_int, q : (..., T); heli (..., 2); means (..., T, 2) (for the city cell reward).
+    """
+    if spec.kind == "cell":
+        from ground.belief.disc import mass_in_square
+
+        o = np.asarray(spec.grid_origin)
+        cell = np.floor((heli - o) / spec.cell_m)
+        centre = o + (cell + 0.5) * spec.cell_m
+        T = means.shape[-2]
+        c = np.broadcast_to(centre[..., None, :], means.shape).reshape(-1, 2)
+        pc = mass_in_square(means.reshape(-1, 2), covs.reshape(-1, 2, 2), c, spec.cell_m / 2)
+        return spec.cell_bonus * pc.reshape(means.shape[:-2] + (T,)).sum(axis=-1)
+    delta = 0.0 if spec.penalise_intercept_step else 1.0
+    r = q * (1.0 - delta * p_int) * spec.step_penalty + q * p_int * spec.intercept_bonus
+    beta = (1.0 - q * (1.0 - p_int)) if spec.track_only_after_intercept else 1.0
+    r = r + beta * p_obs * spec.track_bonus
+    return r.sum(axis=-1)
+
+
+def leaf_value(problem: PlanningProblem, heli: np.ndarray, means: np.ndarray, q: np.ndarray,
+               weight: float) -> np.ndarray:
+    """Fringe heuristic :math:`\\hat V`: steps still needed to reach each target.
+
+    .. math:: \\hat V = -w \\sum_t \\Big[q_t\\,|r_{step}|\\,\\frac{(\\|m_t - h\\| - r_{int})_+}{v}
+              + (1-q_t)\\,r_{track}\\,\\frac{(\\|m_t - h\\| - r_{obs})_+}{v}\\Big]
+
+    (v = the longest move per step; for the city reward :math:`|r_{step}|` is replaced by
+    ``cell_bonus``/10 and the radii by half a cell). Ignores the targets' own motion.
+    """
+    spec = problem.reward
+    v = max(float(np.max(np.linalg.norm(problem.actions, axis=1))), 1e-9)
+    d = np.linalg.norm(means - heli[..., None, :], axis=-1)
+    if spec.kind == "cell":
+        steps = np.maximum(d - spec.cell_m / 2, 0.0) / v
+        return -weight * (spec.cell_bonus / 10.0) * steps.sum(axis=-1)
+    s_int = np.maximum(d - spec.r_int, 0.0) / v
+    s_obs = np.maximum(d - spec.r_obs, 0.0) / v
+    val = q * abs(spec.step_penalty) * s_int + (1.0 - q) * spec.track_bonus * s_obs
+    return -weight * val.sum(axis=-1)
+
+
+# --------------------------------------------------------------------------------------------
+# Vectorised anytime search
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SearchResult:
+    """Outcome of one decision.
+
+    action : index into ``problem.actions``; q_values : (A,) root action values at ``depth``;
+    depth : deepest completed depth; nodes : belief nodes expanded; elapsed_ms : wall time.
+    """
+
+    action: int
+    value: float
+    q_values: np.ndarray
+    depth: int
+    nodes: int
+    elapsed_ms: float
+
+
+@dataclass
+class _Level:
+    R: np.ndarray        # (N, A) expected immediate reward of each action
+    parent: np.ndarray   # (M,) action-node index (into N*A) of each child belief node
+    w: np.ndarray        # (M,) branch probability of each child
+    n: int               # N belief nodes at this level
+
+
+class ForwardSearch:
+    """Anytime, vectorised POMDP forward search (module docstring).
+
+    Parameters
+    ----------
+    max_depth : deepest lookahead (steps); needs ``problem.horizon >= max_depth``.
+    max_branches : joint observation outcomes kept per AND node (``>= 2**T`` = exact).
+    budget_ms : per-decision wall-time budget (``None`` = always search to ``max_depth``).
+    gamma : discount; n_points : integration points per Gaussian (disc masses/moments).
+    heuristic_weight : scale of the fringe heuristic :func:`leaf_value` (0 = none).
+    min_branch_prob : outcomes less likely than this are pruned.
+    seed : seeds the integration points (deterministic search).
+    clock : time source for the budget (injectable for tests).
+    """
+
+    def __init__(self, max_depth: int = 3, max_branches: int = 4,
+                 budget_ms: float | None = 80.0, gamma: float = 0.95, n_points: int = 32,
+                 heuristic_weight: float = 1.0, min_branch_prob: float = 1e-6, seed: int = 0,
+                 clock: Callable[[], float] = time.perf_counter) -> None:
+        if max_depth < 1:
+            raise ValueError(f"max_depth must be >= 1, got {max_depth}")
+        if max_branches < 1:
+            raise ValueError(f"max_branches must be >= 1, got {max_branches}")
+        if budget_ms is not None and budget_ms <= 0:
+            raise ValueError("budget_ms must be positive")
+        if not 0 < gamma <= 1:
+            raise ValueError("gamma must be in (0, 1]")
+        self.max_depth = max_depth
+        self.max_branches = max_branches
+        self.budget_ms = budget_ms
+        self.gamma = gamma
+        self.n_points = n_points
+        self.heuristic_weight = heuristic_weight
+        self.min_branch_prob = min_branch_prob
+        self.seed = seed
+        self.clock = clock
+        self.z_ = standard_normal_points(n_points, seed)
+
+    # ---- one level of expansion --------------------------------------------------------
+    def _expand(self, pb: PlanningProblem, d: int, heli: np.ndarray, m: np.ndarray,
+                P: np.ndarray, q: np.ndarray, need_cov: bool):
+        spec, z = pb.reward, self.z_
+        N, T = m.shape[0], m.shape[1]
+        A = len(pb.actions)
+        m1 = m + pb.dm[d]
+        P1 = P + pb.dP[d]
+        h1 = pb.move(heli)                                        # (N, A, 2)
+        if T == 0:
+            R = np.broadcast_to(pb.action_costs, (N, A)).copy()
+            children = (h1.reshape(-1, 2), np.zeros((N * A, 0, 2)), np.zeros((N * A, 0, 2, 2)),
+                        np.zeros((N * A, 0)))
+            return R, np.arange(N * A), np.ones(N * A), children
+        L = chol2(P1)                                             # (N, T, 2, 2)
+        xs = np.einsum("ntde,se->ntsd", L, z)                     # samples relative to m1
+        S = len(z)
+        mb = np.broadcast_to(m1[:, None], (N, A, T, 2))
+        Pb = np.broadcast_to(P1[:, None], (N, A, T, 2, 2))
+        qb = np.broadcast_to(q[:, None], (N, A, T))
+        full = pb.full_information or spec.kind == "cell"
+        if spec.kind == "intercept":
+            # |x_s - h|^2 = |x_s|^2 - 2 x_s.(h - m) + |h - m|^2, laid out (N, T, A, S)
+            rel = np.swapaxes(h1[:, :, None, :] - m1[:, None, :, :], 1, 2)   # (N, T, A, 2)
+            d2 = ((xs**2).sum(-1)[:, :, None, :] - 2.0 * rel @ np.swapaxes(xs, -1, -2)
+                  + (rel**2).sum(-1)[..., None])
+            in_obs = (d2 <= spec.r_obs**2).astype(float)          # (N, T, A, S)
+            p_int = np.swapaxes(np.count_nonzero(d2 <= spec.r_int**2, axis=-1) / S, 1, 2)
+            # one batched product gives counts, first and second moments of the inside part:
+            # aug_s = (1, x, y, xx, xy, yy)
+            aug = np.concatenate([np.ones(xs.shape[:-1] + (1,)), xs,
+                                  xs[..., :1] ** 2, xs[..., :1] * xs[..., 1:], xs[..., 1:] ** 2],
+                                 axis=-1) if (need_cov and not full) else np.concatenate(
+                                     [np.ones(xs.shape[:-1] + (1,)), xs], axis=-1)
+            st_in = np.swapaxes(in_obs @ aug, 1, 2)               # (N, A, T, 6|3)
+            st_tot = aug.sum(axis=2)[:, None]                      # (N, 1, T, 6|3)
+            p_obs = st_in[..., 0] / S
+        else:
+            p_obs = np.ones((N, A, T))
+            p_int = np.zeros((N, A, T))
+        R = pb.action_costs[None, :] + step_reward(spec, h1, mb, Pb, qb, p_obs, p_int)
+
+        # ---- observation outcomes -------------------------------------------------------
+        table = outcome_table(T, full)
+        probs = outcome_probs(p_obs, table, full)                 # (N, A, C)
+        idx, w = select_branches(probs, self.max_branches, self.min_branch_prob)
+        K = idx.shape[-1]
+        keep = (w > 0).reshape(-1)
+        parent = np.repeat(np.arange(N * A), K)[keep]
+        wk = w.reshape(-1)[keep]
+        seen = table[idx.reshape(-1)[keep]]                        # (M, T)
+
+        if full:
+            mc = mb.reshape(N * A, T, 2)[parent]
+            Pc = Pb.reshape(N * A, T, 2, 2)[parent]
+            qc = (qb * (1.0 - p_int)).reshape(N * A, T)[parent]
+        else:
+            st_out = st_tot - st_in
+
+            def moments(st):
+                n = st[..., 0]
+                ok = n > 0
+                nn = np.where(ok, n, 1.0)
+                mu = st[..., 1:3] / nn[..., None]
+                mean = np.where(ok[..., None], mb + mu, mb)
+                if not need_cov:
+                    return mean, None
+                sxx, sxy, syy = (st[..., k] / nn for k in (3, 4, 5))
+                c = np.empty(n.shape + (2, 2))
+                c[..., 0, 0] = sxx - mu[..., 0] ** 2
+                c[..., 0, 1] = c[..., 1, 0] = sxy - mu[..., 0] * mu[..., 1]
+                c[..., 1, 1] = syy - mu[..., 1] ** 2
+                return mean, np.where(ok[..., None, None], c, Pb) + MIN_VAR * np.eye(2)
+
+            m_in, C_in = moments(st_in)
+            if pb.negative_information:
+                m_out, C_out = moments(st_out)
+            else:
+                m_out, C_out = mb, Pb
+            flat = (N * A, T)
+            mc = np.where(seen[..., None], m_in.reshape(*flat, 2)[parent],
+                          m_out.reshape(*flat, 2)[parent])
+            Pc = (np.where(seen[..., None, None], C_in.reshape(*flat, 2, 2)[parent],
+                           C_out.reshape(*flat, 2, 2)[parent]) if need_cov else None)
+            ratio = np.where(p_obs > 0, p_int / np.where(p_obs > 0, p_obs, 1.0), 0.0)
+            q_seen = (qb * (1.0 - ratio)).reshape(flat)[parent]
+            qc = np.where(seen, q_seen, qb.reshape(flat)[parent])
+        hc = h1.reshape(N * A, 2)[parent]
+        return R, parent, wk, (hc, mc, Pc, qc)
+
+    def _backup(self, levels: list[_Level], v_leaf: np.ndarray, A: int) -> np.ndarray:
+        """Expectimax backup from the fringe; returns root Q-values (A,)."""
+        v = v_leaf
+        for lev in reversed(levels):
+            ev = np.bincount(lev.parent, weights=lev.w * v, minlength=lev.n * A)
+            Q = lev.R + self.gamma * ev.reshape(lev.n, A)
+            v = Q.max(axis=1)
+            q_root = Q
+        return q_root[0]
+
+    def plan(self, problem: PlanningProblem) -> SearchResult:
+        """Choose an action for ``problem`` (anytime within ``budget_ms``)."""
+        t0 = self.clock()
+        D = min(self.max_depth, problem.horizon)
+        if D < 1:
+            raise ValueError("problem has no predicted steps (horizon 0)")
+        A = len(problem.actions)
+        heli = problem.heli[None]
+        m, P, q = problem.means[None], problem.covs[None], problem.q[None]
+        levels: list[_Level] = []
+        best: SearchResult | None = None
+        nodes = 0
+        last_cost = 0.0
+        for d in range(D):
+            now = self.clock()
+            if best is not None and self.budget_ms is not None:
+                growth = max(1.0, len(m) * A * self.max_branches / max(nodes, 1))
+                if (now - t0) * 1e3 + last_cost * growth > self.budget_ms:
+                    break
+            ts = self.clock()
+            need_cov = d < D - 1
+            R, parent, w, (hc, mc, Pc, qc) = self._expand(problem, d, heli, m, P, q, need_cov)
+            nodes += len(m)
+            levels.append(_Level(R, parent, w, len(m)))
+            v_leaf = leaf_value(problem, hc, mc, qc, self.heuristic_weight)
+            qv = self._backup(levels, v_leaf, A)
+            last_cost = (self.clock() - ts) * 1e3
+            a = int(np.argmax(qv))
+            best = SearchResult(a, float(qv[a]), qv, d + 1, nodes, 0.0)
+            heli, m, P, q = hc, mc, Pc, qc
+        assert best is not None
+        return SearchResult(best.action, best.value, best.q_values, best.depth, nodes,
+                            (self.clock() - t0) * 1e3)
+
+
+# --------------------------------------------------------------------------------------------
+# Brute-force reference (node by node; also the "no caching, no vectorisation" baseline)
+# --------------------------------------------------------------------------------------------
+
+
+def expectimax_reference(problem: PlanningProblem, depth: int, *, max_branches: int = 1 << 30,
+                         gamma: float = 0.95, n_points: int = 32, heuristic_weight: float = 1.0,
+                         min_branch_prob: float = 1e-6, seed: int = 0,
+                         increments: Callable[[int, int, np.ndarray, np.ndarray],
+                                              tuple[np.ndarray, np.ndarray]] | None = None
+                         ) -> np.ndarray:
+    """Root Q-values (A,) by plain recursive expectimax over the same belief MDP.
+
+    ``increments(d, t, mean, cov) -> (dm, dP)`` recomputes a node's propagation (e.g. by
+    calling the motion model again); by default the problem's cached increments are used.
+    """
+    z = standard_normal_points(n_points, seed)
+    spec = problem.reward
+    T = len(problem.means)
+    full = problem.full_information or spec.kind == "cell"
+    table = outcome_table(T, full)
+
+    def value(d: int, h: np.ndarray, m: np.ndarray, P: np.ndarray, q: np.ndarray) -> float:
+        if d == depth:
+            return float(leaf_value(problem, h, m, q, heuristic_weight))
+        return float(np.max(qvals(d, h, m, P, q)))
+
+    def qvals(d: int, h: np.ndarray, m: np.ndarray, P: np.ndarray, q: np.ndarray) -> np.ndarray:
+        m1, P1 = m.copy(), P.copy()
+        for t in range(T):
+            if increments is None:
+                m1[t] += problem.dm[d, t]
+                P1[t] += problem.dP[d, t]
+            else:
+                a, b = increments(d, t, m[t], P[t])
+                m1[t] += a
+                P1[t] += b
+        out = np.empty(len(problem.actions))
+        for ai in range(len(problem.actions)):
+            h1 = problem.move(h, problem.actions[ai:ai + 1])[0]
+            splits = [split_by_disc(m1[t][None], P1[t][None], h1[None], spec.r_obs, z)
+                      for t in range(T)] if spec.kind == "intercept" else []
+            ints = [split_by_disc(m1[t][None], P1[t][None], h1[None], spec.r_int, z,
+                                  need_moments=False).p_in[0]
+                    for t in range(T)] if spec.kind == "intercept" else []
+            p_obs = (np.array([s.p_in[0] for s in splits]) if splits else np.ones(T))
+            p_int = np.array(ints) if ints else np.zeros(T)
+            r = problem.action_costs[ai] + float(step_reward(spec, h1, m1, P1, q, p_obs, p_int))
+            probs = outcome_probs(p_obs, table, full)
+            idx, w = select_branches(probs, max_branches, min_branch_prob)
+            ev = 0.0
+            for c, wc in zip(idx, w, strict=True):
+                if wc <= 0:
+                    continue
+                if full:
+                    mc, Pc, qc = m1, P1, q * (1.0 - p_int)
+                else:
+                    mc, Pc, qc = m1.copy(), P1.copy(), q.copy()
+                    for t in range(T):
+                        s = splits[t]
+                        if table[c, t]:
+                            mc[t], Pc[t] = s.mean_in[0], s.cov_in[0]
+                            ratio = p_int[t] / p_obs[t] if p_obs[t] > 0 else 0.0
+                            qc[t] = q[t] * (1.0 - ratio)
+                        elif problem.negative_information:
+                            mc[t], Pc[t] = s.mean_out[0], s.cov_out[0]
+                ev += wc * value(d + 1, h1, mc, Pc, qc)
+            out[ai] = r + gamma * ev
+        return out
+
+    return qvals(0, problem.heli, problem.means.copy(), problem.covs.copy(), problem.q.copy())

@@ -1,0 +1,85 @@
+"""PNG plots like thesis Figs. 4-5, 4-6 and 4-7 (matplotlib, Agg backend, no display)."""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+METHODS = ("dp", "dp_per_cycle", "naive", "linear", "knn", "kmeans")
+
+
+def _binned(x: np.ndarray, y: np.ndarray, width: float) -> tuple[np.ndarray, np.ndarray,
+                                                                     np.ndarray]:
+    """Mean and standard error of y in bins of x of the given width (empty bins dropped)."""
+    b = np.floor(x / width).astype(int)
+    centres, means, ses = [], [], []
+    for k in np.unique(b):
+        m = b == k
+        centres.append((k + 0.5) * width)
+        means.append(y[m].mean())
+        ses.append(y[m].std(ddof=1) / np.sqrt(m.sum()) if m.sum() > 1 else 0.0)
+    return np.array(centres), np.array(means), np.array(ses)
+
+
+def _label(name: str, summary: dict[str, Any]) -> str:
+    k = summary["methods"].get(name, {}).get("k")
+    return f"{name} (k={k})" if k is not None else name
+
+
+def plot_all(pred: dict[str, np.ndarray], summary: dict[str, Any], out_dir: str,
+             w: int = 50) -> list[str]:
+    """Write fig4_5_mae.png, fig4_6_replacement.png, fig4_7_roc.png into ``out_dir``."""
+    os.makedirs(out_dir, exist_ok=True)
+    true = pred["true"]
+    paths = []
+    # Fig. 4-5: MAE vs true remaining life (bins of 50 cycles, ± 1 s.e.)
+    fig, ax = plt.subplots(figsize=(8, 5))
+    for name in METHODS:
+        c, m, s = _binned(true, np.abs(pred[name] - true), 50)
+        ax.errorbar(c, m, yerr=s, label=_label(name, summary), capsize=2)
+    ax.set_xlabel("true remaining cycles")
+    ax.set_ylabel("mean absolute error (cycles)")
+    ax.set_title("Leave-one-pack-out MAE (cf. thesis Fig. 4-5)")
+    ax.legend()
+    paths.append(os.path.join(out_dir, "fig4_5_mae.png"))
+    fig.savefig(paths[-1], dpi=100, bbox_inches="tight")
+    plt.close(fig)
+    # Fig. 4-6: (a) P(pred < w) vs true remaining; (b) P(true < w) vs predicted remaining
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5))
+    for name in METHODS:
+        c, m, _ = _binned(true, (pred[name] < w).astype(float), 25)
+        axes[0].plot(c, m, label=_label(name, summary))
+        c, m, _ = _binned(pred[name], (true < w).astype(float), 25)
+        axes[1].plot(c, m, label=_label(name, summary))
+    axes[0].set_xlabel("true remaining cycles")
+    axes[0].set_ylabel(f"fraction predicted < {w}")
+    axes[1].set_xlabel("predicted remaining cycles")
+    axes[1].set_ylabel(f"fraction truly < {w}")
+    axes[0].set_title("early replacement risk (cf. Fig. 4-6a)")
+    axes[1].set_title("late replacement risk (cf. Fig. 4-6b)")
+    axes[0].legend()
+    paths.append(os.path.join(out_dir, "fig4_6_replacement.png"))
+    fig.savefig(paths[-1], dpi=100, bbox_inches="tight")
+    plt.close(fig)
+    # Fig. 4-7: ROC points over thresholds w
+    fig, ax = plt.subplots(figsize=(6, 6))
+    for name in METHODS:
+        roc = [r for r in summary["methods"][name]["roc"]
+               if r["tpr"] is not None and r["fpr"] is not None]
+        ax.plot([r["fpr"] for r in roc], [r["tpr"] for r in roc], "o-",
+                label=_label(name, summary))
+    ax.plot([0, 1], [0, 1], "k:", lw=0.8)
+    ax.set_xlabel("false positive rate (replaced too early)")
+    ax.set_ylabel("true positive rate (replaced in time)")
+    ax.set_title("Replacement trade-off over w (cf. Fig. 4-7)")
+    ax.legend()
+    paths.append(os.path.join(out_dir, "fig4_7_roc.png"))
+    fig.savefig(paths[-1], dpi=100, bbox_inches="tight")
+    plt.close(fig)
+    return paths

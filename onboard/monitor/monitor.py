@@ -1,0 +1,469 @@
+"""The onboard monitor: bus frames in, health frames and replacement alerts out.
+
+Per frame (O(1)): validate and decode with :class:`onboard.can.FrameCodec` (corruption, loss,
+duplicates and out-of-range values are counted there and the frame dropped), pair
+PackTiming + PackTelemetry into a sample (:class:`~onboard.monitor.segmenter.SamplePairer`),
+feed the pack's :class:`~onboard.monitor.segmenter.RestSegmenter` and advance the simulated
+clock that paces the heartbeat.
+
+Per completed cooling rest (the heavy work, once per cycle): the pack's remaining-life tracker
+(thesis §4.1.2, eq. 4.10: the behaviour posterior of eqs. 4.7-4.8 mixes the per-behaviour
+life distributions of eq. 4.9, shifted by -1 per observed cycle) is updated; the state is
+persisted (:mod:`onboard.monitor.state` describes the crash-consistency protocol); PackHealth
++ PackLife are sent; and, the first time ``P(remaining < w) >= p``, a ReplacementAlert.
+
+A rejected rest (too few samples, a gap, a missed start, too long) is not classified, but it
+still counts as elapsed life: the tracker shifts its distribution by the cycle-number
+difference at the next accepted rest. Cycles at or below a pack's last persisted cycle are
+ignored (a replay or re-stream after a restart), so each cycle is applied exactly once.
+
+Time is simulated time only: the rest's time axis is ``PhaseTime`` from the payload, and the
+heartbeat/uptime clock advances by the ``PhaseTime`` increments of the packs on the bus (the
+largest per-pack elapsed time), so a live run and a replay of its log give identical results
+whatever the transport does to receive timestamps.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import Counter
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import can
+import numpy as np
+
+from onboard.can import FrameCodec
+from onboard.monitor.outputs import HealthReport, alert_frame, health_frames, heartbeat_frame
+from onboard.monitor.segmenter import (
+    PHASE_DEAD,
+    CompletedRest,
+    RestSegmenter,
+    Sample,
+    SamplePairer,
+    SegmenterConfig,
+)
+from onboard.monitor.state import StateStore
+
+log = logging.getLogger(__name__)
+
+
+class LifeTracker(Protocol):
+    """What the monitor needs from ``onboard.health.life.RemainingLifeTracker``."""
+
+    def update(self, t: np.ndarray, v: np.ndarray, e: np.ndarray, cycle: int) -> Any: ...
+
+    def to_state(self) -> dict[str, Any]: ...
+
+
+@dataclass(frozen=True)
+class AlertEvent:
+    """A replacement alert as sent on the bus."""
+
+    pack_id: int
+    cycle: int
+    prob: float
+    threshold_w: float
+    resent: bool = False  # re-sent on restart: the previous run may have sent it already
+
+    def line(self) -> str:
+        tail = " (re-sent after restart)" if self.resent else ""
+        return (f"ALERT pack {self.pack_id} cycle {self.cycle}: "
+                f"P(remaining < {self.threshold_w:g}) = {self.prob:.3f} -> replace{tail}")
+
+
+@dataclass
+class PackRuntime:
+    """Everything the monitor keeps about one pack (bounded: one rest buffer + scalars)."""
+
+    pack_id: int
+    segmenter: RestSegmenter
+    tracker: LifeTracker | None = None
+    last_cycle: int = -1
+    cycles_processed: int = 0
+    cycles_this_run: int = 0
+    repeated: int = 0
+    rejected: Counter[str] = field(default_factory=Counter)
+    spikes_removed: int = 0
+    last_health: HealthReport | None = None
+    alert_status: str = "none"  # none | pending | sent
+    alert_cycle: int | None = None
+    alert_prob: float | None = None
+    dead: bool = False
+    dead_this_run: bool = False
+    # simulated clock from PhaseTime increments
+    clock_key: tuple[int, int] | None = None
+    clock_last: float = 0.0
+    elapsed_s: float = 0.0
+
+    def state(self, settings: dict[str, Any]) -> dict[str, Any]:
+        assert self.tracker is not None
+        return {
+            **settings,
+            "pack_id": self.pack_id,
+            "last_cycle": self.last_cycle,
+            "cycles_processed": self.cycles_processed,
+            "tracker": self.tracker.to_state(),
+            "last_health": None if self.last_health is None else self.last_health.as_dict(),
+            "alert": {"status": self.alert_status, "cycle": self.alert_cycle,
+                      "prob": self.alert_prob},
+            "dead": self.dead,
+        }
+
+
+class Monitor:
+    """Embedded-style battery monitor for every pack on one bus.
+
+    Parameters
+    ----------
+    model:
+        A trained ``onboard.health.dpmixture.CoolingBehaviourModel``.
+    bus_out:
+        Where health/alert/heartbeat frames go (``None``: computed, not sent).
+    state_dir:
+        Directory of per-pack state files; existing state is resumed (see
+        :mod:`onboard.monitor.state`). ``None``: nothing persists.
+    rrd:
+        Path of a rerun recording to write (per-cycle curves, life band, alerts), an open
+        ``rr.RecordingStream``, or ``None``.
+    threshold_w, alert_probability:
+        Alert when ``P(remaining < threshold_w) >= alert_probability`` (thesis §4.2.2).
+    model_id:
+        Identity of the model (e.g. the model file's sha256), stored in the state so that a
+        state directory is never resumed with another model.
+    segmenter:
+        Validation limits for the cooling rests.
+    tracker_factory, tracker_loader:
+        Build a fresh tracker / restore one from its state; default
+        ``RemainingLifeTracker(model, ...)`` and ``RemainingLifeTracker.from_state``.
+    on_alert, on_health:
+        Callbacks for each alert sent / each completed cycle's report.
+    heartbeat:
+        Send MonitorHeartbeat about once per simulated second of traffic: when a sample
+        moves the simulated clock past the next whole second. Where samples are sparser
+        than 1 Hz (the stand samples every 20-60 s) that is one heartbeat per sample -- the
+        monitor never bursts several heartbeats for one sample.
+    """
+
+    def __init__(
+        self,
+        model: Any,
+        bus_out: can.BusABC | None = None,
+        *,
+        state_dir: str | Path | None = None,
+        rrd: Any = None,
+        threshold_w: float = 50.0,
+        alert_probability: float = 0.5,
+        model_id: str = "",
+        segmenter: SegmenterConfig | None = None,
+        tracker_factory: Callable[[], LifeTracker] | None = None,
+        tracker_loader: Callable[[dict[str, Any]], LifeTracker] | None = None,
+        on_alert: Callable[[AlertEvent], None] | None = None,
+        on_health: Callable[[HealthReport], None] | None = None,
+        heartbeat: bool = True,
+        codec: FrameCodec | None = None,
+    ) -> None:
+        if not (math.isfinite(threshold_w) and threshold_w > 0):
+            raise ValueError(f"threshold_w must be a finite number > 0, got {threshold_w}")
+        if not (0.0 < alert_probability <= 1.0):
+            raise ValueError(f"alert_probability must be in (0, 1], got {alert_probability}")
+        self.model = model
+        self.bus_out = bus_out
+        self.threshold_w = float(threshold_w)
+        self.alert_probability = float(alert_probability)
+        self.model_id = model_id
+        self.seg_cfg = segmenter or SegmenterConfig()
+        self.codec = codec or FrameCodec()
+        self.out_codec = FrameCodec(self.codec.dbc_path)
+        self.pairer = SamplePairer()
+        self.packs: dict[int, PackRuntime] = {}
+        self.alerts: list[AlertEvent] = []
+        self.on_alert = on_alert
+        self.on_health = on_health
+        self.heartbeat = heartbeat
+        self.ok_by_kind: Counter[str] = Counter()
+        self.heartbeats = 0
+        self.frames_sent = 0
+        self.send_errors = 0
+        self.uptime_s = 0.0
+        self._next_hb = 0.0
+        self._bad_at_hb = 0
+        self._started = False
+        self._stop_requested = False
+        self._settings = {
+            "model_id": model_id,
+            "threshold_w": self.threshold_w,
+            "alert_probability": self.alert_probability,
+        }
+        if tracker_factory is None or tracker_loader is None:
+            from onboard.health.life import RemainingLifeTracker
+
+            def _factory() -> LifeTracker:
+                return RemainingLifeTracker(model, threshold_w=self.threshold_w,
+                                            alert_probability=self.alert_probability)
+
+            def _loader(st: dict[str, Any]) -> LifeTracker:
+                return RemainingLifeTracker.from_state(model, st)
+
+            tracker_factory = tracker_factory or _factory
+            tracker_loader = tracker_loader or _loader
+        self._new_tracker = tracker_factory
+        self._load_tracker = tracker_loader
+        self.store = StateStore(state_dir) if state_dir is not None else None
+        self._rerun, self._own_rerun = _open_rerun(rrd, model)
+        if self.store is not None:
+            self._resume(self.store.load_all())
+
+    # ------------------------------------------------------------------ lifecycle
+    def __enter__(self) -> Monitor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Flush the rerun recording (if the monitor opened it)."""
+        if self._rerun is not None and self._own_rerun:
+            self._rerun.close()
+        self._rerun = None
+
+    def _resume(self, states: dict[int, dict[str, Any]]) -> None:
+        from onboard.cli_support import InputError
+
+        for pid, st in states.items():
+            where = self.store.path(pid) if self.store else pid
+            for key, want in self._settings.items():
+                if key in st and st[key] != want:
+                    raise InputError(f"{where}: state was written with {key}={st[key]!r}, "
+                                     f"this run uses {want!r} (use another --state dir)")
+            pr = self._pack(pid)
+            try:
+                pr.tracker = self._load_tracker(st["tracker"])
+            except Exception as exc:  # noqa: BLE001 - any restore failure is a bad state file
+                raise InputError(f"{where}: cannot restore tracker state: {exc}") from None
+            pr.last_cycle = int(st["last_cycle"])
+            pr.cycles_processed = int(st.get("cycles_processed", 0))
+            lh = st.get("last_health")
+            pr.last_health = HealthReport(**lh) if lh else None
+            al = st["alert"]
+            pr.alert_status = str(al.get("status", "none"))
+            pr.alert_cycle = al.get("cycle")
+            pr.alert_prob = al.get("prob")
+            pr.dead = bool(st.get("dead", False))
+        # Re-broadcast each pack's last health (at-least-once) and finish pending alerts.
+        for pr in self.packs.values():
+            if pr.last_health is not None:
+                self._send(health_frames(self.out_codec, pr.last_health, timestamp=0.0))
+            if pr.alert_status == "pending":
+                self._send_alert(pr, timestamp=0.0, resent=True)
+
+    # ------------------------------------------------------------------ per frame
+    def process(self, msg: can.Message) -> None:
+        """Handle one received frame (never raises on bad bus input)."""
+        frame = self.codec.decode(msg)
+        if frame is None:
+            return
+        name = frame.name
+        self.ok_by_kind[name] += 1
+        if name == "PackTiming":
+            self.pairer.timing(frame.signals)
+        elif name == "PackTelemetry":
+            sample = self.pairer.telemetry(frame.signals)
+            if sample is not None:
+                self._on_sample(sample, frame.timestamp)
+
+    def run(
+        self,
+        messages: Iterable[can.Message],
+        *,
+        stop: Callable[[], bool] | None = None,
+        exit_on_dead: bool = False,
+    ) -> dict[str, Any]:
+        """Process ``messages`` until they end, ``stop()`` is true, or (``exit_on_dead``)
+        every pack seen in this run has reported phase 4; returns :meth:`summary`."""
+        for msg in messages:
+            self.process(msg)
+            if stop is not None and stop():
+                break
+            if exit_on_dead and self.all_dead():
+                break
+        return self.summary()
+
+    def all_dead(self) -> bool:
+        seen = [p for p in self.packs.values() if p.cycles_this_run or p.dead_this_run
+                or p.segmenter.in_rest]
+        return bool(seen) and all(p.dead_this_run for p in seen)
+
+    def _pack(self, pid: int) -> PackRuntime:
+        pr = self.packs.get(pid)
+        if pr is None:
+            pr = PackRuntime(pid, RestSegmenter(pid, self.seg_cfg))
+            self.packs[pid] = pr
+        return pr
+
+    def _on_sample(self, s: Sample, timestamp: float) -> None:
+        pr = self._pack(s.pack_id)
+        self._advance_clock(pr, s)
+        done = pr.segmenter.push(s)
+        if done is not None:
+            self._on_rest(pr, done, timestamp)
+        if s.phase == PHASE_DEAD and not pr.dead_this_run:
+            pr.dead_this_run = True
+            if not pr.dead:
+                pr.dead = True
+                if self.store is not None and pr.tracker is not None:
+                    self.store.save(pr.pack_id, pr.state(self._settings))
+        if self.heartbeat and self.uptime_s >= self._next_hb:
+            self._send_heartbeat(timestamp)
+
+    def _advance_clock(self, pr: PackRuntime, s: Sample) -> None:
+        """Simulated seconds of traffic: PhaseTime increments within a phase, plus the time
+        into a new phase at its first sample (the first sample of a pack adds nothing)."""
+        key = (s.cycle, s.phase)
+        if pr.clock_key is None:
+            delta = 0.0
+        elif key == pr.clock_key and s.phase_time >= pr.clock_last:
+            delta = s.phase_time - pr.clock_last
+        else:
+            delta = s.phase_time
+        pr.clock_key = key
+        pr.clock_last = s.phase_time
+        pr.elapsed_s += delta
+        if pr.elapsed_s > self.uptime_s:
+            self.uptime_s = pr.elapsed_s
+
+    # ------------------------------------------------------------------ per cycle
+    def _on_rest(self, pr: PackRuntime, rest: CompletedRest, timestamp: float) -> None:
+        if not rest.ok:
+            pr.rejected[rest.status] += 1
+            log.info("pack %d cycle %d: rest rejected (%s, %d samples)", pr.pack_id,
+                     rest.cycle, rest.status, rest.n_received)
+            if self._rerun is not None:
+                self._rerun.log_event(rest.cycle, f"pack {pr.pack_id} cycle {rest.cycle}: "
+                                      f"rest rejected ({rest.status}, {rest.n_received} samples)")
+            return
+        if rest.cycle <= pr.last_cycle:
+            pr.repeated += 1  # already processed and persisted (replay after a restart)
+            return
+        if pr.tracker is None:
+            pr.tracker = self._new_tracker()
+        est = pr.tracker.update(rest.t, rest.v, rest.e, rest.cycle)
+        report = HealthReport(
+            pack_id=pr.pack_id,
+            cycle=rest.cycle,
+            behaviour_id=int(est.behaviour_id),
+            median=float(est.median),
+            p10=float(est.p10),
+            prob_below_w=float(est.prob_below_w),
+        )
+        pr.last_cycle = rest.cycle
+        pr.cycles_processed += 1
+        pr.cycles_this_run += 1
+        pr.spikes_removed += rest.n_spikes
+        pr.last_health = report
+        if pr.alert_status == "none" and report.prob_below_w >= self.alert_probability:
+            pr.alert_status = "pending"
+            pr.alert_cycle = rest.cycle
+            pr.alert_prob = report.prob_below_w
+        if self.store is not None:
+            self.store.save(pr.pack_id, pr.state(self._settings))  # before any frame
+        self._send(health_frames(self.out_codec, report, timestamp=timestamp))
+        if self.on_health is not None:
+            self.on_health(report)
+        if self._rerun is not None:
+            self._rerun.log_cycle(rest, est, report)
+        if pr.alert_status == "pending":
+            self._send_alert(pr, timestamp)
+
+    def _send_alert(self, pr: PackRuntime, timestamp: float, resent: bool = False) -> None:
+        assert pr.alert_cycle is not None and pr.alert_prob is not None
+        ev = AlertEvent(pr.pack_id, int(pr.alert_cycle), float(pr.alert_prob), self.threshold_w,
+                        resent)
+        self._send([alert_frame(self.out_codec, ev.pack_id, ev.cycle, ev.prob, ev.threshold_w,
+                                timestamp=timestamp)])
+        self.alerts.append(ev)
+        if self.on_alert is not None:
+            self.on_alert(ev)
+        if self._rerun is not None:
+            self._rerun.log_alert(ev)
+        pr.alert_status = "sent"
+        if self.store is not None and pr.tracker is not None:
+            self.store.save(pr.pack_id, pr.state(self._settings))
+
+    # ------------------------------------------------------------------ output
+    def _send(self, msgs: list[can.Message]) -> None:
+        if self.bus_out is None:
+            return
+        for m in msgs:
+            try:
+                self.bus_out.send(m)
+                self.frames_sent += 1
+            except can.CanError as exc:  # a full/closed bus must not stop monitoring
+                self.send_errors += 1
+                log.warning("cannot send %s: %s", hex(m.arbitration_id), exc)
+
+    def _send_heartbeat(self, timestamp: float) -> None:
+        bad = self.codec.stats.bad
+        self._send([heartbeat_frame(
+            self.out_codec, packs=len(self.packs), bad_frames=bad, uptime_s=self.uptime_s,
+            degraded=bad > self._bad_at_hb, started=True, timestamp=timestamp)])
+        self._bad_at_hb = bad
+        self.heartbeats += 1
+        self._next_hb = math.floor(self.uptime_s) + 1.0
+
+    # ------------------------------------------------------------------ report
+    def health_reports(self) -> dict[int, HealthReport | None]:
+        return {pid: pr.last_health for pid, pr in self.packs.items()}
+
+    def summary(self) -> dict[str, Any]:
+        """Counts for the end-of-run report (JSON-safe)."""
+        st = self.codec.stats
+        bad_by_kind = {k: getattr(st, k) for k in st.FAULTS}
+        packs = {}
+        for pid, pr in sorted(self.packs.items()):
+            packs[str(pid)] = {
+                "cycles_processed": pr.cycles_processed,
+                "cycles_this_run": pr.cycles_this_run,
+                "last_cycle": pr.last_cycle,
+                "rejected": dict(pr.rejected),
+                "repeated": pr.repeated,
+                "spikes_removed": pr.spikes_removed,
+                "first_alert_cycle": pr.alert_cycle if pr.alert_status != "none" else None,
+                "alert_status": pr.alert_status,
+                "dead": pr.dead,
+                "last_health": None if pr.last_health is None else pr.last_health.as_dict(),
+            }
+        return {
+            "frames": {
+                "ok": st.ok,
+                "ok_by_kind": dict(sorted(self.ok_by_kind.items())),
+                "bad": st.bad,
+                "bad_by_kind": bad_by_kind,
+                "lost": st.lost,
+            },
+            "samples": self.pairer.stats.samples,
+            "unpaired_timing": self.pairer.stats.unpaired_timing + self.pairer.pending,
+            "unpaired_telemetry": self.pairer.stats.unpaired_telemetry,
+            "packs": packs,
+            "alerts": [{"pack_id": a.pack_id, "cycle": a.cycle, "prob": a.prob,
+                        "resent": a.resent} for a in self.alerts],
+            "heartbeats": self.heartbeats,
+            "frames_sent": self.frames_sent,
+            "send_errors": self.send_errors,
+            "uptime_s": self.uptime_s,
+            "threshold_w": self.threshold_w,
+            "alert_probability": self.alert_probability,
+        }
+
+
+def _open_rerun(rrd: Any, model: Any) -> tuple[Any, bool]:
+    if rrd is None:
+        return None, False
+    from onboard.monitor.rerun_log import RerunLog
+
+    if isinstance(rrd, str | Path):
+        return RerunLog.open(Path(rrd), model), True
+    return RerunLog(rrd, model), False

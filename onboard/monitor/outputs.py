@@ -1,0 +1,105 @@
+"""The monitor's frames (PackHealth, PackLife, ReplacementAlert, MonitorHeartbeat).
+
+Values are clipped into the DBC ranges before encoding, so a model output such as a negative
+or huge remaining life can never make the encoder raise: remaining cycles are rounded and
+clipped to 0..65535, probabilities to 0..1, the behaviour id ``-1`` (a behaviour not seen in
+training, the ``M+1`` term of eq. 4.8) is sent as 255 and real ids are clipped to 0..254.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import can
+
+from onboard.can import FrameCodec
+
+NEW_BEHAVIOUR_ID = 255
+
+
+@dataclass(frozen=True)
+class HealthReport:
+    """One completed cycle's prediction, as sent in PackHealth + PackLife."""
+
+    pack_id: int
+    cycle: int
+    behaviour_id: int  # -1 = new behaviour
+    median: float
+    p10: float
+    prob_below_w: float
+
+    def as_dict(self) -> dict[str, float | int]:
+        return {
+            "pack_id": self.pack_id,
+            "cycle": self.cycle,
+            "behaviour_id": self.behaviour_id,
+            "median": self.median,
+            "p10": self.p10,
+            "prob_below_w": self.prob_below_w,
+        }
+
+
+def _u16(x: float) -> int:
+    return int(min(max(round(float(x)), 0), 0xFFFF))
+
+
+def _prob(x: float) -> float:
+    return min(max(float(x), 0.0), 1.0)
+
+
+def wire_behaviour(bid: int) -> int:
+    return NEW_BEHAVIOUR_ID if bid < 0 else min(int(bid), NEW_BEHAVIOUR_ID - 1)
+
+
+def health_frames(codec: FrameCodec, r: HealthReport, *, timestamp: float) -> list[can.Message]:
+    """PackHealth followed by PackLife (same PackId; their counters advance together)."""
+    pid = int(r.pack_id)
+    health = codec.encode(
+        "PackHealth",
+        {
+            "PackId": pid,
+            "Cycle": _u16(r.cycle),
+            "BehaviourId": wire_behaviour(r.behaviour_id),
+            "ProbReplace": _prob(r.prob_below_w),
+        },
+        timestamp=timestamp,
+    )
+    life = codec.encode(
+        "PackLife",
+        {"PackId": pid, "RemainingMedian": _u16(r.median), "RemainingP10": _u16(r.p10)},
+        timestamp=timestamp,
+    )
+    return [health, life]
+
+
+def alert_frame(
+    codec: FrameCodec, pack_id: int, cycle: int, prob: float, threshold_w: float,
+    *, timestamp: float,
+) -> can.Message:
+    return codec.encode(
+        "ReplacementAlert",
+        {
+            "PackId": int(pack_id),
+            "Cycle": _u16(cycle),
+            "ProbReplace": _prob(prob),
+            "ThresholdCycles": _u16(threshold_w),
+        },
+        timestamp=timestamp,
+    )
+
+
+def heartbeat_frame(
+    codec: FrameCodec, *, packs: int, bad_frames: int, uptime_s: float, degraded: bool,
+    started: bool, timestamp: float,
+) -> can.Message:
+    state = 2 if degraded else (1 if started else 0)
+    return codec.encode(
+        "MonitorHeartbeat",
+        {
+            "PacksTracked": min(int(packs), 255),
+            "BadFrames": min(int(bad_frames), 0xFFFF),
+            "Uptime": min(int(uptime_s), 0xFFFFFF),
+            "State": state,
+        },
+        timestamp=timestamp,
+    )

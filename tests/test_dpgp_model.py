@@ -1,0 +1,203 @@
+"""DPGP (eqs. 3.3, 3.6–3.9, Algorithm 1) against brute force, and behaviour on synthetic data."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.special import logsumexp
+
+from ground.motion.base import Prediction
+from ground.motion.dpgp import DPGP
+from ground.motion.trajectory import Trajectory
+
+
+def _line(track: str, start, velocity, n: int, rng, dt: float = 5.0, noise: float = 0.5):
+    t = np.cumsum(np.r_[0.0, dt * (1 + 0.2 * rng.uniform(-1, 1, n - 1))])
+    xy = np.asarray(start, float) + t[:, None] * np.asarray(velocity, float)
+    return Trajectory(track, t, xy + rng.normal(0, noise, xy.shape))
+
+
+def crossing_flows(n_each: int = 8, seed: int = 0, n: int = 12):
+    """Two straight flows crossing at the origin: eastbound and northbound."""
+    rng = np.random.default_rng(seed)
+    trajs, labels = [], []
+    for k in range(n_each):
+        trajs.append(_line(f"e{k}", (-150, rng.normal(0, 5)), (5.0, 0.0), n, rng))
+        labels.append(0)
+        trajs.append(_line(f"n{k}", (rng.normal(0, 5), -150), (0.0, 5.0), n, rng))
+        labels.append(1)
+    return trajs, np.array(labels)
+
+
+def _dense_kernel(A, B, h):
+    d = A[:, None, :] - B[None, :, :]
+    return h[0] ** 2 * np.exp(-0.5 * ((d[..., 0] / h[2]) ** 2 + (d[..., 1] / h[3]) ** 2))
+
+
+def _brute_loglik(X, Y, Xc, Yc, hyp, likelihood):
+    """log l of eq. 3.3 by dense linear algebra (np.linalg.solve)."""
+    tot = 0.0
+    for d in range(2):
+        h = hyp[d]
+        Kqq = _dense_kernel(X, X, h) + (h[1] ** 2 + 1e-8) * np.eye(len(X))
+        if len(Xc):
+            K = _dense_kernel(Xc, Xc, h) + (h[1] ** 2 + 1e-8) * np.eye(len(Xc))
+            ks = _dense_kernel(Xc, X, h)
+            mu = ks.T @ np.linalg.solve(K, Yc[:, d])
+            S = Kqq - ks.T @ np.linalg.solve(K, ks)
+        else:
+            mu, S = np.zeros(len(X)), Kqq
+        r = Y[:, d] - mu
+        if likelihood == "joint":
+            tot += -0.5 * r @ np.linalg.solve(S, r) - 0.5 * np.linalg.slogdet(2 * np.pi * S)[1]
+        else:
+            v = np.diag(S) - (1e-8 if likelihood == "marginal" else 0.0)
+            tot += np.sum(-0.5 * r * r / v - 0.5 * np.log(2 * np.pi * v))
+    return tot
+
+
+@pytest.mark.parametrize("likelihood", ["joint", "marginal"])
+@pytest.mark.parametrize("n_max", [10, 1])
+def test_gibbs_conditional_matches_enumeration(likelihood: str, n_max: int) -> None:
+    """p(z_i | z_−i) used by the sampler equals eqs. 3.8–3.9 computed by brute force on a
+    4-trajectory problem, for every trajectory, including the N_max-nearest path (n_max=1)
+    and the cached leave-self-out path (n_max=10)."""
+    trajs, _ = crossing_flows(2, seed=1, n=6)
+    m = DPGP(n_sweeps=1, random_state=0, n_max=n_max, likelihood=likelihood, n_mc=7)
+    m.fit(trajs)
+    for i in range(len(trajs)):
+        labels, lw = m._log_weights(m._X[i], m._Y[i], m._desc[i], i, float(m._lnew[i]))
+        got = np.exp(lw - logsumexp(lw))
+        want = []
+        for lab in labels:
+            p = m._patterns[lab]
+            others = [k for k in p.members if k != i]
+            if len(others) > n_max:   # N_max nearest, by the documented distance
+                others = m._nearest(m._desc[i], others)
+            Xc = np.concatenate([m._X[k] for k in others])
+            Yc = np.concatenate([m._Y[k] for k in others])
+            want.append(np.log(len([k for k in p.members if k != i]))
+                        + _brute_loglik(m._X[i], m._Y[i], Xc, Yc, np.exp(p.log_hyp),
+                                        likelihood))
+        lnew = logsumexp([_brute_loglik(m._X[i], m._Y[i], np.zeros((0, 2)), np.zeros((0, 2)),
+                                        m._mc_hyp[s], likelihood)
+                          for s in range(m.n_mc)]) - np.log(m.n_mc)
+        want.append(np.log(m.alpha_) + lnew)
+        want = np.exp(np.array(want) - logsumexp(want))
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-10)
+
+
+def test_alpha_update_targets_its_posterior() -> None:
+    """Escobar–West chain for α with fixed K, N has the stationary law
+    p(α | K, N) ∝ Gamma(α; a, b) α^K Γ(α)/Γ(α+N) (Antoniak 1974; E&W eq. 10)."""
+    from scipy.special import gammaln
+
+    m = DPGP(alpha_prior=(2.0, 1.0), random_state=3)
+    m._reset()
+    m._z = [0] * 6 + [1] * 4 + [2] * 2          # N = 12, K = 3
+    m._patterns = {0: None, 1: None, 2: None}   # only len() is used
+    draws = []
+    for _ in range(20000):
+        m._resample_alpha()
+        draws.append(m.alpha_)
+    grid = np.linspace(1e-3, 20, 20000)
+    a, b, K, N = 2.0, 1.0, 3, 12
+    logp = ((a - 1) * np.log(grid) - b * grid + K * np.log(grid)
+            + gammaln(grid) - gammaln(grid + N))
+    p = np.exp(logp - logp.max())
+    mean = np.sum(grid * p) / np.sum(p)
+    d = np.asarray(draws[1000:])
+    assert abs(d.mean() - mean) < 0.05 * mean
+
+
+def test_recovers_two_crossing_flows() -> None:
+    trajs, labels = crossing_flows(8, seed=0)
+    m = DPGP(n_sweeps=2, random_state=0).fit(trajs)
+    z = m.assignments_
+    assert m.n_patterns_ == 2
+    # a perfect partition, up to relabelling
+    assert len(set(zip(z, labels, strict=True))) == 2
+    assert len(m.history_n_patterns_) == len(trajs)
+    assert sorted(len(p["members"]) for p in m.patterns_) == [8, 8]
+    assert m.alpha_ > 0
+
+
+def test_deterministic_given_seed() -> None:
+    trajs, _ = crossing_flows(4, seed=2)
+    a = DPGP(n_sweeps=2, random_state=7).fit(trajs)
+    b = DPGP(n_sweeps=2, random_state=7).fit(trajs)
+    np.testing.assert_array_equal(a.assignments_, b.assignments_)
+    assert a.alpha_ == b.alpha_
+    for pa, pb in zip(a.patterns_, b.patterns_, strict=True):
+        np.testing.assert_array_equal(pa["hyperparameters"], pb["hyperparameters"])
+
+
+def test_classification_and_prediction_follow_the_right_flow() -> None:
+    trajs, labels = crossing_flows(8, seed=0)
+    m = DPGP(n_sweeps=1, random_state=0).fit(trajs)
+    rng = np.random.default_rng(9)
+    east = _line("q", (-140, 2.0), (5.0, 0.0), 6, rng)
+    post = m.pattern_posterior(east)
+    assert post.shape == (m.n_patterns_ + 1,)
+    assert post.sum() == pytest.approx(1.0)
+    east_pattern = int(m.assignments_[np.flatnonzero(labels == 0)[0]])
+    assert int(np.argmax(post)) == east_pattern and post[east_pattern] > 0.99
+    h = np.array([0.0, 10.0, 40.0])
+    pred = m.predict(east, h)
+    assert isinstance(pred, Prediction) and pred.mean.shape == (3, 2)
+    assert pred.cov.shape == (3, 2, 2)
+    np.testing.assert_allclose(pred.mean[0], east.xy[-1])
+    # moves east at about 5 m/s
+    assert 150 < pred.mean[2, 0] - east.xy[-1, 0] < 250
+    assert abs(pred.mean[2, 1] - east.xy[-1, 1]) < 20
+    assert np.all(np.linalg.eigvalsh(pred.cov[1:]) > 0)
+    assert pred.cov[2, 0, 0] > pred.cov[1, 0, 0]
+    pm = m.predict(east, h, mode="map")
+    np.testing.assert_allclose(pm.mean, pred.mean, atol=1.0)
+    # sampling reference (Joseph 2010) agrees with moment matching
+    ps = m.predict_samples(east, h, n_samples=2000, random_state=1)
+    sd = np.sqrt(pred.cov[2, 0, 0])
+    assert abs(ps.mean[2, 0] - pred.mean[2, 0]) < 0.2 * sd + 5 * sd / np.sqrt(2000)
+    assert ps.cov[2, 0, 0] == pytest.approx(pred.cov[2, 0, 0], rel=0.25)
+
+
+def test_flow_and_propagate_shapes_and_mixture() -> None:
+    trajs, _ = crossing_flows(6, seed=4)
+    m = DPGP(n_sweeps=1, random_state=0).fit(trajs)
+    K = m.n_patterns_
+    pts = np.array([[-100.0, 0.0], [0.0, -100.0]])
+    w = np.zeros(K + 1)
+    w[0] = 1.0
+    mean, var = m.flow(pts, w)
+    assert mean.shape == (2, 2) and var.shape == (2, 2) and np.all(var >= 0)
+    mixed, mvar = m.flow(pts, np.r_[np.ones(K), 0.0])
+    m0, _ = m.flow(pts, np.eye(K)[0])
+    m1, _ = m.flow(pts, np.eye(K)[1])
+    np.testing.assert_allclose(mixed, 0.5 * (m0 + m1), atol=1e-10)
+    means, covs = m.propagate(np.array([-100.0, 0.0]), np.eye(2), None, 5.0, 20)
+    assert means.shape == (20, 2) and covs.shape == (20, 2, 2)
+    assert np.all(np.linalg.eigvalsh(covs) > 0)
+    with pytest.raises(ValueError):
+        m.flow(pts, np.ones(K + 3))
+
+
+def test_online_add_trajectory_counts_and_refits() -> None:
+    trajs, labels = crossing_flows(6, seed=5)
+    m = DPGP(n_sweeps=1, refit_every=4, random_state=0)
+    for tr in trajs:
+        m.add_trajectory(tr)
+    assert len(m.history_n_patterns_) == len(trajs)
+    assert m.history_n_patterns_[0] == 1
+    assert m.n_patterns_ == 2
+    assert len(set(zip(m.assignments_, labels, strict=True))) == 2
+
+
+def test_bad_configuration_is_rejected() -> None:
+    with pytest.raises(ValueError):
+        DPGP(alpha_prior=(0.0, 1.0))
+    with pytest.raises(ValueError):
+        DPGP(n_max=0)
+    with pytest.raises(ValueError):
+        DPGP(likelihood="other")
+    with pytest.raises(RuntimeError):
+        DPGP().predict(Trajectory("a", [0, 1], [[0, 0], [1, 1]]), np.array([1.0]))

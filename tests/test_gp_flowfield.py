@@ -1,0 +1,150 @@
+"""GP flow field (eqs. 3.4–3.5) and moment matching checked against brute force."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ground.motion.gp import (
+    FlowFieldGP,
+    OutputFactor,
+    joint_log_predictive,
+    log_marginal_likelihood,
+    marginal_log_predictive,
+)
+from ground.motion.moment_matching import PatternSupport, output_moments, propagate_pattern
+
+
+def _data(n: int = 40, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    X = rng.uniform(0, 100, (n, 2))
+    Y = np.column_stack([np.sin(X[:, 0] / 20), np.cos(X[:, 1] / 15)])
+    return X, Y + 0.05 * rng.normal(size=Y.shape)
+
+
+HYP = np.array([[1.2, 0.1, 25.0, 40.0], [0.8, 0.07, 30.0, 18.0]])
+
+
+def _dense_kernel(A, B, h):
+    d = A[:, None, :] - B[None, :, :]
+    return h[0] ** 2 * np.exp(-0.5 * ((d[..., 0] / h[2]) ** 2 + (d[..., 1] / h[3]) ** 2))
+
+
+def test_predictive_matches_dense_solve() -> None:
+    X, Y = _data()
+    Xs = np.random.default_rng(1).uniform(0, 100, (7, 2))
+    gp = FlowFieldGP(optimize=False).condition(X, Y, HYP)
+    mean, var = gp.predict(Xs)
+    _, var_n = gp.predict(Xs, include_noise=True)
+    for d in range(2):
+        K = _dense_kernel(X, X, HYP[d]) + (HYP[d, 1] ** 2 + 1e-8) * np.eye(len(X))
+        ks = _dense_kernel(X, Xs, HYP[d])
+        mu = ks.T @ np.linalg.solve(K, Y[:, d])
+        v = HYP[d, 0] ** 2 - np.sum(ks * np.linalg.solve(K, ks), axis=0)
+        np.testing.assert_allclose(mean[:, d], mu, rtol=1e-7, atol=1e-9)
+        np.testing.assert_allclose(var[:, d], v, rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(var_n[:, d], v + HYP[d, 1] ** 2, rtol=1e-6)
+
+
+def test_log_predictives_match_dense() -> None:
+    X, Y = _data()
+    Xq, Yq = _data(6, seed=3)
+    for d in range(2):
+        h = HYP[d]
+        fac = OutputFactor.build(X, Y[:, d], h)
+        K = _dense_kernel(X, X, h) + (h[1] ** 2 + 1e-8) * np.eye(len(X))
+        ks = _dense_kernel(X, Xq, h)
+        mu = ks.T @ np.linalg.solve(K, Y[:, d])
+        S = _dense_kernel(Xq, Xq, h) + (h[1] ** 2 + 1e-8) * np.eye(6) - ks.T @ np.linalg.solve(
+            K, ks)
+        r = Yq[:, d] - mu
+        want = -0.5 * r @ np.linalg.solve(S, r) - 0.5 * np.linalg.slogdet(2 * np.pi * S)[1]
+        assert joint_log_predictive(X, fac, h, Xq, Yq[:, d]) == pytest.approx(want, rel=1e-7)
+        v = np.diag(S) - 1e-8
+        want_m = np.sum(-0.5 * r * r / v - 0.5 * np.log(2 * np.pi * v))
+        assert marginal_log_predictive(X, fac, h, Xq, Yq[:, d]) == pytest.approx(want_m,
+                                                                                  rel=1e-6)
+
+
+def test_analytic_gradient_matches_finite_differences() -> None:
+    X, Y = _data(30)
+    p = np.log(np.array([0.9, 0.2, 20.0, 35.0]))
+    lml, g = log_marginal_likelihood(p, X, Y[:, 0], eval_gradient=True)
+    eps = 1e-6
+    fd = np.array([(log_marginal_likelihood(p + eps * e, X, Y[:, 0])
+                    - log_marginal_likelihood(p - eps * e, X, Y[:, 0])) / (2 * eps)
+                   for e in np.eye(4)])
+    np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-6)
+    K = _dense_kernel(X, X, np.exp(p)) + (np.exp(p[1]) ** 2 + 1e-8) * np.eye(len(X))
+    want = (-0.5 * Y[:, 0] @ np.linalg.solve(K, Y[:, 0])
+            - 0.5 * np.linalg.slogdet(2 * np.pi * K)[1])
+    assert lml == pytest.approx(want, rel=1e-8)
+
+
+def test_fit_increases_likelihood_and_add_points_matches_refactorisation() -> None:
+    X, Y = _data(50)
+    start = FlowFieldGP(optimize=False).condition(X, Y, HYP)
+    gp = FlowFieldGP(n_restarts=2).fit(X, Y)
+    assert gp.log_marginal_likelihood_ >= start.log_marginal_likelihood() - 1e-6
+    assert gp.log_marginal_likelihood() == pytest.approx(gp.log_marginal_likelihood_, rel=1e-6)
+    inc = FlowFieldGP(optimize=False).condition(X[:30], Y[:30], HYP).add_points(X[30:], Y[30:])
+    full = FlowFieldGP(optimize=False).condition(X, Y, HYP)
+    Xs = np.random.default_rng(5).uniform(0, 100, (9, 2))
+    for a, b in zip(inc.predict(Xs), full.predict(Xs), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-8, atol=1e-10)
+
+
+def test_moment_matching_agrees_with_monte_carlo() -> None:
+    X, Y = _data(60)
+    sup = PatternSupport.build(X, Y, HYP)
+    mu = np.array([50.0, 40.0])
+    S = np.array([[30.0, 8.0], [8.0, 20.0]])
+    m, V, C = output_moments(mu, S, sup, include_noise=True)
+    rng = np.random.default_rng(0)
+    n = 100_000
+    xs = rng.multivariate_normal(mu, S, n)
+    fm, fv = sup.predict(xs, include_noise=True)
+    f = fm + np.sqrt(fv) * rng.standard_normal(fm.shape)
+    se_mean = f.std(axis=0) / np.sqrt(n)
+    assert np.all(np.abs(m - f.mean(axis=0)) < 5 * se_mean)
+    cov = np.cov(np.hstack([xs, f]).T)
+    # variances/covariances: MC standard error ≈ sqrt(2/n)·scale; allow 5 standard errors
+    tol_v = 5 * np.sqrt(2.0 / n) * np.sqrt(np.outer(np.diag(V), np.diag(V)))
+    assert np.all(np.abs(V - cov[2:, 2:]) < tol_v)
+    tol_c = 5 * np.sqrt(1.0 / n) * np.sqrt(np.outer(np.diag(S), np.diag(V)))
+    assert np.all(np.abs(C - cov[:2, 2:]) < tol_c)
+
+
+def test_moment_matching_tends_to_gp_posterior_as_input_covariance_vanishes() -> None:
+    X, Y = _data(60)
+    sup = PatternSupport.build(X, Y, HYP)
+    gp = FlowFieldGP(optimize=False).condition(X, Y, HYP)
+    mu = np.array([47.0, 52.0])
+    mean, var = gp.predict(mu[None])
+    prev_err = np.inf
+    for s in (1.0, 1e-2, 1e-4, 0.0):
+        m, V, C = output_moments(mu, s * np.eye(2), sup, include_noise=False)
+        err = np.abs(m - mean[0]).max() + np.abs(np.diag(V) - var[0]).max()
+        assert err <= prev_err + 1e-12
+        prev_err = err
+    assert prev_err < 1e-9
+    assert abs(V[0, 1]) < 1e-9 and np.allclose(C, 0.0)
+
+
+def test_multistep_moment_matching_agrees_with_sampling() -> None:
+    """Several steps: the moment-matched Gaussian vs sampled trajectories (Joseph 2010)."""
+    rng = np.random.default_rng(2)
+    X = np.column_stack([rng.uniform(0, 300, 80), rng.uniform(-30, 30, 80)])
+    Y = np.column_stack([np.full(80, 4.0), -0.02 * X[:, 1]]) + 0.1 * rng.normal(size=(80, 2))
+    hyp = np.array([[3.0, 0.3, 60.0, 60.0], [1.0, 0.2, 60.0, 30.0]])
+    sup = PatternSupport.build(X, Y, hyp)
+    dts = np.full(8, 5.0)
+    means, covs = propagate_pattern(np.array([20.0, 5.0]), np.zeros((2, 2)), sup, dts)
+    n = 20000
+    x = np.tile([20.0, 5.0], (n, 1))
+    for dt in dts:
+        fm, fv = sup.predict(x, include_noise=True)
+        x = x + dt * (fm + np.sqrt(fv) * rng.standard_normal(fm.shape))
+    np.testing.assert_allclose(means[-1], x.mean(axis=0), atol=0.05 * np.sqrt(covs[-1][0, 0])
+                               + 5 * x.std(axis=0).max() / np.sqrt(n))
+    np.testing.assert_allclose(np.diag(covs[-1]), x.var(axis=0), rtol=0.1)
