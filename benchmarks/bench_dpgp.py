@@ -28,7 +28,6 @@ from ground.motion.dpgp import DPGP
 from ground.motion.gp import FlowFieldGP, log_marginal_likelihood
 from ground.motion.gp_threads import blas_single_thread
 
-
 CPU: dict[str, float] = {}
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -186,6 +187,7 @@ def main() -> int:
           f"-> {'OK' if full_mb < 150 else 'MISSED'}; with --rrd {rrd_mb:.1f} MB ({rrd_s:.1f} s)")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2))
+    shutil.rmtree(tmp, ignore_errors=True)
     return 0
 
 

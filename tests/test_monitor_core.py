@@ -265,11 +265,11 @@ def fuzz_frame(draw: st.DrawFn) -> can.Message:
     ext = draw(st.booleans()) if kind == "random" else True
     aid = draw(st.integers(0, 0x1FFFFFFF if ext else 0x7FF)) if kind == "random" else draw(
         st.sampled_from(_IDS))
-    data = bytearray(draw(st.binary(min_size=0, max_size=8)))
+    data = bytearray(draw(st.binary(min_size=0, max_size=64 if kind == "random" else 8)))
     if kind == "known_crc" and len(data) == 8:
         data[7] = crc8_sae_j1850(aid.to_bytes(4, "big") + bytes(data[:7]))
     return can.Message(arbitration_id=aid, is_extended_id=ext, data=bytes(data),
-                       timestamp=draw(st.floats(0, 1e6)))
+                       is_fd=len(data) > 8, timestamp=draw(st.floats(0, 1e6)))
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -12,7 +12,7 @@ Electrical model (per cell, a Thevenin equivalent circuit with two RC pairs)::
                                                    diffusion τ2 ~ 10 min)
 
 so at rest (I = 0) the terminal voltage relaxes as a sum of exponentials towards OCV — the
-"exponential curve" of eq. 4.2, dominated over a 45-minute rest by the slow diffusion pair.
+"exponential curve" of eq. 4.2, dominated over a 30-minute rest by the slow diffusion pair.
 OCV(s) = E0 + a·s + b·ln(s/(1−s)) (a Nernst-like term), with a steep fall into reversal
 below s ≈ 0 so that an exhausted cell in a series string drags the pack to the cut-off.
 
@@ -34,7 +34,7 @@ Thermal model (lumped, two nodes: cell core and pack surface, where the thermist
 Q = Joule heat (I²R0 + v1²/R1 + v2²/R2 per cell) + O₂ recombination heat. Because the core
 is hotter than the surface at the end of the charge and recombination heat is still
 arriving, the measured surface temperature rises for a few minutes after charging ends and
-then decays with the pack's slow time constant — over a 45-minute rest a curve a cubic
+then decays with the pack's slow time constant — over a 30-minute rest a curve a cubic
 (eq. 4.3) describes well.
 
 Every step is integrated exactly for a zero-order-hold input (exponential discretisation of

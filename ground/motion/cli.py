@@ -66,6 +66,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", required=True)
     p.add_argument("--plots", help="directory for the patterns-vs-trajectories PNG")
+    p.add_argument("--sweeps", type=int, default=None,
+                   help="Gibbs sweeps at each online refit (default: model's, thesis 5)")
+    p.add_argument("--refit-every", type=int, default=None,
+                   help="full sweeps after every this many trajectories (default: model's, "
+                        "thesis 10)")
     p.set_defaults(func=_clusters)
 
     p = sub.add_parser("tracks-from-ais", parents=[co],
@@ -215,7 +220,15 @@ def _clusters(args: argparse.Namespace) -> int:
     _require_dpgp()
     tracks = read_tracks(args.tracks)
     labels = read_labels(args.labels) if args.labels else None
-    doc = run_clusters(tracks, labels, seed=args.seed, quiet=args.quiet)
+    from ground.motion.dpgp import DPGP
+
+    kw = _dpgp_kwargs(args.sweeps)
+    if args.refit_every is not None:
+        if args.refit_every < 0:
+            raise InputError("--refit-every must be >= 0")
+        kw["refit_every"] = args.refit_every
+    doc = run_clusters(tracks, labels, seed=args.seed, quiet=args.quiet,
+                       model_factory=lambda s: DPGP(random_state=s, **kw))
     doc["tracks_file"] = args.tracks
     _write_json(args.json, doc)
     if args.plots:

@@ -54,7 +54,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import cholesky, solve_triangular
@@ -126,7 +126,6 @@ class _Pattern:
     cache: _Cache | None = None
     support: PatternSupport | None = None
     fitted_size: int = 0                # size at the last hyperparameter fit
-    extra: dict = field(default_factory=dict)
 
     def invalidate(self) -> None:
         self.cache = None
@@ -162,7 +161,12 @@ class DPGP:
     max_fit_points : int
         Cap on points used to fit one pattern's hyperparameters (random members, thinned).
     max_support : int
-        Support points per pattern for prediction / propagation.
+        At most this many support points per pattern for prediction / propagation ...
+    support_spacing : float
+        ... chosen by farthest-point selection until every pattern point is within
+        ``support_spacing × min(w_x, w_y)`` of one (the flow varies little below that);
+        moment matching then also skips support points more than ~4.5 length scales away,
+        so a propagation step costs what the *local* support costs.
     min_noise_rel : float
         Lower bound of σ_n relative to the derivative RMS (numerical conditioning).
     include_noise : bool
@@ -190,7 +194,8 @@ class DPGP:
                  n_mc: int = 20, n_max: int = 10, dt: float | None = None,
                  hyper_prior: HyperPrior | None = None, refit_every: int = 10,
                  random_state: int | None = None, max_cond_points: int = 300,
-                 max_fit_points: int = 300, max_support: int = 64,
+                 max_fit_points: int = 300, max_support: int = 200,
+                 support_spacing: float = 0.3,
                  min_noise_rel: float = 0.01, include_noise: bool = True,
                  likelihood: str = "joint") -> None:
         self.alpha_prior = alpha_prior
@@ -204,6 +209,7 @@ class DPGP:
         self.max_cond_points = max_cond_points
         self.max_fit_points = max_fit_points
         self.max_support = max_support
+        self.support_spacing = support_spacing
         self.min_noise_rel = min_noise_rel
         self.include_noise = include_noise
         self.likelihood = likelihood
@@ -220,6 +226,8 @@ class DPGP:
         for name in ("n_mc", "n_max", "max_cond_points", "max_fit_points", "max_support"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1")
+        if not self.support_spacing >= 0:
+            raise ValueError("support_spacing must be >= 0")
         if self.dt is not None and not self.dt > 0:
             raise ValueError("dt must be > 0 or None")
         if self.likelihood not in ("marginal", "joint"):
@@ -646,8 +654,10 @@ class DPGP:
             p = self._patterns[lab]
             if p.support is None:
                 X, Y = self._gather(p.members, 10 ** 9)
-                if len(X) > self.max_support:
-                    sel = farthest_point_subset(X, self.max_support)
+                w_min = float(np.exp(p.log_hyp[:, 2:]).min())
+                if len(X) > 16:
+                    sel = farthest_point_subset(X, self.max_support,
+                                                self.support_spacing * w_min)
                     X, Y = X[sel], Y[sel]
                 p.support = PatternSupport.build(X, Y, self._hyp(p))
             out.append(p.support)
@@ -703,15 +713,17 @@ class DPGP:
 
     @single_threaded
     def predict(self, history: Trajectory, horizons_s: np.ndarray, mode: str = "average",
-                weights: np.ndarray | None = None) -> Prediction:
+                weights: np.ndarray | None = None, include_new: bool = True) -> Prediction:
         """Positions ``horizons_s`` seconds after the last observed point of ``history``:
         moment-matched Gaussians (one per pattern, L GP queries for L steps) mixed by the
         pattern posterior (``mode="average"``) or the most likely pattern only (``"map"``,
-        footnote 8). Returns ``Prediction(mean (H, 2), cov (H, 2, 2))``."""
+        footnote 8). ``include_new=False`` drops the new-pattern component (zero flow, the
+        "stays where it is" prior) when at least one pattern exists. ``weights`` overrides
+        the posterior. Returns ``Prediction(mean (H, 2), cov (H, 2, 2))``."""
         self._check_fitted()
         if self.completion_models_:
-            return self._predict_bma(history, horizons_s, mode)
-        w = self._mode_weights(history, mode, weights)
+            return self._predict_bma(history, horizons_s, mode, include_new)
+        w = self._mode_weights(history, mode, weights, include_new)
         obs = history.observed_part() if not history.observed.all() else history
         if len(obs) == 0:
             raise ValueError("history has no observed point")
@@ -720,11 +732,14 @@ class DPGP:
         mean, cov = self._propagate_grid(x0, np.zeros((2, 2)), w, np.diff(grid, prepend=0.0))
         return self._at_horizons(x0, grid, h, mean, cov)
 
-    def _mode_weights(self, history: Trajectory, mode: str,
-                      weights: np.ndarray | None) -> np.ndarray:
+    def _mode_weights(self, history: Trajectory, mode: str, weights: np.ndarray | None,
+                      include_new: bool = True) -> np.ndarray:
         if mode not in ("average", "map"):
             raise ValueError(f"mode must be 'average' or 'map', got {mode!r}")
         w = self.pattern_posterior(history) if weights is None else np.asarray(weights, float)
+        K = self.n_patterns_
+        if not include_new and K >= 1 and len(w) == K + 1:
+            w = w[:K] if w[:K].sum() > 0 else np.ones(K)
         if mode == "map":
             w = np.eye(len(w))[int(np.argmax(w))]
         return w
@@ -773,7 +788,7 @@ class DPGP:
     def predict_samples(self, history: Trajectory, horizons_s: np.ndarray,
                         n_samples: int = 200, random_state: int | None = None,
                         mode: str = "average", weights: np.ndarray | None = None,
-                        return_samples: bool = False):
+                        return_samples: bool = False, include_new: bool = True):
         """Reference predictor of Joseph et al. (2010) (§3.1.1): draw a pattern per sample
         from the posterior, then repeatedly draw a derivative from the GP predictive at the
         current sampled position and step ``x ← x + f Δt`` (N·L GP queries). Returns a
@@ -781,7 +796,7 @@ class DPGP:
         ``return_samples``)."""
         self._check_fitted()
         rng = np.random.default_rng(random_state)
-        w = self._mode_weights(history, mode, weights)
+        w = self._mode_weights(history, mode, weights, include_new)
         comps = self._components(w)
         obs = history.observed_part() if not history.observed.all() else history
         x0 = obs.xy[-1]
@@ -812,12 +827,12 @@ class DPGP:
         pred = Prediction(mean, cov)
         return (pred, samples) if return_samples else pred
 
-    def _predict_bma(self, history: Trajectory, horizons_s: np.ndarray,
-                     mode: str) -> Prediction:
+    def _predict_bma(self, history: Trajectory, horizons_s: np.ndarray, mode: str,
+                     include_new: bool) -> Prediction:
         """Bayesian model average over retained completion models (§3.3.2)."""
         preds, ws = [], []
         for w, model in self.completion_models_:
-            preds.append(model.predict(history, horizons_s, mode))
+            preds.append(model.predict(history, horizons_s, mode, include_new=include_new))
             ws.append(w)
         w = np.asarray(ws) / np.sum(ws)
         mean, cov = mix_gaussians(w, np.stack([p.mean for p in preds]),
@@ -833,17 +848,21 @@ class DPGP:
         return self._loglik(self._X[i], self._Y[i], self._desc[i], self._patterns[z], i)
 
 
-def farthest_point_subset(X: np.ndarray, k: int) -> np.ndarray:
-    """Indices of ``k`` points of ``X (n, 2)`` chosen greedily to be far apart (k-centre),
-    starting from the point nearest the centroid; deterministic. O(n k)."""
+def farthest_point_subset(X: np.ndarray, k: int, min_spacing: float = 0.0) -> np.ndarray:
+    """Indices of at most ``k`` points of ``X (n, 2)`` chosen greedily to be far apart
+    (k-centre), starting from the point nearest the centroid, stopping early once every
+    point is within ``min_spacing`` of a chosen one; deterministic. O(n k)."""
     n = len(X)
-    if k >= n:
+    if k >= n and min_spacing <= 0:
         return np.arange(n)
     first = int(np.argmin(((X - X.mean(0)) ** 2).sum(1)))
     sel = [first]
     d = ((X - X[first]) ** 2).sum(1)
-    for _ in range(k - 1):
+    ms2 = min_spacing * min_spacing
+    for _ in range(min(k, n) - 1):
         j = int(np.argmax(d))
+        if d[j] <= ms2:
+            break
         sel.append(j)
         d = np.minimum(d, ((X - X[j]) ** 2).sum(1))
     return np.array(sel)

@@ -57,7 +57,8 @@ def _params(model: DPGP) -> dict:
         "hyper_prior": None if model.hyper_prior is None else model.hyper_prior.to_dict(),
         "refit_every": model.refit_every, "random_state": model.random_state,
         "max_cond_points": model.max_cond_points, "max_fit_points": model.max_fit_points,
-        "max_support": model.max_support, "min_noise_rel": model.min_noise_rel,
+        "max_support": model.max_support, "support_spacing": model.support_spacing,
+        "min_noise_rel": model.min_noise_rel,
         "include_noise": model.include_noise, "likelihood": model.likelihood,
     }
 
