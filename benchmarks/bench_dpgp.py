@@ -78,7 +78,7 @@ def bench_hyperfit(trajs) -> None:
           f"{lml_sk[0]:.2f}, {lml_sk[1]:.2f}")
     print(f"  time ratio sklearn/kestrel = {t_sk / t_ours:.2f}x; "
           f"log ML difference kestrel − sklearn = "
-          f"{lml_ours[0] - lml_sk[0]:+.3f}, {lml_ours[1] - lml_sk[1]:+.3f}")
+          f"{lml_ours[0] - lml_sk[0]:+.2e}, {lml_ours[1] - lml_sk[1]:+.2e}")
 
 
 def sweep_time(trajs, n_max: int, cap: int, seed: int = 0) -> tuple[float, int]:

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 from onboard.cli_support import build_dispatcher, run_main
 
-MODULES = ("ground.motion.cli", "ground.missions.cli")
+MODULES = ("ground.motion.cli", "ground.missions.cli", "ground.link.cli")
 
 
 def build_parser():

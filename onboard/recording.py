@@ -63,7 +63,7 @@ def open_recording(
         target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
     rec = rr.RecordingStream(
-        application_id=f"{application_id}.{name}",
+        application_id=f"{application_id}-{name}",
         recording_id=uuid.uuid5(uuid.NAMESPACE_URL, str(target.resolve())),
         send_properties=True,
     )

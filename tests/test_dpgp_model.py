@@ -201,3 +201,20 @@ def test_bad_configuration_is_rejected() -> None:
         DPGP(likelihood="other")
     with pytest.raises(RuntimeError):
         DPGP().predict(Trajectory("a", [0, 1], [[0, 0], [1, 1]]), np.array([1.0]))
+
+
+def test_irregular_timing_and_resampling() -> None:
+    from ground.motion.dpgp import prepare
+
+    t = np.array([0.0, 1.0, 4.0, 4.5, 9.0, 10.0])
+    tr = Trajectory("a", t, np.column_stack([3.0 * t, -1.0 * t]))
+    X, Y = prepare(tr, None)
+    assert X.shape == (5, 2) and np.allclose(Y, [3.0, -1.0])
+    X2, Y2 = prepare(tr, 2.0)
+    assert X2.shape == (5, 2) and np.allclose(Y2, [3.0, -1.0])
+    np.testing.assert_allclose(X2[:, 0], 3.0 * np.arange(0.0, 10.0, 2.0))
+    m = DPGP(n_sweeps=0, random_state=0, dt=2.0).fit([tr, tr])
+    assert m.dt_ == 2.0
+    # horizons off the integration grid are hit exactly
+    p = m.predict(tr.until(4.5), np.array([1.0, 3.0]))
+    assert p.mean.shape == (2, 2) and np.all(np.diff(p.cov[:, 0, 0]) > 0)

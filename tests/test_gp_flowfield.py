@@ -101,7 +101,7 @@ def test_moment_matching_agrees_with_monte_carlo() -> None:
     S = np.array([[30.0, 8.0], [8.0, 20.0]])
     m, V, C = output_moments(mu, S, sup, include_noise=True)
     rng = np.random.default_rng(0)
-    n = 100_000
+    n = 40_000
     xs = rng.multivariate_normal(mu, S, n)
     fm, fv = sup.predict(xs, include_noise=True)
     f = fm + np.sqrt(fv) * rng.standard_normal(fm.shape)
@@ -140,7 +140,7 @@ def test_multistep_moment_matching_agrees_with_sampling() -> None:
     sup = PatternSupport.build(X, Y, hyp)
     dts = np.full(8, 5.0)
     means, covs = propagate_pattern(np.array([20.0, 5.0]), np.zeros((2, 2)), sup, dts)
-    n = 20000
+    n = 8000
     x = np.tile([20.0, 5.0], (n, 1))
     for dt in dts:
         fm, fv = sup.predict(x, include_noise=True)

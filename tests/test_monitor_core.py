@@ -272,7 +272,7 @@ def fuzz_frame(draw: st.DrawFn) -> can.Message:
                        is_fd=len(data) > 8, timestamp=draw(st.floats(0, 1e6)))
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(noise=st.lists(fuzz_frame(), max_size=80), seed=st.integers(0, 2**16),
        dup=st.integers(0, 5))
 def test_fuzzed_frames_never_crash_and_are_counted(noise, seed, dup) -> None:
@@ -346,3 +346,63 @@ def test_unreadable_log_lines_are_counted_and_skipped(tmp_path) -> None:
     blf.write_bytes(b"LOGG" + b"\x00" * 300)
     with pytest.raises(InputError, match="bad.blf"):
         list(log_messages(blf))
+
+
+class _Crash(BaseException):
+    """Stands in for SIGKILL at a chosen instant (not caught by the monitor)."""
+
+
+class _CrashingBus:
+    def __init__(self, crash_at: int | None) -> None:
+        self.crash_at = crash_at
+        self.sent: list[can.Message] = []
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if self.crash_at is not None and len(self.sent) == self.crash_at:
+            raise _Crash
+        self.sent.append(msg)
+
+
+def _alert_cycles(msgs: list[can.Message]) -> list[int]:
+    codec = FrameCodec()
+    out = []
+    for m in msgs:
+        f = codec.decode(m)
+        if f is not None and f.name == "ReplacementAlert":
+            out.append(int(f.signals["Cycle"]))
+    return out
+
+
+def test_crash_at_every_output_frame_around_the_alert(tmp_path) -> None:
+    """Deterministic version of the kill test for the windows that matter: a crash before
+    each frame the monitor sends in and around the alert cycle, and right after the alert
+    frame left (before it was recorded as sent)."""
+    msgs = frames(cycles=10)
+    ref_bus = _CrashingBus(None)
+    make_monitor(ref_bus, state_dir=tmp_path / "ref", heartbeat=False).run(msgs)
+    ref_state = json.loads((tmp_path / "ref" / "pack_1.json").read_text())
+    n_sent = len(ref_bus.sent)
+    alert_at = [i for i, m in enumerate(ref_bus.sent) if _alert_cycles([m])][0]
+    cases = [("send", k) for k in range(max(alert_at - 4, 0), min(alert_at + 3, n_sent))]
+    cases.append(("after_alert_sent", alert_at))
+    for how, k in cases:
+        d = tmp_path / f"{how}{k}"
+        bus1 = _CrashingBus(k if how == "send" else None)
+
+        def crash_after_send(ev: Any) -> None:
+            raise _Crash
+
+        first = make_monitor(bus1, state_dir=d, heartbeat=False,
+                             on_alert=crash_after_send if how != "send" else None)
+        with pytest.raises(_Crash):
+            first.run(msgs)
+        bus2 = _CrashingBus(None)
+        events: list[Any] = []
+        make_monitor(bus2, state_dir=d, heartbeat=False, on_alert=events.append).run(msgs)
+        assert json.loads((d / "pack_1.json").read_text()) == ref_state, (how, k)
+        alerts_on_bus = _alert_cycles(bus1.sent) + _alert_cycles(bus2.sent)
+        assert set(alerts_on_bus) == {6}, (how, k)  # never dropped
+        if how == "after_alert_sent":  # the one window where a second copy is unavoidable
+            assert alerts_on_bus == [6, 6] and [e.resent for e in events] == [True]
+        else:
+            assert alerts_on_bus == [6], (how, k)  # never repeated

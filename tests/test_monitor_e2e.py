@@ -126,6 +126,29 @@ def _wait_port(port: int, proc: subprocess.Popen, timeout: float = 15.0) -> None
     raise TimeoutError("can_remote server did not start")
 
 
+def _wait_for_monitor(channel: str, mon: subprocess.Popen, timeout: float = 30.0) -> None:
+    """Probe with samples of pack 200 until the monitor's heartbeat comes back: then the
+    monitor process is connected and the charger's stream will not be missed."""
+    codec = FrameCodec()
+    with open_bus("remote", channel) as probe:
+        t_end = time.monotonic() + timeout
+        k = 0
+        while time.monotonic() < t_end:
+            assert mon.poll() is None, mon.stderr.read() if mon.stderr else ""
+            probe.send(codec.encode("PackTiming", {"PackId": 200, "Cycle": 0,
+                                                   "PhaseTime": float(k)}, timestamp=k))
+            probe.send(codec.encode("PackTelemetry", {"PackId": 200, "Phase": 0,
+                                                      "Voltage": 8.0, "Temperature": 25.0,
+                                                      "Current": 0.0}, timestamp=k))
+            k += 2
+            t_probe = time.monotonic() + 0.3
+            while time.monotonic() < t_probe:
+                m = probe.recv(timeout=0.1)
+                if m is not None and (f := codec.decode(m)) and f.name == "MonitorHeartbeat":
+                    return
+    raise TimeoutError("the monitor did not connect to can_remote")
+
+
 def _charger_cmd(port: int, cycles: int) -> list[str]:
     chan = f"ws://127.0.0.1:{port}/"
     if have_charger_stream():
@@ -154,7 +177,7 @@ def test_charger_and_monitor_across_processes_over_can_remote(tmp_path: Path) ->
              "--json", str(summary_path),
              "--state", str(tmp_path / "state")],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        time.sleep(1.5)  # let the monitor connect before the charger starts
+        _wait_for_monitor(f"ws://127.0.0.1:{port}/", mon)
         charger = subprocess.run(_charger_cmd(port, 12), capture_output=True, text=True,
                                  timeout=120)
         assert charger.returncode == 0, charger.stderr
@@ -192,9 +215,23 @@ def test_socketcan_vcan0() -> None:
     assert len(reports) >= 4
 
 
+def _rrd_series(path: Path, entity: str, column: str) -> list[tuple[int, object]]:
+    from rerun.chunk import RrdReader
+
+    out: list[tuple[int, object]] = []
+    for c in RrdReader(path).stream():
+        if c.entity_path != entity or c.is_static:
+            continue
+        rb = c.to_record_batch()
+        out += zip(rb.column("cycle").to_pylist(), rb.column(column).to_pylist(), strict=True)
+    return sorted(out, key=lambda x: x[0])
+
+
 def test_rrd_written_and_verified(tmp_path: Path) -> None:
     rrd = tmp_path / "monitor.rrd"
-    with Monitor(trained_model(), None, rrd=rrd, threshold_w=alert_threshold(8)) as mon:
+    reports: list[HealthReport] = []
+    with Monitor(trained_model(), None, rrd=rrd, threshold_w=alert_threshold(8),
+                 on_health=reports.append) as mon:
         s = mon.run(log_messages(recorded_log()))
     assert s["alerts"]
     rerun = shutil.which("rerun", path=str(VENV_BIN)) or str(VENV_BIN / "rerun")
@@ -202,15 +239,24 @@ def test_rrd_written_and_verified(tmp_path: Path) -> None:
                        timeout=60)
     assert v.returncode == 0, v.stderr
     assert "1 file verified" in (v.stdout + v.stderr)
-    p = subprocess.run([rerun, "rrd", "print", "-vv", str(rrd)], capture_output=True,
+    p = subprocess.run([rerun, "rrd", "print", str(rrd)], capture_output=True,
                        text=True, timeout=60)
     assert p.returncode == 0, p.stderr
     text = p.stdout + p.stderr
     for entity in ("/life/pack_1/median", "/life/pack_1/p10", "/life/pack_1/p90",
-                   "/behaviour/pack_1", "/curves/voltage/pack_1/measured",
+                   "/behaviour/pack_1", "/risk/pack_1", "/curves/voltage/pack_1/measured",
                    "/curves/voltage/pack_1/fitted", "/curves/temperature/pack_1/behaviour",
                    "/alerts"):
         assert entity in text, entity
+    # read the recording back: one median per cycle, the reported values, the alert text
+    median = _rrd_series(rrd, "/life/pack_1/median", "Scalars:scalars")
+    assert [(c, v[0]) for c, v in median] == [(r.cycle, r.median) for r in reports]
+    p10 = _rrd_series(rrd, "/life/pack_1/p10", "Scalars:scalars")
+    p90 = _rrd_series(rrd, "/life/pack_1/p90", "Scalars:scalars")
+    assert all(a[1][0] <= m[1][0] <= b[1][0] for a, m, b in zip(p10, median, p90, strict=True))
+    (alert,) = _rrd_series(rrd, "/alerts", "TextLog:text")
+    first = s["alerts"][0]["cycle"]
+    assert alert[0] == first and f"cycle {first}:" in alert[1][0]
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:

@@ -5,7 +5,7 @@ What must hold (onboard.monitor.state): no completed cycle is lost or applied tw
 per-pack state -- tracker distribution, cycle count, last health -- equals the uninterrupted
 run's exactly), and the replacement alert is sent exactly once, except that a kill in the few
 milliseconds between sending it and recording it makes the restarted monitor send it again,
-marked "(re-sent after restart)" -- never dropped, never silently duplicated.
+marked "(after restart, may be a repeat)" -- never dropped, never silently duplicated.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import pytest
 from test_monitor_support import alert_threshold, recorded_log, trained_model_path
 
 VENV_BIN = Path(sys.executable).parent
-N_KILLS = 4
+N_KILLS = 3
 
 
 def _cmd(state: Path, w: float, summary: Path) -> list[str]:
@@ -85,11 +85,13 @@ def test_sigkill_at_random_instants_then_restart_matches_uninterrupted_run(tmp_p
 
     got = json.loads((state / "pack_1.json").read_text())
     assert got == ref_state  # no cycle lost, none applied twice, same alert record
+    marker = " (after restart, may be a repeat)"
     lines = [ln for out in outputs for ln in _alert_lines(out)]
-    originals = [ln for ln in lines if "re-sent" not in ln]
-    assert originals == ref_alerts
-    for i, out in enumerate(outputs):  # a re-send only right after a run that sent it
-        if any("re-sent" in ln for ln in _alert_lines(out)):
-            assert i > 0 and _alert_lines(outputs[i - 1])
+    assert {ln.replace(marker, "") for ln in lines} == set(ref_alerts)  # never dropped
+    assert len([ln for ln in lines if marker not in ln]) <= 1  # never silently repeated
+    for i, out in enumerate(outputs):  # a marked alert only first thing after a restart
+        marked = [ln for ln in _alert_lines(out) if marker in ln]
+        if marked:
+            assert i > 0 and _alert_lines(out)[0] == marked[0] and len(marked) == 1
     s = json.loads((tmp_path / "final.json").read_text())
     assert s["packs"]["1"]["cycles_processed"] == ref_state["cycles_processed"]

@@ -70,6 +70,7 @@ def test_metrics_definitions() -> None:
     assert doc["n_cuts"] == 2 and doc["n_tracks"] == 1
 
 
+@pytest.mark.slow
 def test_predict_eval_cli_schema_and_plots(blocks_files, tmp_path: Path) -> None:
     train, test, _ = blocks_files
     out, plots = tmp_path / "r.json", tmp_path / "plots"
@@ -115,6 +116,7 @@ def test_co_clustering_rates() -> None:
     assert co_clustering_errors([5, 5], ["x", "x"])["same_pattern_split"] == 0.0
 
 
+@pytest.mark.slow
 def test_clusters_online_counts(blocks_files, tmp_path: Path) -> None:
     train, _, labels = blocks_files
     out = tmp_path / "c.json"

@@ -15,6 +15,7 @@ import argparse
 import math
 import sys
 import time
+from pathlib import Path
 
 from firmware_sim.charger.pack import PackDesign
 from onboard.can import add_can_arguments, open_bus
@@ -87,6 +88,9 @@ def _check(args: argparse.Namespace) -> None:
         raise InputError(f"--seed must be >= 0, got {args.seed}")
     if args.max_cycles is not None and args.max_cycles < 1:
         raise InputError(f"--max-cycles must be >= 1, got {args.max_cycles}")
+    out = Path(args.out_dir)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out-dir {out}: exists and is not a directory")
 
 
 def run(args: argparse.Namespace) -> int:

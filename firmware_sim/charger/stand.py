@@ -130,17 +130,21 @@ class CycleRecord:
 
 
 def pack_rngs(seed: int | np.random.SeedSequence) -> tuple[np.random.Generator,
+                                                            np.random.Generator,
                                                             np.random.Generator]:
-    """The (pack-drawing, measurement) generators of one pack seed.
+    """The (pack-drawing, schedule, sensor) generators of one pack seed.
 
-    A pack seed is an int or a :class:`numpy.random.SeedSequence`; it is split into two
-    independent streams so that changing the sensor model does not change the pack.
+    A pack seed is an int or a :class:`numpy.random.SeedSequence`; it is split into three
+    independent streams: the pack's draw, the stand's schedule (sample-time jitter, rest
+    lengths, ambient drift) and the sensors (noise, spikes, drops). So whether a sample is
+    recorded, and how noisy the sensors are, never changes the pack's physical history.
     """
     ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
     # Children built from (entropy, spawn_key) rather than ss.spawn(), which is stateful:
     # the same SeedSequence must give the same pack however often it is used.
-    a, b = (np.random.SeedSequence(ss.entropy, spawn_key=(*ss.spawn_key, k)) for k in (0, 1))
-    return np.random.default_rng(a), np.random.default_rng(b)
+    kids = [np.random.SeedSequence(ss.entropy, spawn_key=(*ss.spawn_key, k)) for k in range(3)]
+    return (np.random.default_rng(kids[0]), np.random.default_rng(kids[1]),
+            np.random.default_rng(kids[2]))
 
 
 @dataclass
@@ -154,8 +158,8 @@ class TestStand:
     design, config: pack population and stand protocol.
     max_cycles: stop after this many cycles even if the pack still lives (``None``: the
         config's safety limit).
-    record_all: if False, only cooling-phase samples are generated with noise (the others
-        are integrated but not yielded) — what the data-set writer needs, and faster.
+    record_all: if False, only cooling-phase samples are yielded (the others are simulated
+        and measured identically, just not handed out) — what the data-set writer needs.
     """
 
     __test__ = False  # not a pytest class
@@ -173,7 +177,7 @@ class TestStand:
     def __post_init__(self) -> None:
         if self.max_cycles is not None and self.max_cycles < 1:
             raise ValueError(f"max_cycles must be >= 1, got {self.max_cycles}")
-        pack_rng, self._rng = pack_rngs(self.seed)
+        pack_rng, self._rng, self._sensor = pack_rngs(self.seed)
         self.params = PackParams.draw(self.design, pack_rng)
         c = self.config
         self._ambient_phase = float(pack_rng.uniform(0, 2 * math.pi))
@@ -197,15 +201,15 @@ class TestStand:
 
     def _measure(self, cycle: int, phase: int, t0: float) -> Sample | None:
         """A noisy sample of the pack now, or ``None`` if the sample is dropped."""
-        c, rng = self.config, self._rng
-        u = rng.random(4)
-        noise = rng.standard_normal(2)
+        c, rng = self.config, self._sensor
+        u = rng.random(4).tolist()
+        noise = rng.standard_normal(2).tolist()
         if u[0] < c.drop_probability:
             return None
         v = self.pack.voltage_v + c.voltage_noise_v * noise[0]
         temp = self.pack.surface_c + c.temp_noise_c * noise[1]
         if u[1] < c.spike_probability:  # connector / ADC glitch on one channel
-            mag = 0.5 + 3.0 * float(u[3])
+            mag = 0.5 + 3.0 * u[3]
             if u[2] < 0.5:
                 v += mag if u[3] < 0.5 else -mag
             else:
@@ -230,10 +234,10 @@ class TestStand:
                 pack.step(0.0, dt, self.ambient(self.t))
                 self.t = next_s
                 peak = max(peak, pack.surface_c)
-            if emit:
-                s = self._measure(cycle, phase, t0)
-                if s is not None:
-                    yield s
+            # measured even when not recorded: one sensor stream per sample
+            s = self._measure(cycle, phase, t0)
+            if emit and s is not None:
+                yield s
             next_s += self._period(period)
         end = t0 + duration
         if end > self.t:
@@ -260,6 +264,7 @@ class TestStand:
         temps: deque[tuple[float, float]] = deque()
         cutoff = c.cutoff_v_per_cell * n
         reason = "timer"
+        last_sample = -math.inf
         while True:
             elapsed = self.t - t0
             if elapsed >= timer:
@@ -300,15 +305,16 @@ class TestStand:
                     reason = "cutoff"
                     break
             if self.t >= next_s - 1e-9:
-                if emit:
-                    s = self._measure(cycle, phase, t0)
-                    if s is not None:
-                        yield s
+                # measured even when not recorded: one sensor stream per sample
+                s = self._measure(cycle, phase, t0)
+                last_sample = self.t
+                if emit and s is not None:
+                    yield s
                 next_s += self._period(period)
         # one last sample at the termination instant (the charger logs its stop)
-        if emit:
+        if self.t > last_sample + 1e-6:
             s = self._measure(cycle, phase, t0)
-            if s is not None:
+            if emit and s is not None:
                 yield s
         pack.current_a = 0.0
         yield reason

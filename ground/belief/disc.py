@@ -131,7 +131,8 @@ def mass_in_square(means: np.ndarray, covs: np.ndarray, centers: np.ndarray,
 
     Uses the marginal variances only (the cell-sharing reward of the city scenario):
 
-    .. math:: p = \\prod_{k \\in \\{x,y\\}} \\left[\\Phi\\left(\\frac{c_k + h - m_k}{\\sigma_k}\\right)
+    .. math:: p = \\prod_{k \\in \\{x,y\\}}
+              \\left[\\Phi\\left(\\frac{c_k + h - m_k}{\\sigma_k}\\right)
               - \\Phi\\left(\\frac{c_k - h - m_k}{\\sigma_k}\\right)\\right]
 
     (exact for diagonal covariances; the correlation is ignored otherwise).

@@ -18,7 +18,8 @@ current belief :math:`\\mathcal N(m_0, P_0)` and the target's observed ``history
   are applied to the current belief,
 
   .. math:: m_k = m_{k-1} + (\\hat\\mu(\\tau_k) - \\hat\\mu(\\tau_{k-1})),\\quad
-            P_k = P_{k-1} + [\\hat\\Sigma(\\tau_k) - \\hat\\Sigma(\\tau_{k-1})]_+ + q\\,\\Delta t\\,I
+            P_k = P_{k-1} + [\\hat\\Sigma(\\tau_k) - \\hat\\Sigma(\\tau_{k-1})]_+
+                  + q\\,\\Delta t\\,I
 
   with :math:`\\tau_k` the time since the last observation. Deviation: the thesis's models
   predict from a known current position; applying increments lets a point predictor drive a

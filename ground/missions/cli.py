@@ -50,6 +50,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--signing-key-file", type=Path, default=None)
     p.add_argument("--timeout", type=float, default=20.0,
                    help="MAVLink: seconds to wait for the vehicle")
+    p.add_argument("--resume", type=Path, default=None, metavar="STATE.json",
+                   help="MAVLink: keep completed episodes here; a restarted mission continues")
     p.set_defaults(func=_mission)
 
     s = sub.add_parser("status", parents=[common_options()],
@@ -102,7 +104,7 @@ def _mission(args: argparse.Namespace) -> int:
 
             runs = run_mavlink(settings, args.mavlink, key_file=args.signing_key_file,
                                timeout_s=args.timeout, make_recorder=recorder,
-                               quiet=args.quiet)
+                               quiet=args.quiet, state_path=args.resume)
         else:
             def bar(it):
                 return progress(it, total=len(it), desc=f"{args.planner} episodes",

@@ -66,8 +66,11 @@ from ground.motion.gp import (
     LOG_2PI,
     OutputFactor,
     joint_log_predictive,
+    log_predictive_from_kernels,
     marginal_log_predictive,
     optimize_output,
+    se_from_d2,
+    sq_diffs,
 )
 from ground.motion.gp_threads import single_threaded
 from ground.motion.moment_matching import PatternSupport, mix_gaussians, propagate_pattern
@@ -126,10 +129,12 @@ class _Pattern:
     cache: _Cache | None = None
     support: PatternSupport | None = None
     fitted_size: int = 0                # size at the last hyperparameter fit
+    bbox: np.ndarray | None = None      # (4,) x0, y0, x1, y1 of all member points
 
     def invalidate(self) -> None:
         self.cache = None
         self.support = None
+        self.bbox = None
 
 
 class DPGP:
@@ -171,6 +176,10 @@ class DPGP:
         Lower bound of σ_n relative to the derivative RMS (numerical conditioning).
     include_noise : bool
         Add σ_n² to the derivative variance when propagating (the target's own variation).
+    shared_noise : bool
+        One σ_n per output for all patterns, pooled over the trajectory set after each
+        sweep's fits (§3.2.3 "the noise parameter σ_n … was fit from the current trajectory
+        set"); otherwise each pattern has its own.
     likelihood : "joint" or "marginal"
         ``"joint"`` (default): eq. 3.3 read literally — each derivative conditioned on the
         pattern's other trajectories *and* the query's own earlier points, i.e. the joint GP
@@ -193,11 +202,11 @@ class DPGP:
     def __init__(self, alpha_prior: tuple[float, float] = (1.0, 1.0), n_sweeps: int = 5,
                  n_mc: int = 20, n_max: int = 10, dt: float | None = None,
                  hyper_prior: HyperPrior | None = None, refit_every: int = 10,
-                 random_state: int | None = None, max_cond_points: int = 300,
+                 random_state: int | None = None, max_cond_points: int = 200,
                  max_fit_points: int = 300, max_support: int = 200,
                  support_spacing: float = 0.3,
                  min_noise_rel: float = 0.01, include_noise: bool = True,
-                 likelihood: str = "joint") -> None:
+                 likelihood: str = "joint", shared_noise: bool = True) -> None:
         self.alpha_prior = alpha_prior
         self.n_sweeps = n_sweeps
         self.n_mc = n_mc
@@ -213,6 +222,7 @@ class DPGP:
         self.min_noise_rel = min_noise_rel
         self.include_noise = include_noise
         self.likelihood = likelihood
+        self.shared_noise = shared_noise
         self._validate()
 
     # ------------------------------------------------------------------ configuration
@@ -258,6 +268,7 @@ class DPGP:
         self._mc_hyp = np.zeros((0, 2, 4))
         self.dt_ = float(self.dt) if self.dt is not None else 1.0
         self.completion_models_: list[tuple[float, DPGP]] = []
+        self._log_sn: np.ndarray | None = None
 
     def _ensure_init(self) -> None:
         if not hasattr(self, "_rng"):
@@ -345,6 +356,20 @@ class DPGP:
             o += len(self._X[k])
         return _Cache(X, facs, [f.inverse() for f in facs], offsets)
 
+    FAR_W = 7.0   # kernel values below e^(−FAR_W²/2) ≈ 2e-11 of σ² are treated as zero
+
+    def _far(self, X: np.ndarray, p: _Pattern, hyp: np.ndarray) -> bool:
+        """True if every query point is more than ``FAR_W`` length scales (per axis) from
+        the bounding box of the pattern's points — the pattern's data cannot influence the
+        query, and its likelihood is the GP prior predictive (exact to ~1e-11)."""
+        if p.bbox is None:
+            pts = np.concatenate([self._X[k] for k in p.members])
+            p.bbox = np.r_[pts.min(0), pts.max(0)]
+        wx, wy = self.FAR_W * hyp[:, 2].max(), self.FAR_W * hyp[:, 3].max()
+        lo, hi = X.min(0), X.max(0)
+        return bool(lo[0] > p.bbox[2] + wx or hi[0] < p.bbox[0] - wx
+                    or lo[1] > p.bbox[3] + wy or hi[1] < p.bbox[1] - wy)
+
     def _nearest(self, desc: np.ndarray, members: list[int]) -> list[int]:
         if len(members) <= self.n_max:
             return members
@@ -360,7 +385,8 @@ class DPGP:
             return 0.0
         hyp = self._hyp(p)
         others = [k for k in p.members if k != exclude]
-        if not others:
+        if not others or self._far(X, p, hyp):
+            # no conditioning point within ~7 length scales: the GP prior predictive
             return sum(self._lp(X, None, hyp[d], X, Y[:, d]) for d in range(2))
         small = len(p.members) <= self.n_max + (1 if exclude in p.members else 0)
         if small:
@@ -373,10 +399,16 @@ class DPGP:
                 return sum(self._lp(c.X, c.facs[d], hyp[d], X, Y[:, d]) for d in range(2))
         near = self._nearest(desc, others)
         Xc, Yc = self._gather(near, self.max_cond_points)
+        # squared differences shared by both outputs
+        dcc, dcq, dqq = sq_diffs(Xc, Xc), sq_diffs(Xc, X), sq_diffs(X, X)
+        joint = self.likelihood == "joint"
         tot = 0.0
         for d in range(2):
-            fac = OutputFactor.build(Xc, Yc[:, d], hyp[d])
-            tot += self._lp(Xc, fac, hyp[d], X, Y[:, d])
+            fac = OutputFactor.from_kernel(se_from_d2(dcc, hyp[d], noise=True), Yc[:, d],
+                                           hyp[d])
+            tot += log_predictive_from_kernels(fac, se_from_d2(dcq, hyp[d]),
+                                               se_from_d2(dqq, hyp[d], noise=True), Y[:, d],
+                                               joint)
         return tot
 
     def _loo(self, c: _Cache, i: int, hyp: np.ndarray) -> float:
@@ -441,7 +473,10 @@ class DPGP:
             s = int(self._rng.choice(self.n_mc, p=w / w.sum()))
         lab = self._next_label
         self._next_label += 1
-        self._patterns[lab] = _Pattern([], np.log(self._mc_hyp[s]))
+        lh = np.log(self._mc_hyp[s])
+        if self.shared_noise and self._log_sn is not None:
+            lh[:, 1] = self._log_sn
+        self._patterns[lab] = _Pattern([], lh)
         return lab
 
     def _move(self, i: int, lab: int) -> None:
@@ -483,7 +518,24 @@ class DPGP:
             self._gibbs_step(int(i))
         for p in self._patterns.values():
             self._fit_hyper(p)
+        if self.shared_noise:
+            self._pool_noise()
         self._resample_alpha()
+
+    def _pool_noise(self) -> None:
+        """§3.2.3: "the noise parameter σ_n … was fit from the current trajectory set": one
+        σ_n per output shared by all patterns, the point-weighted geometric mean of the
+        patterns' maximum-likelihood values (later fits keep it fixed)."""
+        if not self._patterns:
+            return
+        w = np.array([sum(len(self._X[k]) for k in p.members)
+                      for p in self._patterns.values()], float)
+        lsn = np.array([p.log_hyp[:, 1] for p in self._patterns.values()])   # (K, 2)
+        self._log_sn = (w[:, None] * lsn).sum(0) / max(w.sum(), 1.0)
+        for p in self._patterns.values():
+            p.log_hyp = p.log_hyp.copy()
+            p.log_hyp[:, 1] = self._log_sn
+            p.invalidate()
 
     def _fit_hyper(self, p: _Pattern) -> None:
         """Maximum-likelihood hyperparameters of one pattern (§3.2.2), warm-started from the
@@ -505,6 +557,8 @@ class DPGP:
         assert self.scale_ is not None
         for d in range(2):
             b = self._bounds(d)
+            if self.shared_noise and self._log_sn is not None:
+                b[1] = self._log_sn[d]
             starts = [p.log_hyp[d]]
             if p.fitted_size == 0:
                 s = self.scale_

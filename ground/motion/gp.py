@@ -28,7 +28,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve, cholesky, lapack, solve_triangular
+from scipy.linalg import cho_solve, cholesky, lapack, solve_triangular
 from scipy.optimize import minimize
 
 from ground.motion.gp_threads import single_threaded
@@ -187,9 +187,12 @@ class OutputFactor:
 
     @classmethod
     def build(cls, X: np.ndarray, y: np.ndarray, hyp: np.ndarray) -> OutputFactor:
-        K = kernel_matrix(X, hyp)
-        L, _ = cho_factor(K, lower=True, check_finite=False)
-        L = np.tril(L)
+        return cls.from_kernel(kernel_matrix(X, hyp), y, hyp)
+
+    @classmethod
+    def from_kernel(cls, K: np.ndarray, y: np.ndarray, hyp: np.ndarray) -> OutputFactor:
+        """Factorise a given ``K + σ_n² I`` (n, n) (overwritten)."""
+        L = cholesky(K, lower=True, overwrite_a=True, check_finite=False)
         return cls(L, cho_solve((L, True), y, check_finite=False), np.asarray(hyp, float))
 
     def inverse(self) -> np.ndarray:
@@ -219,6 +222,39 @@ def predict_output(
         V = solve_triangular(fac.L, Ks, lower=True, check_finite=False)
         var = np.maximum(sf2 - np.einsum("ij,ij->j", V, V), 0.0)
     return mu, (var + sn2 if include_noise else var)
+
+
+def se_from_d2(d2: tuple[np.ndarray, np.ndarray], hyp: np.ndarray,
+               noise: bool = False) -> np.ndarray:
+    """Eq. 3.4 from precomputed :func:`sq_diffs` (so both outputs share them); with
+    ``noise`` the (square) matrix gets ``σ_n² + jitter`` on its diagonal."""
+    sf, sn, wx, wy = hyp
+    K = np.exp(-0.5 * (d2[0] * (1.0 / (wx * wx)) + d2[1] * (1.0 / (wy * wy))))
+    K *= sf * sf
+    if noise:
+        K[np.diag_indices_from(K)] += sn * sn + JITTER
+    return K
+
+
+def log_predictive_from_kernels(fac: OutputFactor, Ks: np.ndarray, Kqq: np.ndarray,
+                                yq: np.ndarray, joint: bool) -> float:
+    """The log predictive density of ``yq (m,)`` given a factorised training set, from the
+    cross-kernel ``Ks (n, m)`` and the query kernel with noise ``Kqq (m, m)``: jointly
+    (:func:`joint_log_predictive`) or pointwise (:func:`marginal_log_predictive`)."""
+    m = len(yq)
+    V = solve_triangular(fac.L, Ks, lower=True, check_finite=False)
+    r = yq - Ks.T @ fac.alpha
+    if not joint:
+        var = np.maximum(np.diag(Kqq) - JITTER - np.einsum("ij,ij->j", V, V), 1e-300)
+        return float(-0.5 * np.sum(r * r / var + np.log(var)) - 0.5 * m * LOG_2PI)
+    S = Kqq - V.T @ V
+    try:
+        Ls = cholesky(S, lower=True, check_finite=False)
+    except np.linalg.LinAlgError:
+        S[np.diag_indices(m)] += 1e-6 * (fac.hyp[1] ** 2 + fac.hyp[0] ** 2)
+        Ls = cholesky(S, lower=True, check_finite=False)
+    z = solve_triangular(Ls, r, lower=True, check_finite=False)
+    return float(-0.5 * z @ z - np.log(np.diag(Ls)).sum() - 0.5 * m * LOG_2PI)
 
 
 def marginal_log_predictive(

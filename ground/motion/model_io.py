@@ -60,6 +60,7 @@ def _params(model: DPGP) -> dict:
         "max_support": model.max_support, "support_spacing": model.support_spacing,
         "min_noise_rel": model.min_noise_rel,
         "include_noise": model.include_noise, "likelihood": model.likelihood,
+        "shared_noise": model.shared_noise,
     }
 
 
@@ -78,6 +79,7 @@ def save_model(model: DPGP, path: str | os.PathLike) -> Path:
         "next_label": model._next_label,
         "prior_median": np.asarray(model._prior_median).tolist(),
         "rng_state": model._rng.bit_generator.state, "arrays": ARRAY_DOC,
+        "log_sn": None if model._log_sn is None else list(map(float, model._log_sn)),
     }
     arrays = {
         "header": np.array(json.dumps(header)),
@@ -193,6 +195,8 @@ def load_model(path: str | os.PathLike) -> DPGP:
         model._prior_median = np.asarray(header["prior_median"], float).reshape(2, 4)
         model.history_n_patterns_ = [int(v) for v in header["history_n_patterns"]]
         model._rng.bit_generator.state = header["rng_state"]
+        model._log_sn = (None if header["log_sn"] is None
+                         else np.asarray(header["log_sn"], float).reshape(2))
         _need(model.alpha_ > 0 and model.dt_ > 0, path, "alpha and dt must be > 0")
     except InputError:
         raise

@@ -69,7 +69,7 @@ class PatternSupport:
                 Ks = se_kernel(self.X, Xs, h)
                 mean[:, a] = Ks.T @ self.beta[a]
                 var[:, a] = np.maximum(
-                    h[0] ** 2 - np.einsum("ij,ik,kj->j", Ks, self.Kinv[a], Ks), 0.0)
+                    h[0] ** 2 - np.sum(Ks * (self.Kinv[a] @ Ks), axis=0), 0.0)
             if include_noise:
                 var[:, a] += h[1] ** 2
         return mean, var

@@ -4,8 +4,9 @@ The thesis plans with "a standard forward search [Ross et al., 2008]" (§3.3.1):
 AND-OR tree over beliefs, expanded to a depth ``D``; OR nodes choose the helicopter's action,
 AND nodes average over observations, values backed up by expectimax
 
-.. math:: V_d(b) = \\max_a \\Big[ R(b, a) + \\gamma \\sum_o P(o \\mid b, a)\\, V_{d-1}(\\tau(b, a, o))
-          \\Big],\\qquad V_0(b) = \\hat V(b)
+.. math:: V_d(b) = \\max_a \\Big[ R(b, a)
+          + \\gamma \\sum_o P(o \\mid b, a)\\, V_{d-1}(\\tau(b, a, o)) \\Big],
+          \\qquad V_0(b) = \\hat V(b)
 
 with :math:`\\hat V` a heuristic value at the fringe (Ross et al. §3: online algorithms
 evaluate fringe nodes with a bound or heuristic).

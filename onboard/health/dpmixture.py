@@ -223,8 +223,7 @@ class CoolingBehaviourModel:
         s, log_q = self._is_draws(st.n, sse_ls, 4, eps)  # [N,R]
         a_mat = s[..., None, None] * h_xx[:, None] + np.diag(s0)  # [N,R,4,4]
         h = s[..., None] * st.et[:, None, :] + s0 * mu0  # [N,R,4]
-        chol = np.linalg.cholesky(a_mat)
-        logdet = 2.0 * np.log(np.diagonal(chol, axis1=-2, axis2=-1)).sum(-1)
+        _, logdet = np.linalg.slogdet(a_mat)  # A is SPD; LU never fails where Cholesky might
         sol = np.linalg.solve(a_mat, h[..., None])[..., 0]
         quad = np.einsum("nrk,nrk->nr", h, sol)
         const = 0.5 * np.sum(np.log(s0)) - 0.5 * float(np.sum(s0 * mu0**2))
@@ -377,18 +376,31 @@ class CoolingBehaviourModel:
         return max(alpha, 1e-12)
 
     # ------------------------------------------------------------------ Gibbs (step 1)
+    @staticmethod
+    def site_log_weights(loglik_i: np.ndarray, counts_minus_i: np.ndarray, log_marg_i: float,
+                         log_alpha: float) -> np.ndarray:
+        """Unnormalised log weights of z_i over existing behaviours and, last, a new one::
+
+            log w_j   = log p(v_i|θ_v^j) + log p(e_i|θ_e^j) + log n_{-i,j}      (eq. 4.7)
+            log w_new = log ∫ p(v_i, e_i | θ) dH(θ) + log α                    (eq. 4.8)
+
+        (the common factor 1/(N − 1 + α) cancels; n_{-i,j} = 0 gives weight 0). This is the
+        function the Gibbs sweep samples from."""
+        with np.errstate(divide="ignore"):
+            lw = np.empty(len(loglik_i) + 1)
+            lw[:-1] = loglik_i + np.log(counts_minus_i)
+        lw[-1] = log_marg_i + log_alpha
+        return lw
+
     def conditional_log_probs(self, i: int, z: np.ndarray, params: dict[str, np.ndarray],
                               loglik_i: np.ndarray, log_marg_i: float, alpha: float
                               ) -> np.ndarray:
         """Normalised log p(z_i = j | z_{-i}, θ, α) for j = 0..K-1 and, last, a new behaviour
-        (eqs. 4.7 and 4.8; the common denominator N − 1 + α is kept for clarity)."""
+        (eqs. 4.7 and 4.8), from :meth:`site_log_weights`."""
         k = len(params["b0"])
         counts = np.bincount(np.delete(z, i), minlength=k)[:k].astype(float)
-        n = len(z)
-        with np.errstate(divide="ignore"):
-            lp = np.append(loglik_i + np.log(counts / (n - 1 + alpha)),
-                           log_marg_i + math.log(alpha / (n - 1 + alpha)))
-        return lp - logsumexp(lp)
+        lw = self.site_log_weights(loglik_i, counts, log_marg_i, math.log(alpha))
+        return lw - logsumexp(lw)
 
     def fit(self, cycles: Sequence[CoolingCycle], remaining: Sequence[int] | np.ndarray,
             *, progress: Any = None) -> CoolingBehaviourModel:
@@ -452,18 +464,10 @@ class CoolingBehaviourModel:
         for i in order:
             old = z[i]
             counts[old] -= 1.0
-            with np.errstate(divide="ignore"):
-                lp = ll[i, :k] + np.log(counts[:k])
-            lp_new = log_marg[i] + log_alpha
-            mx = max(lp.max(), lp_new)
-            w = np.exp(lp - mx)
-            cw = np.cumsum(w)
-            tot = cw[-1] + math.exp(lp_new - mx)
-            x = u[i] * tot
-            if x < cw[-1]:
-                j = int(np.searchsorted(cw, x, side="right"))
-                j = min(j, k - 1)
-            else:
+            lw = self.site_log_weights(ll[i, :k], counts[:k], log_marg[i], log_alpha)
+            cw = np.cumsum(np.exp(lw - lw.max()))
+            j = min(int(np.searchsorted(cw, u[i] * cw[-1], side="right")), k)
+            if j == k:
                 if counts[old] == 0:
                     j = old  # singleton re-opens: its MAP given itself is the new θ
                     one = self._map_params(st.take(slice(i, i + 1)))

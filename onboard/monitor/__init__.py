@@ -1,0 +1,21 @@
+"""The onboard battery monitor: CAN frames in, health frames and replacement alerts out.
+
+* :mod:`onboard.monitor.intake` -- one iterator of ``can.Message`` from a bus or a log;
+* :mod:`onboard.monitor.segmenter` -- sample pairing and cooling-rest segmentation;
+* :mod:`onboard.monitor.monitor` -- :class:`Monitor`, the runtime (thesis §4.1.2, eq. 4.10);
+* :mod:`onboard.monitor.state` -- crash-consistent per-pack state;
+* :mod:`onboard.monitor.outputs` -- the monitor's DBC frames;
+* :mod:`onboard.monitor.rerun_log` -- rerun logging and its blueprint;
+* :mod:`onboard.monitor.cli` -- ``onboard monitor``.
+
+In-process use (e.g. a demo)::
+
+    with open_bus("virtual", "kestrel") as bus, Monitor(model, bus, rrd="m.rrd") as mon:
+        summary = mon.run(bus_messages(bus, idle_timeout=2.0), exit_on_dead=True)
+"""
+
+from onboard.monitor.intake import bus_messages, log_messages
+from onboard.monitor.monitor import AlertEvent, Monitor
+from onboard.monitor.outputs import HealthReport
+
+__all__ = ["AlertEvent", "HealthReport", "Monitor", "bus_messages", "log_messages"]

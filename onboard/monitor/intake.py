@@ -102,9 +102,10 @@ def bus_messages(
     while stop is None or not stop():
         try:
             msg = bus.recv(timeout=poll_s)
-        except can.CanError as exc:
+        except (can.CanError, OSError) as exc:  # a flaky transport must not end monitoring
             log.warning("bus receive error: %s", exc)
             msg = None
+            time.sleep(poll_s)
         now = time.monotonic()
         if msg is None:
             if idle_timeout is not None and now - last >= idle_timeout:

@@ -70,7 +70,7 @@ class AlertEvent:
     resent: bool = False  # re-sent on restart: the previous run may have sent it already
 
     def line(self) -> str:
-        tail = " (re-sent after restart)" if self.resent else ""
+        tail = " (after restart, may be a repeat)" if self.resent else ""
         return (f"ALERT pack {self.pack_id} cycle {self.cycle}: "
                 f"P(remaining < {self.threshold_w:g}) = {self.prob:.3f} -> replace{tail}")
 

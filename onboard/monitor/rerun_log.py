@@ -3,7 +3,7 @@
 Entity layout (one recording, timeline ``cycle`` = the pack's cycle index)::
 
     /life/pack_<id>/median, /p10, /p90     remaining cycles (eq. 4.10 distribution), Scalars
-    /life/pack_<id>/prob_below_w           P(remaining < w), Scalars
+    /risk/pack_<id>                        P(remaining < w), Scalars
     /behaviour/pack_<id>                   most probable behaviour (-1 = new), Scalars
     /curves/voltage/pack_<id>/measured     this cycle's samples, Points2D
     /curves/voltage/pack_<id>/fitted       this cycle's least-squares curve (eq. 4.2), LineStrips2D
@@ -42,8 +42,11 @@ def blueprint() -> rrb.Blueprint:
         rrb.Vertical(
             rrb.Horizontal(
                 rrb.TimeSeriesView(origin="/life", name="remaining cycles (median, p10-p90)"),
-                rrb.TimeSeriesView(origin="/behaviour", name="cooling behaviour id"),
-                column_shares=[3, 1],
+                rrb.Vertical(
+                    rrb.TimeSeriesView(origin="/risk", name="P(remaining < w)"),
+                    rrb.TimeSeriesView(origin="/behaviour", name="cooling behaviour id"),
+                ),
+                column_shares=[3, 2],
             ),
             rrb.Horizontal(
                 rrb.Spatial2DView(origin="/curves/voltage", name="voltage rest curve (normalised)"),
@@ -104,11 +107,12 @@ class RerunLog:
         self._styled.add(pid)
         base = f"/life/pack_{pid}"
         for name, color, width in (("median", [30, 120, 220], 2.5), ("p10", [230, 120, 30], 1.0),
-                                   ("p90", [120, 180, 240], 1.0),
-                                   ("prob_below_w", [200, 40, 40], 1.0)):
+                                   ("p90", [120, 180, 240], 1.0)):
             self.rec.log(f"{base}/{name}", rr.SeriesLines(colors=[color], widths=[width],
                                                             names=[f"pack {pid} {name}"]),
                          static=True)
+        self.rec.log(f"/risk/pack_{pid}", rr.SeriesLines(colors=[[200, 40, 40]],
+                                                         names=[f"pack {pid}"]), static=True)
         self.rec.log(f"/behaviour/pack_{pid}", rr.SeriesPoints(names=[f"pack {pid}"]),
                      static=True)
 
@@ -169,7 +173,7 @@ class RerunLog:
         pmf = getattr(est, "pmf", None)
         if grid is not None and pmf is not None and len(grid) == len(pmf):
             rec.log(f"{base}/p90", rr.Scalars(quantile(np.asarray(grid), np.asarray(pmf), 0.9)))
-        rec.log(f"{base}/prob_below_w", rr.Scalars(report.prob_below_w))
+        rec.log(f"/risk/pack_{pid}", rr.Scalars(report.prob_below_w))
         rec.log(f"/behaviour/pack_{pid}", rr.Scalars(report.behaviour_id))
         tn, vn, en = self._normalise(rest.t, rest.v, rest.e)
         curves = self._curves(rest.t, tn, vn, en, est)

@@ -24,11 +24,12 @@ processed again on restart with the same result. Killed after 2: on restart ever
 ``<= last_cycle`` is ignored, the last health pair is re-broadcast and a pending alert is
 sent. The alert is therefore never dropped; it can be repeated only if the process dies in
 the few milliseconds between handing the alert frame to the bus and the second write
-completing (one fsync). Such a re-send is marked "(re-sent after restart)" on the console and
-carries the same ``(PackId, Cycle)`` on the bus, so a receiver can tell; exactly-once delivery
-across a crash is impossible without the receiver's help. The restarted monitor also
-re-broadcasts each pack's last PackHealth/PackLife (at-least-once: the kill may have come
-before they were sent).
+completing (one fsync). Such a re-send is marked "(after restart, may be a repeat)" on the
+console and carries the same ``(PackId, Cycle)`` on the bus, so a receiver can tell;
+exactly-once delivery across a crash is impossible without the receiver's help. (A pending
+alert found at restart is marked the same way even if the kill came before it was sent.)
+The restarted monitor also re-broadcasts each pack's last PackHealth/PackLife
+(at-least-once: the kill may have come before they were sent).
 """
 
 from __future__ import annotations

@@ -120,19 +120,26 @@ class KNNVelocityFlow(KNNFlow):
     """k-NN flow keyed on position and current velocity (see module docstring).
 
     Parameters as :class:`KNNFlow`, plus ``velocity_weight`` τ (seconds): the key is
-    ``(x, y, τ vx, τ vy)``.
+    ``(x, y, τ vx, τ vy)``; ``None`` → the median sampling interval of the training data
+    (then τ·v is the distance covered per fix, the same scale as the spacing of the training
+    points along a track).
     """
 
     uses_velocity_key = True
 
-    def __init__(self, k: int = 10, velocity_weight: float = 60.0, power: float = 1.0,
+    def __init__(self, k: int = 10, velocity_weight: float | None = None, power: float = 1.0,
                  step_s: float | None = None, max_distance_m: float | None = None,
                  n_velocity_points: int = 3) -> None:
         super().__init__(k=k, power=power, step_s=step_s, max_distance_m=max_distance_m,
                          n_velocity_points=n_velocity_points)
-        if velocity_weight < 0:
+        if velocity_weight is not None and velocity_weight < 0:
             raise ValueError("velocity_weight must be >= 0")
         self.velocity_weight = velocity_weight
 
+    def _build(self) -> None:
+        self.velocity_weight_ = (self.velocity_weight if self.velocity_weight is not None
+                                 else median_dt(self.trajectories_))
+        super()._build()
+
     def _keys(self, pos: np.ndarray, vel: np.ndarray) -> np.ndarray:
-        return np.hstack([pos, self.velocity_weight * vel])
+        return np.hstack([pos, self.velocity_weight_ * vel])

@@ -28,6 +28,7 @@ from scipy.linalg import cho_factor, cho_solve
 from scipy.optimize import minimize
 
 from ground.motion.base import Prediction
+from ground.motion.gp_threads import single_threaded
 from ground.motion.trajectory import Trajectory
 
 _LOG2PI = np.log(2 * np.pi)
@@ -68,7 +69,7 @@ class _AxisGP:
         self.x = x
         if len(x) >= 3:
             res = minimize(_neg_lml, theta0, args=(x, y), jac=True, method="L-BFGS-B",
-                           bounds=bounds, options={"maxiter": 60})
+                           bounds=bounds, options={"maxiter": 30})
             theta = res.x
         else:
             theta = theta0
@@ -115,6 +116,7 @@ class SingleTrajectoryGP:
     def add_trajectory(self, trajectory: Trajectory) -> Self:
         return self
 
+    @single_threaded  # tiny matrices: threaded BLAS only adds contention (gp_threads)
     def predict(self, history: Trajectory, horizons_s: np.ndarray) -> Prediction:
         h = np.asarray(horizons_s, dtype=float).reshape(-1)
         if len(history) == 0:

@@ -1,0 +1,90 @@
+"""Lockstep missions against the real MissionEnv: rewards, JSON schema, online learning, rrd."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from firmware_sim.world.mission_env import MissionEnv
+from ground.cli import main as ground_main
+from ground.missions.results import ci95_halfwidth, sliding_window
+from ground.missions.runner import MissionSettings, fly_episode, run_lockstep
+from ground.planner.policies import geometry_from_config, make_planner
+
+
+def test_pursuit_mission_cli_writes_results(tmp_path):
+    out = tmp_path / "r.json"
+    rc = ground_main(["mission", "--scenario", "corridor", "--planner", "pursuit",
+                      "--episodes", "3", "--runs", "2", "--seed", "4", "--json", str(out),
+                      "--plots", str(tmp_path / "plots"), "--rrd-dir", str(tmp_path / "rrd"),
+                      "--quiet"])
+    assert rc == 0
+    res = json.loads(out.read_text())
+    assert set(res) >= {"planner", "scenario", "runs", "mean_reward", "ci95",
+                        "decision_ms_p50", "decision_ms_p95", "patterns"}
+    assert res["planner"] == "pursuit" and res["scenario"] == "corridor"
+    assert len(res["runs"]) == 2 and all(len(r) == 3 for r in res["runs"])
+    flat = [v for r in res["runs"] for v in r]
+    assert all(math.isfinite(v) for v in flat)
+    assert res["mean_reward"] == pytest.approx(np.mean(flat))
+    assert res["ci95"] >= 0 and res["decision_ms_p95"] >= res["decision_ms_p50"] >= 0
+    assert (tmp_path / "plots" / "corridor_pursuit.png").stat().st_size > 1000
+    rrds = sorted((tmp_path / "rrd").glob("*.rrd"))
+    assert len(rrds) == 2 and all(p.stat().st_size > 1000 for p in rrds)
+
+
+def test_episode_reward_equals_sum_of_world_rewards():
+    env = MissionEnv("blocks", seed=3, max_steps=25)
+    planner = make_planner("pursuit", geometry_from_config(env.config), depth=2)
+    res = fly_episode(env, planner, 0)
+    assert res.total == pytest.approx(env.log.total)
+    assert res.steps == len(env.log.rewards) and res.steps <= 25
+    assert len(res.decision_ms) == res.steps
+
+
+def test_pursuit_intercepts_blocks_targets():
+    """Pursuit planning through the forward search must intercept at least one of the three
+    targets it starts next to (intercepting pays +100; doing nothing never does)."""
+    env = MissionEnv("blocks", seed=1, max_steps=40)
+    planner = make_planner("pursuit", geometry_from_config(env.config), depth=3,
+                           budget_ms=None)
+    fly_episode(env, planner, 0)
+    assert env.intercepted.sum() >= 1
+
+
+def test_dpgp_learns_online_across_episodes():
+    s = MissionSettings("blocks", "dpgp", episodes=2, seed=0, depth=2,
+                        env_kwargs={"max_steps": 12})
+    runs = run_lockstep(s)
+    assert len(runs[0]) == 2
+    pats = [e.n_patterns for e in runs[0]]
+    assert pats[0] is not None and pats[0] >= 1 and pats[1] >= pats[0] - 1
+    assert all(math.isfinite(e.total) for e in runs[0])
+
+
+def test_same_seed_same_rewards():
+    s = MissionSettings("corridor", "markov", episodes=2, seed=7, depth=2, budget_ms=None)
+    a = [e.total for e in run_lockstep(s)[0]]
+    b = [e.total for e in run_lockstep(s)[0]]
+    assert a == b
+
+
+def test_bad_cli_input_exits_2(capsys):
+    assert ground_main(["mission", "--scenario", "nowhere", "--planner", "pursuit",
+                        "--episodes", "1"]) == 2
+    assert ground_main(["mission", "--scenario", "tracks:/no/such.csv", "--planner",
+                        "pursuit", "--episodes", "1"]) == 2
+    assert ground_main(["mission", "--scenario", "blocks", "--planner", "pursuit",
+                        "--episodes", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and err.count("error:") == 3
+
+
+def test_results_statistics():
+    assert ci95_halfwidth([1.0]) == 0.0
+    assert ci95_halfwidth([1.0, 3.0]) == pytest.approx(12.7062 * 1.0, rel=1e-3)
+    sw = sliding_window(np.array([[0.0, 2.0, 4.0, 6.0]]), 2)
+    assert np.allclose(sw, [[0.0, 1.0, 3.0, 5.0]])

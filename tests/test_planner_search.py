@@ -1,0 +1,137 @@
+"""Forward search: against brute-force expectimax and a hand-solved problem; rewards; anytime."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from firmware_sim.world.mission_env import GridShareReward, InterceptTrackReward
+from ground.planner.policies import reward_spec_from_model
+from ground.planner.problem import PlanningProblem, RewardSpec
+from ground.planner.search import (
+    ForwardSearch,
+    expectimax_reference,
+    outcome_probs,
+    outcome_table,
+    step_reward,
+)
+
+ACTIONS5 = np.array([[0, 0], [50, 0], [-50, 0], [0, 50], [0, -50]], float)
+
+
+def tiny_problem(T: int = 2, D: int = 3, seed: int = 0, full: bool = False) -> PlanningProblem:
+    rng = np.random.default_rng(seed)
+    return PlanningProblem(
+        heli=[0.0, 0.0], actions=ACTIONS5, means=rng.uniform(-120, 120, (T, 2)),
+        covs=np.array([np.eye(2) * s for s in rng.uniform(200, 3000, T)]), q=np.ones(T),
+        dm=rng.normal(0, 20, (D, T, 2)), dP=np.tile(np.eye(2) * 50.0, (D, T, 1, 1)),
+        reward=RewardSpec(r_obs=80.0, r_int=30.0, penalise_intercept_step=False),
+        full_information=full)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("depth", [1, 2, 3])
+def test_vectorised_search_equals_brute_force_expectimax(seed, depth):
+    pb = tiny_problem(seed=seed)
+    fs = ForwardSearch(max_depth=depth, max_branches=4, budget_ms=None, n_points=32)
+    res = fs.plan(pb)
+    ref = expectimax_reference(pb, depth, max_branches=4, n_points=32)
+    assert res.depth == depth
+    assert np.allclose(res.q_values, ref, atol=1e-8)
+    assert res.action == int(np.argmax(ref))
+
+
+def test_limited_branching_matches_reference_too():
+    pb = tiny_problem(T=3, D=2, seed=5)
+    res = ForwardSearch(max_depth=2, max_branches=2, budget_ms=None).plan(pb)
+    ref = expectimax_reference(pb, 2, max_branches=2)
+    assert np.allclose(res.q_values, ref, atol=1e-8)
+
+
+def test_full_information_and_uncached_reference_agree():
+    pb = tiny_problem(T=2, D=2, seed=3, full=True)
+    res = ForwardSearch(max_depth=2, budget_ms=None).plan(pb)
+
+    def recompute(d, t, mean, cov):  # the "no caching" path: same numbers recomputed
+        return pb.dm[d, t], pb.dP[d, t]
+
+    ref = expectimax_reference(pb, 2, increments=recompute)
+    assert np.allclose(res.q_values, ref, atol=1e-8)
+
+
+def test_hand_solved_interception():
+    """A stationary, perfectly known target 100 m east, moves of 50 m, r_int 10 m:
+    east twice intercepts on step 2. With γ = 1, no heuristic, depth 2:
+    Q(east) = −10 (step 1, not yet) + 100 (intercept) + track bonuses (r_obs = 10: 0, 1)."""
+    pb = PlanningProblem(
+        heli=[0.0, 0.0], actions=ACTIONS5, means=[[100.0, 0.0]], covs=[1e-6 * np.eye(2)],
+        q=[1.0], dm=np.zeros((2, 1, 2)), dP=np.zeros((2, 1, 2, 2)),
+        reward=RewardSpec(r_obs=10.0, r_int=10.0, penalise_intercept_step=False))
+    res = ForwardSearch(max_depth=2, budget_ms=None, gamma=1.0, heuristic_weight=0.0).plan(pb)
+    assert res.action == 1
+    assert res.q_values[1] == pytest.approx(-10.0 + 100.0 + 1.0)
+    # every other first move cannot intercept within two steps: −10 −10
+    assert np.allclose(np.delete(res.q_values, 1), -20.0)
+
+
+def test_observation_branch_probabilities_are_products():
+    table = outcome_table(2, False)
+    p = outcome_probs(np.array([0.3, 0.6]), table, False)
+    expect = {(True, True): 0.18, (True, False): 0.12, (False, True): 0.42,
+              (False, False): 0.28}
+    for row, pr in zip(table, p, strict=True):
+        assert pr == pytest.approx(expect[tuple(bool(v) for v in row)])
+    assert p.sum() == pytest.approx(1.0)
+
+
+def test_expected_reward_is_the_worlds_reward_for_known_states():
+    """On (nearly) deterministic beliefs the planner's expected reward equals the world's
+    reward model exactly (CORRIDOR/BLOCKS and city)."""
+    rng = np.random.default_rng(0)
+    rm = InterceptTrackReward(r_int_m=50.0, r_obs_m=250.0)
+    spec = reward_spec_from_model(rm, 50.0, (0.0, 0.0))
+    for _ in range(50):
+        h = rng.uniform(0, 500, 2)
+        xy = h + rng.normal(0, 150, (3, 2))
+        was = rng.random(3) < 0.3
+        r_world, _ = rm.evaluate(h, xy, was, np.ones(3, bool), 1)
+        d = np.linalg.norm(xy - h, axis=1)
+        r = step_reward(spec, h, xy, np.tile(1e-9 * np.eye(2), (3, 1, 1)), (~was).astype(float),
+                        (d <= 250.0).astype(float), (d <= 50.0).astype(float))
+        assert float(r) == pytest.approx(float(r_world))
+    city = GridShareReward(cell_m=254.5, origin=(0.0, 0.0))
+    cs = reward_spec_from_model(city, 254.5, (0.0, 0.0))
+    for _ in range(30):
+        h = (rng.integers(0, 20, 2) + 0.5) * 254.5
+        xy = h + rng.normal(0, 200, (1, 2))
+        r_world, _ = city.evaluate(h, xy, np.zeros(1, bool), np.ones(1, bool), 0)
+        r = step_reward(cs, h, xy, np.tile(1e-6 * np.eye(2), (1, 1, 1)), np.ones(1),
+                        np.ones(1), np.zeros(1))
+        assert float(r) == pytest.approx(float(r_world), abs=1e-6)
+
+
+def test_anytime_returns_deepest_completed_depth():
+    ticks = itertools.count()
+    # each clock read advances 10 ms: depth 1 completes, then the budget is exhausted
+    clock = lambda: next(ticks) * 0.010  # noqa: E731
+    fs = ForwardSearch(max_depth=4, budget_ms=25.0, clock=clock)
+    res = fs.plan(tiny_problem(D=4))
+    assert 1 <= res.depth < 4
+    full = ForwardSearch(max_depth=res.depth, budget_ms=None).plan(tiny_problem(D=4))
+    assert res.action == full.action and np.allclose(res.q_values, full.q_values)
+
+
+def test_unlimited_budget_reaches_max_depth():
+    res = ForwardSearch(max_depth=3, budget_ms=None).plan(tiny_problem(D=3))
+    assert res.depth == 3 and res.nodes > 1
+
+
+def test_configuration_errors():
+    with pytest.raises(ValueError):
+        ForwardSearch(max_depth=0)
+    with pytest.raises(ValueError):
+        ForwardSearch(budget_ms=-1)
+    with pytest.raises(ValueError):
+        RewardSpec(r_obs=10.0, r_int=20.0)
