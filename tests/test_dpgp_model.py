@@ -218,3 +218,22 @@ def test_irregular_timing_and_resampling() -> None:
     # horizons off the integration grid are hit exactly
     p = m.predict(tr.until(4.5), np.array([1.0, 3.0]))
     assert p.mean.shape == (2, 2) and np.all(np.diff(p.cov[:, 0, 0]) > 0)
+
+
+def test_far_pattern_shortcut_matches_conditioning() -> None:
+    """A pattern far (> 7 length scales) from the query: the shortcut (GP prior predictive)
+    equals the conditioned likelihood computed by brute force."""
+    from ground.motion.dpgp import descriptor
+
+    trajs, _ = crossing_flows(3, seed=6, n=8)
+    m = DPGP(n_sweeps=1, random_state=0).fit(trajs)
+    p = m._patterns[m._order[0]]
+    hyp = np.exp(p.log_hyp)
+    shift = 8.0 * hyp[:, 2:].max() + 400.0
+    X, Y = m._X[0] + shift, m._Y[0]
+    assert m._far(X, p, hyp)
+    got = m._loglik(X, Y, descriptor(X), p, None)
+    Xc = np.concatenate([m._X[k] for k in p.members])
+    Yc = np.concatenate([m._Y[k] for k in p.members])
+    want = _brute_loglik(X, Y, Xc, Yc, hyp, m.likelihood)
+    assert got == pytest.approx(want, abs=1e-6)

@@ -43,23 +43,36 @@ so any step length is stable.
 
 Ageing (applied once per cycle by :meth:`NiMHPack.end_cycle`, driven by what that cycle's
 simulation did): hydride-alloy corrosion ``D`` grows with an Arrhenius rate in the cycle's mean
-temperature and consumes electrolyte; electrolyte is also lost by venting in proportion to the
-cycle's overcharge (oxygen evolved). While the separator is well filled ageing is slow; once
-the fill ``e`` falls below a critical level the cell dries out: its usable capacity, ohmic and
-diffusion resistance (so the rest-voltage relaxation amplitude and time constant), and its
-oxygen-recombination time all worsen, and the lost capacity means more of each charge ends up
-as overcharge, which vents more electrolyte — the positive feedback that makes a cell die
-quickly once it starts.
+temperature and consumes electrolyte; electrolyte is also lost by venting, in proportion to
+the cycle's overcharge (O₂ evolved) and to the charge a cell was driven through in reversal.
+While the separator is well filled ageing is slow. Once the fill ``e`` falls below a critical
+level the cell dries out, with utilisation u = (e/e_c)^2 of its active material:
+
+* capacity ∝ (1 − D)·u ("can no longer hold charge");
+* ohmic and charge-transfer resistance ∝ (1 + g_R·D)/u^p_R, diffusion resistance R2 (and
+  with it τ2 = R2·C2) ∝ (1 + g_D·D)/u^p_D: the rest-voltage relaxation of eq. 4.2 grows in
+  amplitude and slows down;
+* charge acceptance falls: the O₂ onset moves earlier (a more polarised positive electrode
+  reaches the oxygen-evolution potential sooner) and recombination slows, so more of each
+  charge becomes heat, some of it released after the charge — the temperature curve of
+  eq. 4.3 rises and peaks higher.
+
+The positive feedback (less capacity → more overcharge and deeper reversal of that cell →
+more venting) makes a cell die quickly once it starts.
 
 Pack-to-pack variation: the twelve cells are grouped as the pack's weakest cell and the other
 eleven ("bulk", treated as identical). A latent manufacturing defect (probability ~0.5, e.g. an
 under-filled cell) gives the weakest cell a lower initial electrolyte fill. It behaves exactly
-like the others until its fill reaches the critical level, then, as the smallest cell of a
-series string, it is overcharged every cycle and dies first: short-life packs (< 400
-cycles). Packs without the defect dry out uniformly much later (> 600 cycles). Small
-continuous variation of capacity, resistance, ageing rates and fill gives the spread. Early in
-life all packs look alike; the differences appear in the last couple of hundred cycles, as
-the thesis reports (§4.1).
+like the others until its fill reaches the critical level; then, as the smallest cell of a
+series string, it is driven into reversal at the end of each discharge and evolves oxygen early
+in each charge, and its heat trips the charger's dT/dt termination before the other cells are
+full: short-life packs (< 400 cycles). Packs without the defect dry out uniformly much later
+(> 600 cycles). Small continuous variation of capacity, resistance, ageing rates, fill and
+thermal coupling gives the spread. Early in life all packs look alike; the differences
+appear in the last couple of hundred cycles, as the thesis reports (§4.1).
+
+Numerical note: lives depend slightly (~2 %) on the integration step (the stand's default
+steps were checked against steps three times shorter).
 
 Death ("can no longer hold charge", §4.1.1) is decided by the test stand from the measured
 discharge capacity; see :mod:`firmware_sim.charger.stand`.
@@ -454,10 +467,11 @@ class NiMHPack:
         """Apply one cycle's ageing from what the cycle did; reset the cycle accumulators.
 
         Per group, with A(T) = exp(−Ea/R (1/T̄ − 1/T_ref)) at the cycle's mean core
-        temperature T̄ and q = overcharge (O₂ evolved) in units of the nominal capacity::
+        temperature T̄, q = overcharge (O₂ evolved) and r = charge driven through the cell in
+        reversal, both in units of the nominal capacity, and κ the pack's rate multipliers::
 
-            ΔD = k_D A(T) · κ_D · acceleration                        (corrosion)
-            Δe = −(c_e ΔD + k_v A(T) q κ_v · acceleration)            (electrolyte loss)
+            ΔD = k_D A(T) κ_D · acceleration                                  (corrosion)
+            Δe = −(c_e ΔD + (k_v q + k_r r) A(T) κ_v · acceleration)   (electrolyte loss)
         """
         d, p = self.design, self.params
         t_mean = self._temp_sum / self._temp_time if self._temp_time > 0 else self.core_c

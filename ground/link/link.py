@@ -103,7 +103,7 @@ class StepFrame:
     repeat: bool = False
     inferred: bool = False
     closed: bool = False
-    wall: float = 0.0
+    wall: float = 0.0          # arrival of the last part (SYSTEM_TIME or report)
 
 
 @dataclass(frozen=True)
@@ -167,6 +167,9 @@ class MavLink:
         self.texts_total = 0
         self.positions: deque[tuple[int, np.ndarray, np.ndarray]] = deque(maxlen=256)
         self.link_up = False
+        #: last time the receiver found the socket empty (a frame whose last part is older
+        #: than that by a margin is complete)
+        self.drained_at = 0.0
         self._cond = threading.Condition(threading.RLock())
         self._send_lock = threading.Lock()
         self._acks: deque[tuple[float, int, int]] = deque(maxlen=256)  # (wall, cmd, result)
@@ -435,14 +438,15 @@ class MavLink:
         port = getattr(conn, "port", None)
         fd = port.fileno() if port is not None and hasattr(port, "fileno") else None
         if fd is not None and fd >= 0:
-            r, _, _ = select.select([fd], [], [], 0.05)
+            r, _, _ = select.select([fd], [], [], 0.01)
             if not r:
-                self._close_frame()
+                self.drained_at = time.monotonic()
                 return
         datagram = isinstance(conn, mavutil.mavudp)
         for _ in range(500):
             data = conn.recv()
             if not data:
+                self.drained_at = time.monotonic()
                 return
             self._parse(conn, bytes(data), datagram)
 
@@ -484,12 +488,6 @@ class MavLink:
         self.stats[key] += 1
         if self.stats[key] <= 3 or self.stats[key] % 100 == 0:
             log.debug("%s #%d: %s", key, self.stats[key], reason)
-
-    def _close_frame(self) -> None:
-        with self._cond:
-            if self.frames and not self.frames[-1].closed:
-                self.frames[-1].closed = True
-                self._cond.notify_all()
 
     def _append_frame(self, frame: StepFrame) -> None:
         if self.frames and not self.frames[-1].closed:
@@ -620,6 +618,7 @@ class MavLink:
             st.sim_time_ms = frame.t_ms
         rep.t_ms = frame.t_ms
         frame.reports.append(rep)
+        frame.wall = now
         st.targets[rep.callsign] = rep
 
     def _on_statustext(self, m: Any) -> None:

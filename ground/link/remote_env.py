@@ -100,7 +100,8 @@ class MavlinkMissionEnv:
     vehicle_timeout_s : wall seconds to wait for the vehicle / a world step before
         :class:`LinkError`
     resend_s : wall period of setpoint re-sends while waiting for a step
-    settle_s : wall time a step's reports get to arrive after its SYSTEM_TIME
+    settle_s : a step's reports are complete once a non-report message followed them or
+        the socket stayed empty this long after the last one
     close_link : close ``link`` in :meth:`close`
     """
 
@@ -108,7 +109,7 @@ class MavlinkMissionEnv:
                  info: str | None = None, action_space: str = "grid", directions: int = 8,
                  n_targets: int | None = None, alerts: bool | None = None,
                  progress: MissionProgress | None = None, vehicle_timeout_s: float = 20.0,
-                 resend_s: float = 0.05, settle_s: float = 0.01, close_link: bool = False,
+                 resend_s: float = 0.05, settle_s: float = 0.02, close_link: bool = False,
                  **overrides: Any) -> None:
         self._ref = MissionEnv(scenario, seed, info=info, action_space=action_space,
                                directions=directions, n_targets=n_targets, alerts=alerts,
@@ -182,12 +183,14 @@ class MavlinkMissionEnv:
             return
         if t_ms <= self.t0_ms(episode - 1):
             return
+        predicted = self.t0_ms(episode)
         self._t0[episode] = t_ms
         for later in [k for k in self._t0 if k > episode and k not in self._t0_exact]:
             del self._t0[later]
         if exact:
             self._t0_exact.add(episode)
-        self.stats["t0_corrections"] += 1
+        if predicted != t_ms:
+            self.stats["t0_corrections"] += 1
 
     def _sync(self) -> list[StepFrame]:
         """Digest new frames/texts (boundary evidence); returns the queue of closed frames
@@ -199,8 +202,8 @@ class MavlinkMissionEnv:
             start = max(self._frames_seen, base)
             for idx in range(start, link.frames_total):
                 f = link.frames[idx - base]
-                if not f.closed and time.monotonic() - f.wall < self.settle_s:
-                    break
+                if not f.closed and link.drained_at - f.wall < self.settle_s:
+                    break  # its reports may still be arriving
                 out.append((f, idx))
                 self._frames_seen = idx + 1
             tbase = link.texts_total - len(link.texts)

@@ -105,11 +105,17 @@ class VehicleState:
             "battery_voltage_v": self.battery_voltage_v,
             "sim_time_s": None if self.sim_time_ms is None else self.sim_time_ms / 1000.0,
             "targets": [{"callsign": r.callsign, "icao": r.icao, "lat_deg": r.lat_deg,
-                         "lon_deg": r.lon_deg,
-                         "xy_m": None if r.xy is None else [float(r.xy[0]), float(r.xy[1])]}
-                        for r in tg],
+                         "lon_deg": r.lon_deg, "xy_m": self._xy_of(r)} for r in tg],
             "last_statustext": self.statustexts[-1][1] if self.statustexts else None,
         }
+
+    def _xy_of(self, r: TargetReport) -> list[float] | None:
+        if r.xy is not None:
+            return [float(r.xy[0]), float(r.xy[1])]
+        if self.origin is None:
+            return None
+        x, y = self.origin.to_local(r.lat_deg, r.lon_deg)
+        return [float(x), float(y)]
 
     def describe(self) -> str:
         """Human-readable multi-line summary (``ground status``)."""

@@ -20,7 +20,9 @@ trajectories, only the ``n_max`` trajectories nearest to the query (mean over th
 descriptor points of the distance to the nearest descriptor point of the member) are
 conditioned on. This bounds the cost of one likelihood by ``O((n_max·m)³)`` whatever the
 pattern size. Deviation (cost bound on long tracks): if those trajectories hold more than
-``max_cond_points`` points, each is thinned to every k-th point.
+``max_cond_points`` points, each is thinned to every k-th point. A pattern whose points all
+lie more than 7 length scales (per axis) from the query cannot influence it (kernel values
+< 2·10⁻¹¹ σ²); its likelihood is then the GP prior predictive, computed without conditioning.
 
 Inference (Algorithm 1, §3.2.2). Gibbs sweeps: each ``z_i`` is resampled from eq. 3.8 /
 eq. 3.9; the new-pattern integral of eq. 3.9 is Monte Carlo over ``n_mc`` draws of the
@@ -203,8 +205,8 @@ class DPGP:
                  n_mc: int = 20, n_max: int = 10, dt: float | None = None,
                  hyper_prior: HyperPrior | None = None, refit_every: int = 10,
                  random_state: int | None = None, max_cond_points: int = 200,
-                 max_fit_points: int = 300, max_support: int = 200,
-                 support_spacing: float = 0.3,
+                 max_fit_points: int = 300, max_support: int = 100,
+                 support_spacing: float = 0.5,
                  min_noise_rel: float = 0.01, include_noise: bool = True,
                  likelihood: str = "joint", shared_noise: bool = True) -> None:
         self.alpha_prior = alpha_prior
@@ -631,6 +633,7 @@ class DPGP:
         """Online update (§3.2.3): most-likely assignment; every ``refit_every`` additions
         ``n_sweeps`` full sweeps (data scales and eq. 3.9 draws re-derived first)."""
         self._ensure_init()
+        self.completion_models_ = []   # retained partial-observability models are now stale
         i = self._ingest(trajectory)
         if self.scale_ is None or len(self._X) <= 2:
             self._finish_ingest()
