@@ -205,8 +205,8 @@ def main(argv: list[str] | None = None) -> int:
     Step("train", _cmd("onboard", "train", "--cycles", str(stand / "cooling_cycles.csv"),
                        "--packs", str(stand / "packs.csv"), "--out", str(model), "--seed",
                        str(args.seed), *quiet), run_dir).run()
-    say(f"      {json.loads(model.read_text()).get('n_behaviours', '?')} cooling behaviours "
-        f"-> {model}")
+    n_beh = len(json.loads(model.read_text()).get("behaviours", []))
+    say(f"      {n_beh} cooling behaviours -> {model}")
 
     # 3-4. CAN bus, monitor, helicopter, ground station, pack stream -------------------------
     can_port = _free_port()
@@ -273,12 +273,14 @@ def main(argv: list[str] | None = None) -> int:
     mon = json.loads((run_dir / "monitor-summary.json").read_text())
     mission = json.loads((run_dir / "mission.json").read_text())
     pack = mon.get("packs", {}).get(str(HELI_PACK_ID), {})
-    death = stream.tail(1)
+    death_match = re.search(r"died at cycle (\d+)", stream.out_path.read_text())
+    death = int(death_match.group(1)) if death_match else None
+    first = pack.get("first_alert_cycle")
     say("")
     say("summary")
-    say(f"  battery: pack {HELI_PACK_ID}: {pack.get('cycles_processed', '?')} cooling cycles "
-        f"classified, first replacement alert at cycle {pack.get('first_alert_cycle')}; "
-        f"stand: {death.strip()}")
+    say(f"  battery: pack {HELI_PACK_ID} died at cycle {death}; the monitor classified "
+        f"{pack.get('cycles_processed', '?')} cooling cycles; first replacement alert at cycle "
+        f"{first}" + (f" ({death - first} cycles before death)" if first and death else ""))
     say(f"  CAN frames at the monitor: {mon.get('frames', {})}")
     say(f"  alerts seen by the helicopter gateway: {len(gateway.alerts) if gateway else 0}")
     say(f"  mission: BLOCKS, planner {mission.get('planner')}, episode rewards "

@@ -52,10 +52,13 @@ class LastSeenPursuit:
         return min(acts, key=lambda a: math.dist(env.next_heli_xy(here, a)[0], goal))
 
 
-def fly(env: Any, episodes: int, *, quiet: bool = False) -> list[dict[str, Any]]:
-    """Fly episodes ``progress.next_episode`` … ``episodes − 1`` (all when no progress)."""
+def fly(env: Any, episodes: int, *, start: int | None = None,
+        quiet: bool = False) -> list[dict[str, Any]]:
+    """Fly episodes ``start`` … ``episodes − 1``; ``start`` defaults to the progress's
+    ``next_episode`` (0 without progress)."""
     prog = env.progress
-    start = prog.next_episode if prog is not None else 0
+    if start is None:
+        start = prog.next_episode if prog is not None else 0
     out = []
     policy = LastSeenPursuit()
     e = start
@@ -66,7 +69,6 @@ def fly(env: Any, episodes: int, *, quiet: bool = False) -> list[dict[str, Any]]
             break
         policy.begin(env, obs)
         done, steps, info = False, 0, {}
-        total = float(info.get("episode_reward", 0.0))
         while not done:
             obs, r, done, info = env.step(policy.act(env, obs))
             policy.observe(obs)

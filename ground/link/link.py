@@ -244,8 +244,10 @@ class MavLink:
                 log.debug("send failed: %s", exc)
 
     def _hb_loop(self) -> None:
-        while not self._stop.wait(self.heartbeat_period_s):
+        while True:
             self.send_heartbeat()
+            if self._stop.wait(self.heartbeat_period_s):
+                return
 
     def send_heartbeat(self) -> None:
         self._send(lambda m: m.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
@@ -514,6 +516,7 @@ class MavLink:
                 if self.frames and not self.frames[-1].closed:
                     self.frames[-1].closed = True
             if mtype == "HEARTBEAT":
+                first = st.last_heartbeat_wall is None
                 if self.target_system is None:
                     self.target_system = src
                 self.target_component = m.get_srcComponent()
@@ -527,6 +530,8 @@ class MavLink:
                 st.last_heartbeat_wall = now
                 self._last_rx_hb = now
                 self.link_up = True
+                if first:  # udpin: now we know where to send; don't wait for the next tick
+                    self.send_heartbeat()
             elif mtype == "COMMAND_ACK":
                 ts = getattr(m, "target_system", 0)
                 if ts in (0, self.sysid):

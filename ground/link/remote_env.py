@@ -100,8 +100,9 @@ class MavlinkMissionEnv:
     vehicle_timeout_s : wall seconds to wait for the vehicle / a world step before
         :class:`LinkError`
     resend_s : wall period of setpoint re-sends while waiting for a step
-    settle_s : a step's reports are complete once a non-report message followed them or
-        the socket stayed empty this long after the last one
+    settle_s : a step's reports are complete once any other message from the vehicle
+        followed them (normally within one LOCAL_POSITION_NED period, which is set to
+        50 Hz), or, failing that, once the socket stayed empty this long after the last one
     close_link : close ``link`` in :meth:`close`
     """
 
@@ -109,7 +110,7 @@ class MavlinkMissionEnv:
                  info: str | None = None, action_space: str = "grid", directions: int = 8,
                  n_targets: int | None = None, alerts: bool | None = None,
                  progress: MissionProgress | None = None, vehicle_timeout_s: float = 20.0,
-                 resend_s: float = 0.05, settle_s: float = 0.02, close_link: bool = False,
+                 resend_s: float = 0.05, settle_s: float = 0.1, close_link: bool = False,
                  **overrides: Any) -> None:
         self._ref = MissionEnv(scenario, seed, info=info, action_space=action_space,
                                directions=directions, n_targets=n_targets, alerts=alerts,
@@ -274,14 +275,20 @@ class MavlinkMissionEnv:
         deadline = time.monotonic() + self.vehicle_timeout_s
         while True:
             queue = self._sync()
-            while queue:
-                f = queue.pop(0)
+            # join at the newest reported step: frames queued while we were busy are stale
+            best: tuple[int, int, StepFrame] | None = None
+            for f in queue:
                 e, k = self._episode_of(f.t_ms, f.repeat)
                 if e >= want and k <= self.manifest(e).n_steps:
-                    if e > want:
-                        self.stats["episodes_missed"] += e - want
-                        log.warning("vehicle is already in episode %d (wanted %d)", e, want)
-                    return self._begin(e, k, f)
+                    best = (e, k, f)
+            if best is not None:
+                e, k, f = best
+                del queue[:queue.index(f) + 1]
+                if e > want:
+                    self.stats["episodes_missed"] += e - want
+                    log.warning("vehicle is already in episode %d (wanted %d)", e, want)
+                return self._begin(e, k, f)
+            queue.clear()
             if time.monotonic() > deadline:
                 raise LinkError(f"no world step of episode {want} from the vehicle within "
                                 f"{self.vehicle_timeout_s:g} s")
@@ -374,7 +381,21 @@ class MavlinkMissionEnv:
             while queue and not self.done:
                 fe, fk = self._episode_of(queue[0].t_ms, queue[0].repeat)
                 if fe > e:
-                    break  # the next episode's: left for reset()
+                    # the next episode's (left for reset()): ours ended unseen — score its
+                    # remaining steps as reported by nothing
+                    k_end = (self.t0_ms(e + 1) - self.t0_ms(e)) // self.dt_ms
+                    for gap_k in range(self.k + 1, max(k_end, self.k + 1) + 1):
+                        r, nw, _mv, obs, seen = self._advance(e, gap_k, None)
+                        total += r
+                        newly |= nw
+                        covered.append(gap_k)
+                        self.stats["steps_without_report"] += 1
+                        if self.done:
+                            break
+                    if obs is None:
+                        obs, seen = self._observe(e, self.k, None)
+                    self.done = True
+                    break
                 f = queue.pop(0)
                 if fe < e or fk <= self.k:
                     continue
@@ -492,14 +513,17 @@ class MavlinkMissionEnv:
 
     def _heli_at(self, t_ms: int) -> np.ndarray:
         """Helicopter position at simulated time ``t_ms`` from the LOCAL_POSITION_NED samples:
-        x(t) = x(t_s) + v(t_s)·(t − t_s) for the nearest sample s, never beyond the goal."""
+        x(t) = x(t_s) + v(t_s)·(t − t_s), never beyond the commanded goal, from the latest
+        sample s at or before t (samples after t may already show the next episode's
+        teleport); the nearest sample when none is recent."""
         with self.link.lock:
             samples = list(self.link.positions)
         if t_ms == self.t0_ms(self.episode) and self.episode >= 0:
             return self.start_xy.copy()
         if not samples:
             return self.heli_xy.copy()
-        tb, xy, v = min(samples, key=lambda s: abs(s[0] - t_ms))
+        before = [s for s in samples if t_ms - self.dt_ms <= s[0] <= t_ms]
+        tb, xy, v = before[-1] if before else min(samples, key=lambda s: abs(s[0] - t_ms))
         dt = (t_ms - tb) / 1000.0
         p = xy + v * dt
         g = self._goal

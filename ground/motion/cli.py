@@ -188,13 +188,10 @@ def _predict_eval(args: argparse.Namespace) -> int:
             models["dpgp"] = load_model(args.dpgp_model)
     train = _subset(read_tracks(args.train), args.max_train, args.seed, "train")
     test = _subset(read_tracks(args.test), args.max_test, args.seed + 1, "test")
-    if "dpgp" in methods and "dpgp" not in models and args.sweeps is not None:
-        from ground.motion.dpgp import DPGP
-
-        models["dpgp"] = DPGP(random_state=args.seed, **_dpgp_kwargs(args.sweeps)).fit(train)
+    kw = _dpgp_kwargs(args.sweeps) if "dpgp" in methods else {}
     doc = run_predict_eval(train, test, horizons, methods=methods, seed=args.seed,
                            n_cuts=args.cuts, ade_step_s=args.ade_step_s, models=models,
-                           quiet=args.quiet)
+                           quiet=args.quiet, dpgp_kwargs=kw)
     doc["train_file"], doc["test_file"] = args.train, args.test
     _write_json(args.json, doc)
     if args.plots:

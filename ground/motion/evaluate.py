@@ -206,11 +206,13 @@ def run_predict_eval(
     ade_step_s: float = 30.0,
     models: dict[str, object] | None = None,
     quiet: bool = True,
+    dpgp_kwargs: dict | None = None,
 ) -> dict:
     """The whole benchmark; returns the JSON document of ``ground predict-eval``.
 
     ``models`` may supply already fitted models by method name (e.g. a DPGP loaded from a
-    model file); those are not refitted and their ``fit_s`` is 0.
+    model file); those are not refitted, their ``fit_s`` is 0 and ``prefitted`` is true.
+    ``dpgp_kwargs``: extra DPGP constructor arguments (e.g. ``{"n_sweeps": 2}``).
     """
     from onboard.progress import progress
 
@@ -225,7 +227,7 @@ def run_predict_eval(
                  "horizons_s": [float(x) for x in h], "ade_step_s": ade_step_s, "seed": seed}
     for name in methods:
         pre = models is not None and name in models
-        model = models[name] if pre else make_method(name, seed)
+        model = models[name] if pre else make_method(name, seed, dpgp_kwargs)
         log.info("evaluating %s", name)
         res = evaluate_method(
             model, train, test, cuts, prefitted=pre,
