@@ -29,21 +29,25 @@ from ground.planner.search import ForwardSearch, expectimax_reference
 
 
 def record_problems(planner, env, n_episodes: int, max_problems: int):
-    """Fly episodes with ``planner``; keep (planner state snapshot) problems along the way."""
-    problems, states = [], []
+    """Fly episodes with ``planner``; keep the decision problems met along the way (with
+    their real belief forecasts) and the time each forecast took (ms)."""
+    problems, forecast_ms = [], []
     orig = planner.decide
 
     def spy(heli, actions, costs):
         if len(problems) < max_problems:
-            problems.append(planner.problem(heli, actions, costs))
-            states.append((heli.copy(), actions.copy(), costs.copy()))
+            t = time.perf_counter()
+            pb = planner.problem(heli, actions, costs)
+            forecast_ms.append((time.perf_counter() - t) * 1e3)
+            if pb.q.sum() > 0 or len(problems) < max_problems // 2:
+                problems.append(pb)
         return orig(heli, actions, costs)
 
     planner.decide = spy
     for e in range(n_episodes):
         fly_episode(env, planner, e)
     planner.decide = orig
-    return problems, states
+    return problems, forecast_ms
 
 
 def pct(x):
@@ -74,23 +78,21 @@ def main() -> None:
 
     rows = {}
     for name, pl in (("dpgp", dp), ("pursuit", pu)):
-        probs, states = record_problems(pl, MissionEnv("blocks", seed=11), 2, n_prob)
+        probs, fc_ms = record_problems(pl, MissionEnv("blocks", seed=11), 2, n_prob)
+        f50, f95 = pct(fc_ms)
+        print(f"{name:8s} belief forecasts for the decision (3 targets, 4 steps): "
+              f"p50 {f50:.2f} ms, p95 {f95:.2f} ms")
         for depth in (3, 4):
-            pl.search = ForwardSearch(max_depth=depth, max_branches=3, budget_ms=None)
-            full, search_only, depths = [], [], []
-            for heli, acts, costs in states:
-                t = time.perf_counter()
-                pb = pl.problem(heli, acts, costs)
-                r = pl.search.plan(pb)
-                full.append((time.perf_counter() - t) * 1e3)
-                search_only.append(r.elapsed_ms)
+            fs = ForwardSearch(max_depth=depth, max_branches=3, budget_ms=None)
+            full, depths = [], []
+            for pb, f in zip(probs, fc_ms, strict=False):
+                r = fs.plan(pb)
+                full.append(f + r.elapsed_ms)
                 depths.append(r.depth)
             p50, p95 = pct(full)
-            s50, s95 = pct(search_only)
             rows[(name, depth)] = (p50, p95)
-            print(f"{name:8s} depth {depth}: decision p50 {p50:7.2f} ms  p95 {p95:7.2f} ms   "
-                  f"(search alone p50 {s50:6.2f}, p95 {s95:6.2f}; n={len(full)}; "
-                  f"depth reached {min(depths)}..{max(depths)})")
+            print(f"{name:8s} depth {depth}: decision (forecast + search) p50 {p50:7.2f} ms  "
+                  f"p95 {p95:7.2f} ms  (n={len(full)}, depth reached {min(depths)}..{max(depths)})")
         if name == "pursuit":
             # -- baseline: node-by-node expectimax on the same problems ----------------------
             sub = probs[: 5 if args.quick else 10]

@@ -153,3 +153,31 @@ def test_unfitted_model_falls_back_to_stationary():
 def test_config_is_validated():
     with pytest.raises(ValueError, match="r_obs"):
         BeliefConfig(r_obs=0.0)
+
+
+def test_dpgp_predictor_learns_gappy_tracks_through_algorithm_2():
+    """Online learning (§3.3.3): a track with a gap goes through DPGP.add_partial — the gap
+    is filled (Algorithm 2) so the model holds the whole track, not just the seen points."""
+    from ground.belief.predictor import DPGPPredictor, dpgp_add_partial
+    from ground.motion.dpgp import DPGP
+
+    calls = []
+
+    def recording_add_partial(model, traj, obs_xy, r):
+        calls.append(int((~traj.observed).sum()))
+        dpgp_add_partial(model, traj, obs_xy, r)
+
+    pred = DPGPPredictor(DPGP(random_state=0, n_sweeps=1, refit_every=0),
+                         partial_learner=recording_add_partial)
+    for k in range(3):
+        pred.learn(_line(str(k)))
+    tr = _line("gappy", n=20)
+    observed = np.ones(20, bool)
+    observed[8:13] = False
+    gappy = Trajectory("gappy", tr.t, tr.xy, observed)
+    observer = np.tile([[0.0, 500.0]], (20, 1))  # far away: the gap is "not near the observer"
+    pred.learn(gappy, observer, 50.0)
+    assert pred.n_learned_ == 4 and calls == [5]  # complete tracks skip Algorithm 2
+    assert len(pred.model.track_ids_) == 4
+    m, P = pred.open_loop(_line("q", n=4), np.array([150.0, 0.0]), np.eye(2), 10.0, 3)
+    assert m[-1, 0] > 150.0 + 60.0  # the learned flow carries the belief downstream

@@ -237,3 +237,21 @@ def test_far_pattern_shortcut_matches_conditioning() -> None:
     Yc = np.concatenate([m._Y[k] for k in p.members])
     want = _brute_loglik(X, Y, Xc, Yc, hyp, m.likelihood)
     assert got == pytest.approx(want, abs=1e-6)
+
+
+def test_persistent_noise_model_widens_long_horizons() -> None:
+    trajs, _ = crossing_flows(4, seed=8)
+    m = DPGP(n_sweeps=0, random_state=0, noise_model="white").fit(trajs)
+    q = trajs[0].until(trajs[0].t[5])
+    h = np.array([5.0, 50.0])
+    white = m.predict(q, h)
+    m.noise_model = "persistent"
+    pers = m.predict(q, h)
+    np.testing.assert_allclose(pers.mean, white.mean, atol=0.5)  # Σ feeds back into μ
+    sn2 = np.exp(2 * m._patterns[m._order[0]].log_hyp[:, 1])
+    assert np.trace(pers.cov[1]) > np.trace(white.cov[1])
+    assert np.trace(pers.cov[1]) >= 50.0 ** 2 * sn2.min()
+    ps = m.predict_samples(q, h, n_samples=3000, random_state=0)
+    assert np.trace(ps.cov[1]) == pytest.approx(np.trace(pers.cov[1]), rel=0.15)
+    with pytest.raises(ValueError):
+        DPGP(noise_model="pink")

@@ -236,8 +236,12 @@ def test_unsigned_commands_never_move_a_signing_vehicle(ground_port, tmp_path):
 def test_command_without_vehicle_gives_up_clearly(ground_port):
     link = MavLink(f"udpin:127.0.0.1:{ground_port}")
     try:
-        with pytest.raises(CommandError, match="no COMMAND_ACK after 2 attempts"):
-            link.command_long(mavlink.MAV_CMD_DO_SET_MODE, (1.0, 4.0), retries=2,
+        t0 = time.monotonic()
+        with pytest.raises(CommandError, match="DO_SET_MODE") as exc:
+            link.command_long(mavlink.MAV_CMD_DO_SET_MODE, 1.0, 4.0, retries=2,
                               timeout_s=0.2)
+        assert "2" in str(exc.value)  # says how many attempts it made
+        assert 0.3 < time.monotonic() - t0 < 5.0
+        assert link.stats["commands_sent"] == 2
     finally:
         link.close()

@@ -149,6 +149,14 @@ class ModelPredictor:
         self.n_learned_ += 1
 
 
+def dpgp_add_partial(model: Any, trajectory: Trajectory, observer_xy: np.ndarray,
+                     r_obs: float) -> None:
+    """Algorithm 2 online (§3.3.3): ``DPGP.add_partial`` on the episode's track with gaps."""
+    from ground.motion.partial import PartialTrajectory
+
+    model.add_partial(PartialTrajectory(trajectory, np.asarray(observer_xy, float), r_obs))
+
+
 class DPGPPredictor:
     """DPGP moment-matched propagation of the belief (thesis §3.2.2, §3.1.1).
 
@@ -161,7 +169,7 @@ class DPGPPredictor:
     """
 
     def __init__(self, model: Any, process_var: float = 0.25,
-                 partial_learner: Any | None = None) -> None:
+                 partial_learner: Any | None = dpgp_add_partial) -> None:
         if process_var < 0:
             raise ValueError("process_var must be >= 0")
         self.model = model
@@ -197,13 +205,14 @@ class DPGPPredictor:
 
     def learn(self, trajectory: Trajectory, observer_xy: np.ndarray | None = None,
               r_obs: float | None = None) -> None:
-        """Add an episode's track; gaps are completed by Algorithm 2 when possible."""
+        """Add an episode's track; gaps are completed by Algorithm 2 (``add_partial``) once the
+        model has patterns to fill them from (a fresh model takes the observed part)."""
         obs = trajectory.observed_part()
         if len(obs) < 2:
             return
         has_gaps = not bool(np.all(trajectory.observed))
         if (has_gaps and self.partial_learner is not None and observer_xy is not None
-                and r_obs is not None and self.n_learned_ > 0):
+                and r_obs is not None and np.isfinite(r_obs) and self.n_learned_ > 0):
             try:
                 self.partial_learner(self.model, trajectory, observer_xy, r_obs)
                 self.n_learned_ += 1

@@ -8,8 +8,10 @@ sends), and runs two background threads:
   failures, bad signatures and other malformed data in :attr:`MavLink.stats` and never stops
   on them; updates :attr:`MavLink.state` (:class:`~ground.link.state.VehicleState`) and the
   per-world-step record :attr:`MavLink.frames` (:class:`StepFrame`); watches the vehicle's
-  HEARTBEAT and, after ``heartbeat_timeout_s`` of silence, reopens the connection
-  (``stats['reconnects']``) and keeps listening — a link drop is survived, not fatal.
+  HEARTBEAT: after ``heartbeat_timeout_s`` without one the link is down
+  (:attr:`link_up` False, ``stats['heartbeat_timeouts']``); if nothing at all arrives either,
+  the connection is reopened every ``heartbeat_timeout_s`` (``stats['reconnects']``) while
+  listening goes on — a link drop is survived, not fatal; the next HEARTBEAT brings it up.
 * **heartbeat** — HEARTBEAT (MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID) at ``heartbeat_hz``
   (1 Hz, wall clock), so the vehicle's GCS failsafe sees a live ground station.
 
@@ -178,7 +180,7 @@ class MavLink:
         self._pending_alerts: list[TargetReport] = []
         self.conn: Any = None
         self._open()
-        self._last_rx_hb = time.monotonic()
+        self._last_rx_hb = self._last_rx_any = time.monotonic()
         self._rx = threading.Thread(target=self._rx_loop, name="gcs-link-rx", daemon=True)
         self._hb = threading.Thread(target=self._hb_loop, name="gcs-link-hb", daemon=True)
         self._rx.start()
@@ -214,8 +216,8 @@ class MavLink:
                         raise
                     time.sleep(0.1)
         self.stats["reconnects"] += 1
-        log.warning("vehicle heartbeat lost for %.1f s: reopened %s", self.heartbeat_timeout_s,
-                    self.url)
+        log.warning("nothing from the vehicle for %.1f s: reopened %s",
+                    self.heartbeat_timeout_s, self.url)
 
     def close(self) -> None:
         self._stop.set()
@@ -426,14 +428,19 @@ class MavLink:
                 self.stats["rx_errors"] += 1
                 log.debug("receive loop error: %s", exc)
                 time.sleep(0.01)
-            if self.vehicle_silent_s() > self.heartbeat_timeout_s:
-                self.link_up = False
+            now = time.monotonic()
+            if now - self._last_rx_hb > self.heartbeat_timeout_s and self.link_up:
+                self.link_up = False   # HEARTBEAT timeout: the link is down
                 self.stats["heartbeat_timeouts"] += 1
+                log.warning("no vehicle HEARTBEAT for %.1f s", now - self._last_rx_hb)
+            if not self.link_up and now - self._last_rx_any > self.heartbeat_timeout_s:
+                # nothing at all from the vehicle either: reopen the connection (a socket or
+                # route that went bad) and keep listening; repeated every timeout until back
                 try:
                     self.reconnect()
                 except InputError as exc:
                     log.error("%s", exc)
-                self._last_rx_hb = time.monotonic()
+                self._last_rx_any = time.monotonic()
 
     def _rx_once(self) -> None:
         conn = self.conn
@@ -511,12 +518,14 @@ class MavLink:
         self.stats[f"rx_{mtype}"] += 1
         st = self.state
         now = time.monotonic()
+        self._last_rx_any = now
         with self._cond:
             if mtype not in ("ADSB_VEHICLE", "CAMERA_TRACKING_GEO_STATUS", "SYSTEM_TIME"):
                 if self.frames and not self.frames[-1].closed:
                     self.frames[-1].closed = True
             if mtype == "HEARTBEAT":
                 first = st.last_heartbeat_wall is None
+                back = not self.link_up and not first
                 if self.target_system is None:
                     self.target_system = src
                 self.target_component = m.get_srcComponent()
@@ -530,8 +539,15 @@ class MavLink:
                 st.last_heartbeat_wall = now
                 self._last_rx_hb = now
                 self.link_up = True
+                if back:  # link back up: tell the vehicle at once (its GCS failsafe)
+                    self.send_heartbeat()
                 if first:  # udpin: now we know where to send; don't wait for the next tick
                     self.send_heartbeat()
+                    if st.origin is None:  # needed to place targets: ask (not waiting)
+                        ts, tc = src, m.get_srcComponent()
+                        self._send(lambda mv: mv.command_long_send(
+                            ts, tc, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                            mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, 0, 0, 0, 0, 0, 0))
             elif mtype == "COMMAND_ACK":
                 ts = getattr(m, "target_system", 0)
                 if ts in (0, self.sysid):

@@ -256,10 +256,19 @@ class MavlinkMissionEnv:
         self._prepared = True
 
     def ensure_guided(self) -> None:
-        """GUIDED mode (acknowledged, retried); raises :class:`CommandError` if refused."""
-        if self.link.state.mode != "GUIDED":
-            self.link.set_mode("GUIDED")
-            self.stats["mode_set"] += 1
+        """GUIDED mode (acknowledged, retried). Unanswered tries (link down) are repeated,
+        once the link is back, for up to ``vehicle_timeout_s``; a refusal (e.g. DENIED to an
+        unsigned ground station) raises :class:`CommandError` at once."""
+        deadline = time.monotonic() + self.vehicle_timeout_s
+        while self.link.state.mode != "GUIDED":
+            try:
+                self.link.set_mode("GUIDED")
+                self.stats["mode_set"] += 1
+            except CommandError as exc:
+                if exc.result is not None or time.monotonic() > deadline:
+                    raise
+                self.stats["mode_set_retried"] += 1
+                self.link.wait_for(lambda: self.link.link_up, 1.0)
 
     # -- MissionEnv interface -----------------------------------------------------------------
     def reset(self, episode: int | None = None) -> Observation:

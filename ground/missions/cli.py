@@ -2,7 +2,7 @@
 
 ``ground mission --scenario corridor|blocks|city|tracks:FILE --planner dpgp|markov|pursuit|naive
 --episodes N [--runs R] [--seed S] [--depth D] [--budget-ms B] [--branches K] [--json OUT]
-[--plots DIR] [--rrd-dir DIR] [--mavlink URL] [--signing-key-file F] [--speedup X]``:
+[--plots DIR] [--rrd-dir DIR] [--mavlink URL] [--signing-key-file F] [--resume STATE]``:
 lockstep in-process by default; with ``--mavlink`` the same planner flies a running
 ``firmware-sim heli`` in real time (see :mod:`ground.missions.mavlink_transport`).
 

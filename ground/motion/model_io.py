@@ -60,7 +60,7 @@ def _params(model: DPGP) -> dict:
         "max_support": model.max_support, "support_spacing": model.support_spacing,
         "min_noise_rel": model.min_noise_rel,
         "include_noise": model.include_noise, "likelihood": model.likelihood,
-        "shared_noise": model.shared_noise,
+        "shared_noise": model.shared_noise, "noise_model": model.noise_model,
     }
 
 

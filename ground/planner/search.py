@@ -115,15 +115,16 @@ def leaf_value(problem: PlanningProblem, heli: np.ndarray, means: np.ndarray, q:
     .. math:: \\hat V = -w \\sum_t \\Big[q_t\\,|r_{step}|\\,\\frac{(\\|m_t - h\\| - r_{int})_+}{v}
               + (1-q_t)\\,r_{track}\\,\\frac{(\\|m_t - h\\| - r_{obs})_+}{v}\\Big]
 
-    (v = the longest move per step; for the city reward :math:`|r_{step}|` is replaced by
-    ``cell_bonus``/10 and the radii by half a cell). Ignores the targets' own motion.
+    (v = the longest move per step; for the city reward every step away from a target is a
+    missed ``cell_bonus``: :math:`-w\, r_{cell} \sum_t (\|m_t - h\| - c/2)_+ / v`).
+    Ignores the targets' own motion.
     """
     spec = problem.reward
     v = max(float(np.max(np.linalg.norm(problem.actions, axis=1))), 1e-9)
     d = np.linalg.norm(means - heli[..., None, :], axis=-1)
     if spec.kind == "cell":
         steps = np.maximum(d - spec.cell_m / 2, 0.0) / v
-        return -weight * (spec.cell_bonus / 10.0) * steps.sum(axis=-1)
+        return -weight * spec.cell_bonus * steps.sum(axis=-1)
     s_int = np.maximum(d - spec.r_int, 0.0) / v
     s_obs = np.maximum(d - spec.r_obs, 0.0) / v
     val = q * abs(spec.step_penalty) * s_int + (1.0 - q) * spec.track_bonus * s_obs

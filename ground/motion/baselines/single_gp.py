@@ -13,7 +13,8 @@ training set is the history's own derivative tuples only; ``fit`` ignores the tr
 
 Prediction integrates the posterior-mean derivative (eq. 3.5) forward with Euler steps of
 ``step_s`` (default: the history's median interval) and accumulates the posterior variances
-as independent step errors, ``Var x(h) ≈ Σ_k Δt_k² σ²(x_k)``, into a diagonal covariance.
+(latent variance plus σ_n²) as independent step errors, ``Var x(h) ≈ Σ_k Δt_k² σ²(x_k)``,
+into a diagonal covariance.
 This is a small self-contained GP (scikit-learn is not a runtime dependency); the DPGP's own
 GP lives in :mod:`ground.motion.gp`.
 """
@@ -80,11 +81,12 @@ class _AxisGP:
         self.alpha = cho_solve(self.c, y)
 
     def predict(self, xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Posterior mean and variance of the latent derivative at ``xs`` (eq. 3.5)."""
+        """Posterior mean and variance of a derivative at ``xs`` (eq. 3.5), the variance
+        including the noise σ_n² (the target's own variation about the flow)."""
         kx = _se(xs, self.x, self.sf2, self.w)
         mean = kx @ self.alpha
         v = cho_solve(self.c, kx.T)
-        var = np.maximum(self.sf2 - np.sum(kx * v.T, axis=1), 0.0)
+        var = np.maximum(self.sf2 - np.sum(kx * v.T, axis=1), 0.0) + self.sn2
         return mean, var
 
 
