@@ -87,6 +87,7 @@ class LossyProxy(threading.Thread):
         self.gside.close()
 
 
+@pytest.mark.slow
 def test_mission_survives_loss_corruption_and_a_link_drop():
     gport = free_udp_port()
     proxy = LossyProxy(gport, seed=7)
@@ -130,6 +131,7 @@ def _fly_cmd(port: int, state: str, out: str) -> list[str]:
             "--scenario", "blocks", "--episodes", "1", "--state", state, "--json", out, "-q"]
 
 
+@pytest.mark.slow
 def test_sigkill_and_restart_resumes_the_mission(tmp_path):
     port = free_udp_port()
     state_dir = tmp_path / "state"
@@ -168,6 +170,7 @@ def test_sigkill_and_restart_resumes_the_mission(tmp_path):
     assert sim.episode_rewards and sim.mode_name == "GUIDED"
 
 
+@pytest.mark.slow
 def test_signing_unsigned_ground_never_moves_the_helicopter():
     port = free_udp_port()
     sim = HeliSim("blocks", 0, f"udpout:127.0.0.1:{port}", speedup=50.0, signing_key=KEY,

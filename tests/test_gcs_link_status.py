@@ -39,6 +39,7 @@ def status(*args: str, timeout: float = 30) -> subprocess.CompletedProcess:
                           text=True, timeout=timeout)
 
 
+@pytest.mark.slow
 def test_status_against_running_vehicle(vehicle_proc):
     url = f"udpin:127.0.0.1:{vehicle_proc}"
     r = status("--mavlink", url, "--timeout", "10")

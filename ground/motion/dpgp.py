@@ -186,6 +186,11 @@ class DPGP:
         reference then draws one offset per path. On NY Harbor AIS (800 training trips, 92
         test cuts) it raised the 95 %-ellipse coverage at 5/10 min from 0.77 to 0.89 and
         lowered the NLL from 17.8 to 17.1 at unchanged ADE.
+    history_points : int
+        :meth:`predict` also conditions each pattern's flow on the last ``history_points``
+        flow tuples of the history itself (the trajectory's own earlier points, as eq. 3.3
+        conditions on ``x_{1:t}``), so the target's current velocity informs the flow near
+        it; 0 disables. :meth:`propagate` (no history) is unaffected.
     shared_noise : bool
         One σ_n per output for all patterns, pooled over the trajectory set after each
         sweep's fits (§3.2.3 "the noise parameter σ_n … was fit from the current trajectory
@@ -217,7 +222,7 @@ class DPGP:
                  support_spacing: float = 0.5,
                  min_noise_rel: float = 0.01, include_noise: bool = True,
                  likelihood: str = "joint", shared_noise: bool = True,
-                 noise_model: str = "persistent") -> None:
+                 noise_model: str = "persistent", history_points: int = 10) -> None:
         self.alpha_prior = alpha_prior
         self.n_sweeps = n_sweeps
         self.n_mc = n_mc
@@ -235,6 +240,7 @@ class DPGP:
         self.likelihood = likelihood
         self.shared_noise = shared_noise
         self.noise_model = noise_model
+        self.history_points = history_points
         self._validate()
 
     # ------------------------------------------------------------------ configuration
@@ -248,6 +254,8 @@ class DPGP:
         for name in ("n_mc", "n_max", "max_cond_points", "max_fit_points", "max_support"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1")
+        if int(self.history_points) < 0:
+            raise ValueError("history_points must be >= 0")
         if not self.support_spacing >= 0:
             raise ValueError("support_spacing must be >= 0")
         if self.dt is not None and not self.dt > 0:
@@ -801,8 +809,17 @@ class DPGP:
             raise ValueError("history has no observed point")
         x0 = obs.xy[-1]
         grid, h = self._grid(horizons_s, self.dt_)
-        mean, cov = self._propagate_grid(x0, np.zeros((2, 2)), w, np.diff(grid, prepend=0.0))
+        mean, cov = self._propagate_grid(x0, np.zeros((2, 2)), w, np.diff(grid, prepend=0.0),
+                                         self._history_tuples(obs))
         return self._at_horizons(x0, grid, h, mean, cov)
+
+    def _history_tuples(self, obs: Trajectory) -> tuple[np.ndarray, np.ndarray]:
+        """The last ``history_points`` flow tuples of the history (eq. 3.3 conditions each
+        derivative on the trajectory's own earlier points ``x_{1:t}`` as well)."""
+        if self.history_points <= 0:
+            return np.zeros((0, 2)), np.zeros((0, 2))
+        X, Y = prepare(obs, self.dt)
+        return X[-self.history_points:], Y[-self.history_points:]
 
     def _mode_weights(self, history: Trajectory, mode: str, weights: np.ndarray | None,
                       include_new: bool = True) -> np.ndarray:
@@ -830,8 +847,11 @@ class DPGP:
         return Prediction(out_m, out_c)
 
     def _propagate_grid(self, mu0: np.ndarray, S0: np.ndarray, weights: np.ndarray | None,
-                        dts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                        dts: np.ndarray, extra: tuple[np.ndarray, np.ndarray] | None = None
+                        ) -> tuple[np.ndarray, np.ndarray]:
         comps = self._components(weights)
+        if extra is not None and len(extra[0]):
+            comps = [(w, s.with_points(*extra)) for w, s in comps]
         if len(dts) == 0:
             return np.zeros((0, 2)), np.zeros((0, 2, 2))
         ms, cs = [], []
@@ -879,6 +899,9 @@ class DPGP:
         x0 = obs.xy[-1]
         grid, h = self._grid(horizons_s, self.dt_)
         dts = np.diff(grid, prepend=0.0)
+        hx = self._history_tuples(obs)
+        if len(hx[0]):
+            comps = [(wj, s.with_points(*hx)) for wj, s in comps]
         cw = np.array([c[0] for c in comps])
         which = rng.choice(len(comps), size=n_samples, p=cw / cw.sum())
         x = np.tile(np.asarray(x0, float), (n_samples, 1))

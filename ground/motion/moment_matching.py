@@ -44,16 +44,26 @@ class PatternSupport:
     hyp: np.ndarray
     beta: np.ndarray
     Kinv: np.ndarray
+    Y: np.ndarray | None = None
 
     @classmethod
     def build(cls, X: np.ndarray, Y: np.ndarray, hyp: np.ndarray) -> PatternSupport:
         X = np.asarray(X, float).reshape(-1, 2)
         hyp = np.asarray(hyp, float).reshape(2, 4)
+        Y = np.asarray(Y, float).reshape(-1, 2)
         if len(X) == 0:
-            return cls(X, hyp, np.zeros((2, 0)), np.zeros((2, 0, 0)))
+            return cls(X, hyp, np.zeros((2, 0)), np.zeros((2, 0, 0)), Y)
         facs = [OutputFactor.build(X, Y[:, a], hyp[a]) for a in range(2)]
         return cls(X, hyp, np.vstack([f.alpha for f in facs]),
-                   np.stack([f.inverse() for f in facs]))
+                   np.stack([f.inverse() for f in facs]), Y)
+
+    def with_points(self, X: np.ndarray, Y: np.ndarray) -> PatternSupport:
+        """A support that also conditions on extra tuples ``X, Y (k, 2)`` (same
+        hyperparameters), e.g. the target's own recent derivatives."""
+        if len(X) == 0:
+            return self
+        Y0 = self.Y if self.Y is not None else np.zeros((0, 2))
+        return PatternSupport.build(np.vstack([self.X, X]), np.vstack([Y0, Y]), self.hyp)
 
     def predict(self, Xs: np.ndarray, include_noise: bool = False
                 ) -> tuple[np.ndarray, np.ndarray]:
