@@ -69,12 +69,13 @@ def main() -> None:
     spec = get_scenario("blocks")
     tracks, _ = spec.generate(30, seed=5)
     t0 = time.perf_counter()
-    dp = make_planner("dpgp", geo, depth=4, budget_ms=None)
+    # flown with the usual anytime budget; the recorded problems carry 4-step forecasts
+    dp = make_planner("dpgp", geo, depth=4, budget_ms=80.0)
     dp.predictor.model.fit(tracks)
     dp.predictor.n_learned_ = len(tracks)
     print(f"DPGP fitted on 30 tracks in {time.perf_counter() - t0:.1f} s, "
           f"{dp.n_patterns} patterns")
-    pu = make_planner("pursuit", geo, depth=4, budget_ms=None)
+    pu = make_planner("pursuit", geo, depth=4, budget_ms=80.0)
 
     rows = {}
     for name, pl in (("dpgp", dp), ("pursuit", pu)):
@@ -85,7 +86,8 @@ def main() -> None:
         for depth in (3, 4):
             fs = ForwardSearch(max_depth=depth, max_branches=3, budget_ms=None)
             full, depths = [], []
-            for pb, f in zip(probs, fc_ms, strict=False):
+            n_eval = len(probs) if depth == 3 else min(len(probs), 12 if args.quick else 30)
+            for pb, f in list(zip(probs, fc_ms, strict=False))[:n_eval]:
                 r = fs.plan(pb)
                 full.append(f + r.elapsed_ms)
                 depths.append(r.depth)

@@ -255,3 +255,18 @@ def test_persistent_noise_model_widens_long_horizons() -> None:
     assert np.trace(ps.cov[1]) == pytest.approx(np.trace(pers.cov[1]), rel=0.15)
     with pytest.raises(ValueError):
         DPGP(noise_model="pink")
+
+
+def test_prediction_conditions_on_the_histories_own_velocity() -> None:
+    """eq. 3.3 conditions on x_{1:t}: a target moving faster than its pattern is predicted
+    faster than the pattern alone would predict."""
+    trajs, _ = crossing_flows(6, seed=0)
+    m = DPGP(n_sweeps=0, random_state=0, history_points=0).fit(trajs)
+    rng = np.random.default_rng(3)
+    fast = _line("q", (-140, 0.0), (8.0, 0.0), 6, rng, noise=0.1)
+    h = np.array([10.0])
+    base = m.predict(fast, h, mode="map").mean[0, 0] - fast.xy[-1, 0]
+    m.history_points = 5
+    cond = m.predict(fast, h, mode="map").mean[0, 0] - fast.xy[-1, 0]
+    assert 40 < base < 65          # pattern speed ~5 m/s
+    assert base + 1.0 < cond < 80  # pulled towards the target's own 8 m/s

@@ -195,7 +195,15 @@ class SearchPlanner:
     def decide(self, heli_xy: np.ndarray, actions: np.ndarray, action_costs: np.ndarray) -> int:
         """Index of the chosen action among ``actions`` (A, 2) displacements."""
         t0 = time.perf_counter()
-        res = self.search.plan(self.problem(heli_xy, actions, action_costs))
+        pb = self.problem(heli_xy, actions, action_costs)
+        budget = self.search.budget_ms
+        if budget is not None:  # the forecasts spent part of the decision's budget
+            spent = (time.perf_counter() - t0) * 1e3
+            self.search.budget_ms = max(0.2 * budget, budget - spent)
+        try:
+            res = self.search.plan(pb)
+        finally:
+            self.search.budget_ms = budget
         self.decision_ms.append((time.perf_counter() - t0) * 1e3)
         self.last_result = res
         return res.action

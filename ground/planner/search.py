@@ -116,7 +116,7 @@ def leaf_value(problem: PlanningProblem, heli: np.ndarray, means: np.ndarray, q:
               + (1-q_t)\\,r_{track}\\,\\frac{(\\|m_t - h\\| - r_{obs})_+}{v}\\Big]
 
     (v = the longest move per step; for the city reward every step away from a target is a
-    missed ``cell_bonus``: :math:`-w\, r_{cell} \sum_t (\|m_t - h\| - c/2)_+ / v`).
+    missed ``cell_bonus``: :math:`-w\\, r_{cell} \\sum_t (\\|m_t - h\\| - c/2)_+ / v`).
     Ignores the targets' own motion.
     """
     spec = problem.reward
