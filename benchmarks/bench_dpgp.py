@@ -8,8 +8,9 @@ same run.
    same jitter), per output: wall time and log marginal likelihood.
 2. A full Gibbs sweep over 500 BLOCKS trajectories (~30 points each); target < 10 s.
 3. Assigning one new trajectory (``add_trajectory`` without refit); target < 50 ms.
-4. A 20-step moment-matched propagation / prediction; target < 5 ms; baseline the sampling
-   predictor of Joseph et al. 2010 (200 samples).
+4. A 20-step moment-matched propagation / prediction; target < 5 ms; baselines the
+   per-pattern loop (one ``propagate_pattern`` per mixture component, the pre-batching path)
+   and the sampling predictor of Joseph et al. 2010 (200 samples).
 5. Cost growth: one sweep at several N with N_max = 10 vs the exact likelihood
    (no N_max, no thinning), and with twice the points per trajectory.
 """
@@ -27,20 +28,20 @@ from firmware_sim.world.scenarios import get_scenario
 from ground.motion.dpgp import DPGP
 from ground.motion.gp import FlowFieldGP, log_marginal_likelihood
 from ground.motion.gp_threads import blas_single_thread
+from ground.motion.moment_matching import mix_gaussians, propagate_pattern
 
 CPU: dict[str, float] = {}
 
 
 def timeit(fn, repeat: int = 1, key: str | None = None) -> tuple[float, object]:
-    """Best wall time of ``repeat`` calls; the matching process CPU time goes to CPU[key]
-    (on a shared, loaded machine wall time overstates the cost; both are printed)."""
+    """Best wall time of ``repeat`` calls; the best process CPU time goes to CPU[key]
+    (on a shared, loaded machine wall time overstates the cost)."""
     best, out, cpu = np.inf, None, np.inf
     for _ in range(repeat):
         t, c = time.perf_counter(), time.process_time()
         out = fn()
         w = time.perf_counter() - t
-        if w < best:
-            best, cpu = w, time.process_time() - c
+        best, cpu = min(best, w), min(cpu, time.process_time() - c)
     if key:
         CPU[key] = cpu
     return best, out
@@ -122,32 +123,42 @@ def main() -> None:
           f"hyperparameters) (target < 50 ms) over {len(ts)} trajectories, "
           f"K = {m.n_patterns_}")
 
-    print("\n[4] 20-step moment-matched prediction")
+    print("\n[4] 20-step moment-matched prediction (CPU ms, single-threaded BLAS)")
     hist = new[0].until(new[0].t[8])
     post = m.pattern_posterior(hist)
     x0 = hist.xy[-1]
+    K = m.n_patterns_
     mp = np.eye(len(post))[int(np.argmax(post))]
-    m.propagate(x0, np.zeros((2, 2)), mp, m.dt_, 20)       # warm the support cache
-    m.propagate(x0, np.zeros((2, 2)), None, m.dt_, 20)
-    t_map, _ = timeit(lambda: m.propagate(x0, np.eye(2), mp, m.dt_, 20), 20, "map")
-    t_avg, _ = timeit(lambda: m.propagate(x0, np.eye(2), post, m.dt_, 20), 20, "avg")
-    t_prior, _ = timeit(lambda: m.propagate(x0, np.eye(2), None, m.dt_, 20), 5, "prior")
+    top3 = np.zeros(K)
+    top3[np.argsort(post[:K])[::-1][:3]] = [0.5, 0.3, 0.2]
     hz = m.dt_ * np.arange(1, 21)
-    t_pred, _ = timeit(lambda: m.predict(hist, hz), 5, "pred")
-    t_samp, _ = timeit(lambda: m.predict_samples(hist, hz, n_samples=200, random_state=0),
-                       3, "samp")
-    n_w = int(np.sum(post >= 1e-4 * post.max()))
-    ms = 1e3
-    print("  (wall ms / CPU ms)")
-    print(f"  propagate, MAP pattern        : {t_map * ms:6.2f} / {CPU['map'] * ms:6.2f} "
-          f"(target < 5 ms)")
-    print(f"  propagate, posterior weights  : {t_avg * ms:6.2f} / {CPU['avg'] * ms:6.2f} "
-          f"({n_w} components)")
-    print(f"  propagate, DP prior weights   : {t_prior * ms:6.2f} / {CPU['prior'] * ms:6.2f} "
-          f"({m.n_patterns_ + 1} components)")
-    print(f"  predict() incl. classification: {t_pred * ms:6.2f} / {CPU['pred'] * ms:6.2f}")
-    print(f"  sampling reference, 200 paths : {t_samp * ms:6.2f} / {CPU['samp'] * ms:6.2f}  "
-          f"→ moment matching {t_samp / t_map:.0f}x faster (MAP)")
+
+    def per_pattern(w):
+        """Baseline: the per-component loop (same maths, no stacking)."""
+        comps = m._components(w)
+        dts = np.full(20, m.dt_)
+        e2 = (np.cumsum(dts) ** 2)[:, None, None]
+        out = [propagate_pattern(x0, np.eye(2), s, dts, include_noise=False) for _, s in comps]
+        cs = [c + e2 * np.diag(s.hyp[:, 1] ** 2)[None]
+              for (_, s), (_, c) in zip(comps, out, strict=True)]
+        return mix_gaussians(np.array([c[0] for c in comps]), np.stack([o[0] for o in out]),
+                             np.stack(cs))
+
+    rows = [("MAP pattern", mp), ("3 weighted patterns", top3),
+            ("posterior weights", post), ("DP prior weights", None)]
+    print("  weights               comps   per-pattern   batched   ratio   (target < 5 ms)")
+    with blas_single_thread():
+        for name, w in rows:
+            m.propagate(x0, np.eye(2), w, m.dt_, 20)            # warm the caches
+            nc = len(m._components(w))
+            timeit(lambda w=w: per_pattern(w), 20, "base")
+            timeit(lambda w=w: m.propagate(x0, np.eye(2), w, m.dt_, 20), 20, "new")
+            print(f"  {name:20s}  {nc:5d}   {CPU['base'] * 1e3:8.2f} ms  {CPU['new'] * 1e3:7.2f} ms"
+                  f"  {CPU['base'] / CPU['new']:5.1f}x")
+        timeit(lambda: m.predict(hist, hz), 5, "pred")
+        timeit(lambda: m.predict_samples(hist, hz, n_samples=200, random_state=0), 3, "samp")
+    print(f"  predict() incl. classification: {CPU['pred'] * 1e3:6.2f} ms")
+    print(f"  sampling reference, 200 paths : {CPU['samp'] * 1e3:6.2f} ms")
 
     print("\n[5] cost growth of one sweep (N_max = 10 vs exact, no N_max / no thinning)")
     sizes = [25, 50, 100] if args.quick else [50, 100, 200, 400]

@@ -13,9 +13,16 @@ import pytest
 
 from firmware_sim.heli.sim import HeliSim
 from firmware_sim.world.mission_env import MissionEnv, Observation
-from ground.link.fly import LastSeenPursuit, fly
 from ground.link.link import MavLink
 from ground.link.remote_env import MavlinkMissionEnv
+from ground.missions.runner import action_vectors, fly_episode
+from ground.planner.policies import geometry_from_config, make_planner
+
+
+def pursuit(env: MavlinkMissionEnv):
+    """The thesis's pursuit baseline through the forward search (§3.3.3), small and fast."""
+    return make_planner("pursuit", geometry_from_config(env.config), depth=2, budget_ms=30,
+                        max_branches=2, seed=0)
 
 
 def free_udp_port() -> int:
@@ -56,16 +63,25 @@ def test_interface_matches_lockstep_env_and_rewards_match_vehicle(mission):
         assert (p is None) == (q is None)
         if p is not None:
             assert np.allclose(p, q, atol=0.05)
-    pol = LastSeenPursuit()
-    pol.begin(env, obs)
+    # the rest of episode 0 and episode 1 through the mission runner's own loop
+    planner = pursuit(env)
+    planner.begin_episode(obs.t_s, obs.heli_xy, list(obs.track_ids),
+                          {t: p for t, p in zip(obs.track_ids, obs.targets, strict=True)
+                           if p is not None})
     done = False
     while not done:
-        obs, r, done, info = env.step(pol.act(env, obs))
-        pol.observe(obs)
+        acts = env.actions()
+        k = planner.decide(np.asarray(obs.heli_xy), *action_vectors(env, acts))
+        obs, r, done, info = env.step(acts[k])
+        planner.observe(obs.t_s, np.asarray(obs.heli_xy), {
+            t: p for t, p in zip(obs.track_ids, obs.targets, strict=True) if p is not None},
+            {t for t, f in zip(obs.track_ids, obs.intercepted, strict=True) if f})
     results = [{"episode": 0, "reward": info["episode_reward"],
                 "vehicle_reward": info["vehicle_episode_reward"]}]
-    results += fly(env, 2, start=1, quiet=True)
-    assert [r["episode"] for r in results] == [0, 1]
+    res = fly_episode(env, planner, 1)
+    results.append({"episode": env.episode, "reward": env.episode_reward,
+                    "vehicle_reward": env.vehicle_reward(env.episode)})
+    assert res.total == pytest.approx(env.episode_reward)  # joined at step 0: all its steps
     # corridor episodes end at the interception: the ground followed the vehicle's boundaries
     assert [r["reward"] for r in results] == pytest.approx(sim.episode_rewards[:2])
     assert [r["vehicle_reward"] for r in results] == pytest.approx(sim.episode_rewards[:2])
@@ -75,12 +91,8 @@ def test_interface_matches_lockstep_env_and_rewards_match_vehicle(mission):
 @pytest.mark.parametrize("mission", [("blocks", 100.0)], indirect=True)
 def test_mission_runner_planner_flies_over_mavlink(mission):
     """The mission runner's own episode loop and pursuit planner (one planner code path)."""
-    from ground.missions.runner import fly_episode
-    from ground.planner.policies import geometry_from_config, make_planner
-
     sim, env = mission
-    planner = make_planner("pursuit", geometry_from_config(env.config), depth=2, budget_ms=30,
-                           max_branches=2, seed=0)
+    planner = pursuit(env)
     sim.start()
     res = fly_episode(env, planner, 0)
     assert res.steps > 5
@@ -92,17 +104,19 @@ def test_mission_runner_planner_flies_over_mavlink(mission):
 def test_alerts_and_partial_observation(mission):
     sim, env = mission
     sim.start()
-    obs = env.reset(0)
-    assert env.alerts() == []  # BLOCKS has no ground alert network
-    pol = LastSeenPursuit()
-    pol.begin(env, obs)
+    assert env.alerts() == []  # BLOCKS has no ground alert network (checked after reset)
     seen_counts = []
-    done = False
-    while not done:
-        obs, r, done, info = env.step(pol.act(env, obs))
-        pol.observe(obs)
-        seen_counts.append(sum(p is not None for p in obs.targets))
-        assert obs.active == tuple(bool(v) for v in env.manifest(0).active[obs.step])
+
+    def check(s) -> None:
+        seen_counts.append(len(s.seen))
+        assert env.alerts() == []
+        assert set(s.seen) <= set(env.manifest(0).ids)
+
+    res = fly_episode(env, pursuit(env), 0, check)
+    info = {"vehicle_episode_reward": env.vehicle_reward(0),
+            "episode_reward": env.episode_reward}
+    assert res.total == pytest.approx(env.episode_reward)
+    assert max(seen_counts) >= 1 and min(seen_counts) < 3  # partial information: some unseen
     assert info["vehicle_episode_reward"] == pytest.approx(sim.episode_rewards[0])
     assert info["episode_reward"] == pytest.approx(sim.episode_rewards[0])
     with pytest.raises(RuntimeError):

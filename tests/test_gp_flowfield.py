@@ -12,7 +12,14 @@ from ground.motion.gp import (
     log_marginal_likelihood,
     marginal_log_predictive,
 )
-from ground.motion.moment_matching import PatternSupport, output_moments, propagate_pattern
+from ground.motion.moment_matching import (
+    PatternSupport,
+    StackedSupports,
+    mix_gaussians,
+    output_moments,
+    propagate_pattern,
+    propagate_stacked,
+)
 
 
 def _data(n: int = 40, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -148,3 +155,65 @@ def test_multistep_moment_matching_agrees_with_sampling() -> None:
     np.testing.assert_allclose(means[-1], x.mean(axis=0), atol=0.05 * np.sqrt(covs[-1][0, 0])
                                + 5 * x.std(axis=0).max() / np.sqrt(n))
     np.testing.assert_allclose(np.diag(covs[-1]), x.var(axis=0), rtol=0.1)
+
+
+@pytest.mark.parametrize("S0", [np.zeros((2, 2)), np.array([[30.0, 8.0], [8.0, 20.0]]),
+                                1e4 * np.eye(2)])
+def test_batched_propagation_equals_per_pattern_path(S0: np.ndarray) -> None:
+    """The stacked path (all components in one pass) reproduces the per-pattern loop: supports
+    of different sizes (padding), an empty one (new pattern), a far-away one (every point
+    pruned), and a wide domain where most points are pruned (compaction)."""
+    rng = np.random.default_rng(5)
+    sups = []
+    for k, n in enumerate((60, 17, 33)):
+        X, Y = _data(n, seed=10 + k)
+        hyp = HYP * np.array([1.0, 1.0, 1.0 + 0.3 * k, 1.0 - 0.2 * k])   # per-pattern Λ
+        sups.append(PatternSupport.build(X, Y, hyp))
+    wide = np.column_stack([rng.uniform(0, 2000, 90), rng.uniform(0, 100, 90)])
+    sups.append(PatternSupport.build(wide, np.column_stack([np.ones(90), 0.1 * np.ones(90)]),
+                                     HYP))
+    sups.append(PatternSupport.build(np.zeros((0, 2)), np.zeros((0, 2)), HYP))
+    far = rng.uniform(1e5, 1e5 + 50, (12, 2))
+    sups.append(PatternSupport.build(far, rng.normal(size=(12, 2)), HYP))
+    st = StackedSupports.build(sups)
+    assert st.matches(sups) and not st.matches(sups[:-1])
+    dts = np.full(12, 4.0)
+    mu0 = np.array([45.0, 50.0])
+    for noise in (True, False):
+        ms, cs = propagate_stacked(mu0, S0, st, dts, noise)
+        assert ms.shape == (len(sups), 12, 2) and cs.shape == (len(sups), 12, 2, 2)
+        for k, s in enumerate(sups):
+            m1, c1 = propagate_pattern(mu0, S0, s, dts, noise)
+            np.testing.assert_allclose(ms[k], m1, rtol=1e-9, atol=1e-9)
+            np.testing.assert_allclose(cs[k], c1, rtol=1e-9, atol=1e-9 * np.abs(c1).max())
+
+
+def test_dpgp_propagate_equals_per_pattern_mixture() -> None:
+    """DPGP.propagate (batched, cached) = the moment-matched mixture of per-pattern
+    propagations with the same components (weight floor applied, renormalised)."""
+    from firmware_sim.world.scenarios import get_scenario
+    from ground.motion.dpgp import DPGP, WEIGHT_FLOOR
+
+    trajs, _ = get_scenario("blocks").generate(24, seed=3)
+    m = DPGP(n_sweeps=1, random_state=0).fit(trajs)
+    K = m.n_patterns_
+    assert K >= 2
+    w = np.linspace(1.0, 2.0, K + 1)
+    w[0] = 0.5 * WEIGHT_FLOOR * w.sum()          # below the floor: dropped
+    x0 = trajs[0].xy[3]
+    S0 = np.array([[400.0, 50.0], [50.0, 900.0]])
+    means, covs = m.propagate(x0, S0, w, m.dt_, 15)
+    again = m.propagate(x0, S0, w, m.dt_, 15)      # served from the stacked cache
+    np.testing.assert_array_equal(again[1], covs)
+    comps = m._components(w)
+    assert len(comps) == K and abs(sum(c[0] for c in comps) - 1.0) < 1e-12
+    dts = np.full(15, m.dt_)
+    ref_m, ref_c = [], []
+    for _, s in comps:
+        a, b = propagate_pattern(x0, S0, s, dts, include_noise=False)     # persistent noise
+        b = b + (np.cumsum(dts) ** 2)[:, None, None] * np.diag(s.hyp[:, 1] ** 2)[None]
+        ref_m.append(a)
+        ref_c.append(b)
+    rm, rc = mix_gaussians(np.array([c[0] for c in comps]), np.stack(ref_m), np.stack(ref_c))
+    np.testing.assert_allclose(means, rm, rtol=1e-9, atol=1e-6)
+    np.testing.assert_allclose(covs, rc, rtol=1e-8, atol=1e-6)

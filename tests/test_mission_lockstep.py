@@ -88,3 +88,27 @@ def test_results_statistics():
     assert ci95_halfwidth([1.0, 3.0]) == pytest.approx(12.7062 * 1.0, rel=1e-3)
     sw = sliding_window(np.array([[0.0, 2.0, 4.0, 6.0]]), 2)
     assert np.allclose(sw, [[0.0, 1.0, 3.0, 5.0]])
+
+
+def test_cli_startup_is_light_and_status_registered_once():
+    """``ground --help`` builds every sub-command's parser without the planners' heavy
+    imports; ``status`` comes from ground.link.cli alone."""
+    import subprocess
+    import sys
+
+    from ground.missions.cli import PLANNER_CHOICES
+    from ground.planner.policies import PLANNERS
+
+    assert PLANNER_CHOICES == PLANNERS
+    code = ("import sys; from ground.cli import build_parser; p = build_parser(); "
+            "sub = [a for a in p._actions if a.dest == 'command' or a.choices][-1]; "
+            "print(sorted(sub.choices)); "
+            "print(sorted({m.split('.')[0] for m in sys.modules} & "
+            "{'filterpy', 'scipy', 'sklearn', 'pymavlink', 'rerun', 'matplotlib'}))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60, check=True).stdout.splitlines()
+    assert "'status'" in out[0] and "'mission'" in out[0]
+    assert out[1] == "[]", out[1]
+    import ground.missions.cli as mcli
+
+    assert not hasattr(mcli, "_status")

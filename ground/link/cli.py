@@ -18,10 +18,7 @@ DEFAULT_URL = "udpin:127.0.0.1:14550"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add ``status`` to ``sub`` (replacing an earlier registration of the same name)."""
-    if "status" in sub.choices:  # ground.missions.cli once registered one too
-        sub.choices.pop("status")
-        sub._choices_actions[:] = [a for a in sub._choices_actions if a.dest != "status"]
+    """Add ``status`` to ``sub``."""
     s = sub.add_parser("status", parents=[common_options()],
                        help="print the vehicle's state over MAVLink",
                        description=__doc__.split("\n\n")[1])

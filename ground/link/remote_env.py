@@ -140,6 +140,7 @@ class MavlinkMissionEnv:
         self._intercept_texts: dict[int, set[int]] = {}
         self.episode = -1
         self.k = 0
+        self.joined_at = 0  # the step of the episode in flight at which reset() joined it
         self.done = True
         self.heli_xy = self.start_xy.copy()
         self.intercepted = np.zeros(0, dtype=bool)
@@ -306,6 +307,7 @@ class MavlinkMissionEnv:
     def _begin(self, e: int, k: int, f: StepFrame) -> Observation:
         m = self.manifest(e)
         self.episode, self.k, self.done = e, k, False
+        self.joined_at = k
         self.intercepted = np.zeros(len(m.ids), dtype=bool)
         self._episode_reward = 0.0
         self._goal = None
@@ -333,6 +335,18 @@ class MavlinkMissionEnv:
         if k > 0:
             self.stats["joined_mid_episode"] += 1
         return obs
+
+    @property
+    def episode_reward(self) -> float:
+        """The episode in flight's reward so far, including steps restored from the progress
+        file (a resumed episode), in the ground's reckoning."""
+        return float(getattr(self, "_episode_reward", 0.0))
+
+    def vehicle_reward(self, episode: int) -> float | None:
+        """The vehicle's own total of ``episode`` (its STATUSTEXT), if it arrived (texts
+        received since the last step are digested first)."""
+        self._sync()
+        return self._vehicle_totals.get(episode)
 
     def alerts(self) -> list[Alert]:
         """Alert-network reports of this episode (§3.3.3) the vehicle announced (squawk 1),
@@ -429,6 +443,23 @@ class MavlinkMissionEnv:
                     obs, _ = self._observe(e, self.k, None)
                     self.done = True
                     break
+                why = self._ended_unreported(e)
+                if why is not None:
+                    # its last steps' reports were lost: score them as reported by nothing
+                    self.stats[why] += 1
+                    k_end = (self.t0_ms(e + 1) - self.t0_ms(e)) // self.dt_ms
+                    for gap_k in range(self.k + 1, max(k_end, self.k + 1) + 1):
+                        r, nw, _mv, obs, seen = self._advance(e, gap_k, None)
+                        total += r
+                        newly |= nw
+                        covered.append(gap_k)
+                        self.stats["steps_without_report"] += 1
+                        if self.done:
+                            break
+                    if obs is None:
+                        obs, seen = self._observe(e, self.k, None)
+                    self.done = True
+                    break
                 now = time.monotonic()
                 if now > deadline:
                     raise LinkError(f"no world step from the vehicle within "
@@ -449,6 +480,25 @@ class MavlinkMissionEnv:
                 self.progress.finish(self._episode_reward, info["vehicle_episode_reward"])
                 self.progress.save()
         return obs, total, self.done, info
+
+    def _ended_unreported(self, e: int) -> str | None:
+        """Evidence that episode ``e`` is over although its last world steps never reached
+        us: the vehicle's ``EPISODE e end`` text, or a vehicle that fell silent (for
+        ``min(2 s, vehicle_timeout_s / 2)``) once its clock (LOCAL_POSITION_NED time) had
+        reached the episode's last step — a vehicle told to fly N episodes stops there."""
+        link = self.link
+        if link.frames_total > self._frames_seen:
+            return None  # reports still settling: they come first
+        if e in self._vehicle_totals:
+            return "ended_by_text"
+        quiet_s = time.monotonic() - getattr(link, "_last_rx_any", time.monotonic())
+        if quiet_s < min(2.0, self.vehicle_timeout_s / 2):
+            return None
+        with link.lock:
+            t_last = max((smp[0] for smp in link.positions), default=None)
+        if t_last is not None and t_last >= self.t0_ms(e + 1) - self.dt_ms:
+            return "ended_vehicle_silent"
+        return None
 
     def _vehicle_total(self, e: int) -> float | None:
         v = self.link.wait_for(lambda: self._sync() is not None and e in self._vehicle_totals,

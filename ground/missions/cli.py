@@ -1,13 +1,15 @@
-"""``ground mission`` and ``ground status``.
+"""``ground mission``.
 
 ``ground mission --scenario corridor|blocks|city|tracks:FILE --planner dpgp|markov|pursuit|naive
---episodes N [--runs R] [--seed S] [--depth D] [--budget-ms B] [--branches K] [--json OUT]
-[--plots DIR] [--rrd-dir DIR] [--mavlink URL] [--signing-key-file F] [--resume STATE]``:
-lockstep in-process by default; with ``--mavlink`` the same planner flies a running
-``firmware-sim heli`` in real time (see :mod:`ground.missions.mavlink_transport`).
+--episodes N [--runs R] [--seed S] [--depth D] [--budget-ms B] [--branches K] [--info I]
+[--json OUT] [--plots DIR] [--window W] [--rrd-dir DIR] [--mavlink URL]
+[--signing-key-file F] [--timeout S] [--state DIR]``: lockstep in-process by default; with
+``--mavlink`` the same planner loop flies a running ``firmware-sim heli`` in real time
+(:func:`ground.missions.runner.run_mavlink`), keeping its progress and learned model in
+``--state DIR`` so a restarted ground station resumes the mission.
 
-``ground status [--mavlink URL] [--timeout S]``: connect, print mode, position, battery and
-targets in view; exit 1 if no vehicle is heard within the timeout.
+Exit codes: 0 done; 1 the vehicle was silent or refused the mission (one line on stderr);
+2 bad usage / input. (``ground status`` is :mod:`ground.link.cli`.)
 """
 
 from __future__ import annotations
@@ -20,17 +22,18 @@ from onboard.cli_support import InputError, common_options
 from onboard.progress import progress
 
 DEFAULT_URL = "udpin:127.0.0.1:14550"
+#: the planner names of :data:`ground.planner.policies.PLANNERS`, repeated here so that
+#: building the parser does not import the planners (filterpy, scipy); a test checks both agree
+PLANNER_CHOICES = ("dpgp", "markov", "pursuit", "naive")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add ``mission`` and ``status``."""
-    from ground.planner.policies import PLANNERS
-
+    """Add ``mission``."""
     p = sub.add_parser("mission", parents=[common_options()],
                        help="fly interception/tracking missions with a planner",
                        description=__doc__.split("\n\n")[1])
     p.add_argument("--scenario", required=True, help="corridor | blocks | city | tracks:FILE")
-    p.add_argument("--planner", required=True, choices=PLANNERS)
+    p.add_argument("--planner", required=True, choices=PLANNER_CHOICES)
     p.add_argument("--episodes", type=int, required=True)
     p.add_argument("--runs", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
@@ -49,17 +52,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"fly a running firmware-sim heli (e.g. {DEFAULT_URL})")
     p.add_argument("--signing-key-file", type=Path, default=None)
     p.add_argument("--timeout", type=float, default=20.0,
-                   help="MAVLink: seconds to wait for the vehicle")
-    p.add_argument("--resume", type=Path, default=None, metavar="STATE.json",
-                   help="MAVLink: keep completed episodes here; a restarted mission continues")
+                   help="MAVLink: seconds to wait for the vehicle / a world step")
+    p.add_argument("--state", type=Path, default=None, metavar="DIR",
+                   help="MAVLink: mission progress + learned model here (atomic); a "
+                        "restarted ground station with the same DIR resumes the mission")
     p.set_defaults(func=_mission)
-
-    s = sub.add_parser("status", parents=[common_options()],
-                       help="print the vehicle's state over MAVLink")
-    s.add_argument("--mavlink", default=DEFAULT_URL, metavar="URL")
-    s.add_argument("--timeout", type=float, default=5.0)
-    s.add_argument("--signing-key-file", type=Path, default=None)
-    s.set_defaults(func=_status)
 
 
 def _validate(args: argparse.Namespace) -> None:
@@ -82,6 +79,18 @@ def _validate(args: argparse.Namespace) -> None:
         raise InputError(f"{sc[7:]}: no such tracks file")
     if args.signing_key_file is not None and not args.signing_key_file.is_file():
         raise InputError(f"{args.signing_key_file}: no such signing key file")
+    if not args.mavlink:
+        for flag, val in (("--signing-key-file", args.signing_key_file),
+                          ("--state", args.state)):
+            if val is not None:
+                raise InputError(f"{flag} needs --mavlink")
+    else:
+        if args.runs != 1:
+            raise InputError("--mavlink flies one run: use --runs 1")
+        if not args.timeout > 0:
+            raise InputError("--timeout must be > 0")
+        if args.state is not None and args.state.exists() and not args.state.is_dir():
+            raise InputError(f"{args.state}: --state must be a folder")
 
 
 def _mission(args: argparse.Namespace) -> int:
@@ -98,13 +107,10 @@ def _mission(args: argparse.Namespace) -> int:
         from ground.missions.rrd import RunRecordings
 
         recorder = RunRecordings(args.rrd_dir, args.scenario, args.planner)
+    extra: dict = {}
     try:
         if args.mavlink:
-            from ground.missions.mavlink_transport import run_mavlink
-
-            runs = run_mavlink(settings, args.mavlink, key_file=args.signing_key_file,
-                               timeout_s=args.timeout, make_recorder=recorder,
-                               quiet=args.quiet, state_path=args.resume)
+            runs, extra = _fly_mavlink(args, settings, recorder)
         else:
             def bar(it):
                 return progress(it, total=len(it), desc=f"{args.planner} episodes",
@@ -113,10 +119,18 @@ def _mission(args: argparse.Namespace) -> int:
             runs = run_lockstep(settings, make_recorder=recorder, progress=bar)
     except ValueError as exc:
         raise InputError(str(exc)) from None
+    except _MissionFailed as exc:
+        sys.stderr.write(f"ground mission: {exc}\n")
+        return 1
     finally:
         if recorder is not None:
             recorder.close()
+    if not runs[0]:
+        sys.stderr.write("ground mission: no episode completed\n")
+        return 1
     summary = summarise(args.planner, args.scenario, runs)
+    if extra:
+        summary["mavlink"] = extra
     if args.json:
         write_json_atomic(args.json, summary)
     if args.plots:
@@ -131,26 +145,29 @@ def _mission(args: argparse.Namespace) -> int:
     return 0
 
 
-def _status(args: argparse.Namespace) -> int:
-    from ground.link.link import LinkError, MavLink
+class _MissionFailed(Exception):
+    """The vehicle went silent or refused the mission (exit 1)."""
 
-    key = None
-    if args.signing_key_file is not None:
-        from ground.link.signing import read_key
 
-        key = read_key(args.signing_key_file)
+def _fly_mavlink(args: argparse.Namespace, settings, recorder) -> tuple[list, dict]:
+    """``--mavlink``: :func:`ground.missions.runner.run_mavlink`; link failures → exit 1."""
+    from dataclasses import asdict
+
+    from ground.link.link import LinkError
+    from ground.link.signing import read_key
+    from ground.missions.runner import run_mavlink
+
+    key = read_key(args.signing_key_file) if args.signing_key_file is not None else None
+
+    def said(res) -> None:
+        if not args.quiet:
+            print(f"episode {res.episode}: reward {res.total:g} ({res.steps} steps)",
+                  flush=True)
+
     try:
-        link = MavLink(args.mavlink, signing_key=key)
+        runs, out = run_mavlink(settings, args.mavlink, signing_key=key,
+                                state_dir=args.state, vehicle_timeout_s=args.timeout,
+                                make_recorder=recorder, on_episode=said)
     except LinkError as exc:
-        raise InputError(str(exc)) from None
-    try:
-        st = link.wait_vehicle(args.timeout)
-        if st is None:
-            sys.stderr.write(f"ground status: no vehicle heard on {args.mavlink} within "
-                             f"{args.timeout:g} s\n")
-            return 1
-        link.pump(min(1.5, args.timeout))
-        print(link.state.describe())
-        return 0
-    finally:
-        link.close()
+        raise _MissionFailed(str(exc)) from None
+    return runs, asdict(out)

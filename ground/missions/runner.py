@@ -8,8 +8,10 @@ learning, §3.2.3/§3.3.3; Algorithm 2 for the gaps).
 
 A *transport* is anything with the :class:`~firmware_sim.world.mission_env.MissionEnv`
 interface — ``config``, ``reset(episode) -> Observation``, ``alerts()``, ``actions()``,
-``step(action) -> (Observation, reward, done, info)`` — the lockstep environment itself, or
-:class:`ground.missions.mavlink_transport.MavlinkTransport` flying a real-time vehicle.
+``step(action) -> (Observation, reward, done, info)`` — the lockstep environment itself
+(:func:`run_lockstep`), or :class:`ground.link.remote_env.MavlinkMissionEnv` flying a
+real-time ``firmware-sim heli`` (:func:`run_mavlink`). Both runners call :func:`fly_episode`
+and learn online after each episode (``SearchPlanner.end_episode``).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -168,3 +171,130 @@ def run_lockstep(settings: MissionSettings,
                     results.append(fly_episode(env, planner, e, on_step))
         out.append(results)
     return out
+
+
+@dataclass
+class MavlinkOutcome:
+    """What :func:`run_mavlink` flew besides the episode results (for the JSON summary).
+
+    vehicle_rewards : the vehicle's own total per completed episode (None when its
+    STATUSTEXT was lost); ground_rewards : the ground's reckoning of the same episodes (the
+    steps it flew, plus those restored on resume); joined_at : the step at which the ground
+    joined each episode (0 = from its start); reward_source : per episode, which of the two
+    the results use — the vehicle's total (computed on the true world) when it arrived,
+    else the ground's; missed_episodes : episodes the vehicle flew while no ground
+    station listened (not in the results); resumed_episodes : episodes already complete in
+    the progress file at start; model_loaded : the learned model reloaded from it;
+    model_path : the model file written after the last episode (None: nothing learned);
+    env_stats / link_stats : counters of the environment and the link.
+    """
+
+    vehicle_rewards: list[float | None] = field(default_factory=list)
+    ground_rewards: list[float] = field(default_factory=list)
+    joined_at: list[int | None] = field(default_factory=list)
+    reward_source: list[str] = field(default_factory=list)
+    missed_episodes: list[int] = field(default_factory=list)
+    resumed_episodes: int = 0
+    model_loaded: bool = False
+    model_path: str | None = None
+    env_stats: dict[str, int] = field(default_factory=dict)
+    link_stats: dict[str, int] = field(default_factory=dict)
+
+    def record(self, ground: float, vehicle: float | None, joined_at: int | None) -> None:
+        self.ground_rewards.append(float(ground))
+        self.vehicle_rewards.append(None if vehicle is None else float(vehicle))
+        self.joined_at.append(joined_at)
+        self.reward_source.append("ground" if vehicle is None else "vehicle")
+
+    def total(self, i: int) -> float:
+        v = self.vehicle_rewards[i]
+        return self.ground_rewards[i] if v is None else v
+
+
+def run_mavlink(settings: MissionSettings, url: str, *, signing_key: bytes | None = None,
+                state_dir: str | Path | None = None, vehicle_timeout_s: float = 20.0,
+                make_recorder: Callable[[int, int, Any], Any] | None = None,
+                on_episode: Callable[[EpisodeResult], None] | None = None
+                ) -> tuple[list[list[EpisodeResult]], MavlinkOutcome]:
+    """Fly ``settings.episodes`` episodes (one run) on the ``firmware-sim heli`` at ``url``
+    with the same planner loop as :func:`run_lockstep` (world seed = planner seed =
+    ``settings.seed``; the vehicle must fly the same scenario and seed).
+
+    With ``state_dir`` the mission progress (:class:`~ground.link.progress.MissionProgress`,
+    ``state_dir/mission_state.json``) is updated after every step and the learned model
+    (:mod:`ground.missions.model_state`) after every episode, both atomically; a restarted
+    ground station with the same ``state_dir`` keeps the completed episodes, reloads the
+    model, and re-joins the episode in flight with the rewards it had.
+
+    Raises :class:`ground.link.link.LinkError` when the vehicle is silent for
+    ``vehicle_timeout_s``, :class:`ground.link.link.CommandError` when it refuses GUIDED
+    (e.g. an unsigned ground station and a signing vehicle)."""
+    if settings.runs != 1:
+        raise ValueError("a MAVLink mission flies one run (--runs 1)")
+    from ground.link.remote_env import make_remote_env
+    from ground.missions.model_state import load_planner_model, save_planner_model
+
+    env = make_remote_env(url, settings.scenario, settings.seed, signing_key,
+                          state_dir=None if state_dir is None else str(state_dir),
+                          vehicle_timeout_s=vehicle_timeout_s, **settings.env_kwargs)
+    out = MavlinkOutcome()
+    results: list[EpisodeResult] = []
+    try:
+        planner = make_planner(settings.planner, geometry_from_config(env.config),
+                               depth=settings.depth, budget_ms=settings.budget_ms,
+                               max_branches=settings.max_branches, seed=settings.seed)
+        prog = env.progress
+        e = 0
+        if prog is not None:
+            if prog.model_path is not None:
+                load_planner_model(planner, Path(str(state_dir)) / prog.model_path,
+                                   int(prog.extra.get("model_n_learned", 1)))
+                out.model_loaded = True
+            for k, total in enumerate(prog.totals):
+                if total != total:  # NaN: flown by the vehicle while nobody listened
+                    out.missed_episodes.append(k)
+                    continue
+                vt = prog.vehicle_totals.get(str(k))
+                out.record(float(total), vt, None)
+                results.append(EpisodeResult(k, out.total(-1)))
+            out.resumed_episodes = len(results)
+            e = prog.next_episode
+        while e < settings.episodes:
+            if make_recorder is None:
+                res = fly_episode(env, planner, e)
+            else:
+                with make_recorder(0, e, env) as on_step:
+                    res = fly_episode(env, planner, e, on_step)
+            flown = env.episode  # the vehicle may have been past ``e`` already
+            out.missed_episodes.extend(range(e, flown))
+            res.episode = flown
+            # the ground's reckoning includes the steps restored on resume; the vehicle's
+            # own total (true world) is preferred when its STATUSTEXT arrived
+            out.record(env.episode_reward, env.vehicle_reward(flown), env.joined_at)
+            res.total = out.total(-1)
+            results.append(res)
+            if prog is not None:
+                path = save_planner_model(planner, str(state_dir))
+                if path is not None:
+                    prog.model_path = path.name
+                    prog.extra["model_n_learned"] = int(planner.predictor.n_learned_)
+                    prog.extra["model_episodes"] = flown + 1
+                    prog.save()
+                    out.model_path = str(path)
+            if on_episode is not None:
+                on_episode(res)
+            e = flown + 1
+        # an episode-end STATUSTEXT lost or late at the time may have arrived since
+        env.link.pump(0.3)
+        for i, res in enumerate(results[out.resumed_episodes:], start=out.resumed_episodes):
+            if out.vehicle_rewards[i] is None:
+                vt = env.vehicle_reward(res.episode)
+                if vt is not None:
+                    out.vehicle_rewards[i] = vt
+                    out.reward_source[i] = "vehicle"
+                    res.total = vt
+    finally:
+        out.env_stats = dict(env.stats)
+        out.link_stats = dict(env.link.stats)
+        env.close()
+    return [results], out

@@ -75,13 +75,23 @@ from ground.motion.gp import (
     sq_diffs,
 )
 from ground.motion.gp_threads import single_threaded
-from ground.motion.moment_matching import PatternSupport, mix_gaussians, propagate_pattern
+from ground.motion.moment_matching import (
+    PatternSupport,
+    StackedSupports,
+    mix_gaussians,
+    propagate_stacked,
+)
 from ground.motion.trajectory import Trajectory
 
 log = logging.getLogger(__name__)
 
 N_DESC = 8          # descriptor points per trajectory (nearest-trajectory distance)
-WEIGHT_FLOOR = 1e-4  # mixture components below this posterior weight are dropped
+# Mixture components whose normalised weight is below WEIGHT_FLOOR are dropped before
+# prediction / propagation and the rest renormalised (the largest is always kept). With
+# dropped mass ε ≤ K·1e-3 this moves the mixture mean by at most ε/(1−ε)·max_j |μ_j − μ| and
+# saves one component's propagation each (a component of weight 1e-3 at 1 km from the rest
+# shifts the mean by ~1 m).
+WEIGHT_FLOOR = 1e-3
 
 
 def prepare(traj: Trajectory, dt: float | None) -> tuple[np.ndarray, np.ndarray]:
@@ -294,6 +304,7 @@ class DPGP:
         self.dt_ = float(self.dt) if self.dt is not None else 1.0
         self.completion_models_: list[tuple[float, DPGP]] = []
         self._log_sn: np.ndarray | None = None
+        self._stack_cache: StackedSupports | None = None
 
     def _ensure_init(self) -> None:
         if not hasattr(self, "_rng"):
@@ -759,8 +770,8 @@ class DPGP:
             raise ValueError("weights must be non-negative and not all zero")
         w = w / w.sum()
         allsup = sups + ([self._new_support()] if len(w) == K + 1 else [])
-        comps = [(float(wj), s) for wj, s in zip(w, allsup, strict=True)
-                 if wj >= WEIGHT_FLOOR * w.max()]
+        floor = min(WEIGHT_FLOOR, float(w.max()))
+        comps = [(float(wj), s) for wj, s in zip(w, allsup, strict=True) if wj >= floor]
         tot = sum(c[0] for c in comps)
         return [(wj / tot, s) for wj, s in comps]
 
@@ -857,19 +868,26 @@ class DPGP:
             comps = [(w, s.with_points(*extra)) for w, s in comps]
         if len(dts) == 0:
             return np.zeros((0, 2)), np.zeros((0, 2, 2))
-        ms, cs = [], []
         persistent = self.include_noise and self.noise_model == "persistent"
-        elapsed = np.cumsum(dts)
-        for _, s in comps:
-            m, c = propagate_pattern(mu0, S0, s, dts, self.include_noise and not persistent)
-            if persistent:
-                # the target's own deviation from the flow persists: Δx_noise = ε·t
-                c = c + (elapsed ** 2)[:, None, None] * np.diag(s.hyp[:, 1] ** 2)[None]
-            ms.append(m)
-            cs.append(c)
+        sups = [s for _, s in comps]
+        st = getattr(self, "_stack_cache", None)
+        if st is None or not st.matches(sups):
+            # padded per-pattern constants, built once per set of supports (a pattern change
+            # rebuilds its support object, so identity is the cache key)
+            st = StackedSupports.build(sups)
+            if extra is None or not len(extra[0]):
+                self._stack_cache = st
+        ms, cs = propagate_stacked(mu0, S0, st, dts, self.include_noise and not persistent)
+        if persistent:
+            # the target's own deviation from the flow persists: Δx_noise = ε·t
+            elapsed = np.cumsum(dts)
+            sn2 = st.hyp[:, :, 1] ** 2                                  # (K, 2)
+            e2 = elapsed ** 2
+            cs[:, :, 0, 0] += e2[None, :] * sn2[:, 0:1]
+            cs[:, :, 1, 1] += e2[None, :] * sn2[:, 1:2]
         if len(comps) == 1:
             return ms[0], cs[0]
-        return mix_gaussians(np.array([c[0] for c in comps]), np.stack(ms), np.stack(cs))
+        return mix_gaussians(np.array([c[0] for c in comps]), ms, cs)
 
     @single_threaded
     def propagate(self, mean: np.ndarray, cov: np.ndarray, weights: np.ndarray | None,

@@ -155,9 +155,34 @@ class SearchResult:
 @dataclass
 class _Level:
     R: np.ndarray        # (N, A) expected immediate reward of each action
-    parent: np.ndarray   # (M,) action-node index (into N*A) of each child belief node
+    parent: np.ndarray   # (M,) action-node index (into N*A) of each child branch
     w: np.ndarray        # (M,) branch probability of each child
+    inv: np.ndarray      # (M,) index of each child's (deduplicated) belief node one level down
     n: int               # N belief nodes at this level
+
+
+def _unique_rows(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(first index of each distinct row, inverse (N,)) of a 2-D float array, exact equality.
+
+    Rows are compared bit for bit (``-0.0 == 0.0`` is normalised first)."""
+    x = np.ascontiguousarray(x + 0.0)
+    v = x.view(np.dtype((np.void, x.dtype.itemsize * x.shape[1]))).ravel()
+    _, first, inv = np.unique(v, return_index=True, return_inverse=True)
+    return first, inv.reshape(-1)
+
+
+@dataclass
+class _DiscStats:
+    """Per (node, action, target) disc statistics, each computed once per distinct
+    (belief, helicopter position) pair and gathered."""
+
+    p_obs: np.ndarray    # (N, A, T) mass within r_obs
+    p_int: np.ndarray    # (N, A, T) mass within r_int
+    m_in: np.ndarray     # (P, T, 2) seen-branch means of the distinct pairs (per target)
+    C_in: list           # per target (P_t, 2, 2) or None
+    m_out: list          # per target (P_t, 2) unseen-branch means (None: unchanged belief)
+    C_out: list
+    pair: np.ndarray     # (N, A, T) pair index of each (node, action, target)
 
 
 class ForwardSearch:
@@ -198,10 +223,79 @@ class ForwardSearch:
         self.clock = clock
         self.z_ = standard_normal_points(n_points, seed)
 
+    # ---- disc statistics on distinct (belief, position) pairs ----------------------------
+    def _disc_stats(self, pb: PlanningProblem, m1: np.ndarray, P1: np.ndarray, h1: np.ndarray,
+                    need_moments: bool, need_cov: bool) -> _DiscStats:
+        """Masses and seen/unseen moments for every (node, action, target).
+
+        Beliefs of one target repeat across nodes (an unseen target far from every
+        helicopter position keeps the same belief on many branches) and helicopter positions
+        repeat across action sequences, so the sample-point work (``S`` points each) is done
+        once per distinct (belief of target t, helicopter position) pair and gathered.
+        With :math:`x_s = m + L z_s`, :math:`r = h - m`:
+
+        .. math:: \\|x_s - h\\|^2 = \\|L z_s\\|^2 - 2\\, r \\cdot L z_s + \\|r\\|^2
+
+        and one batched product of the 0/1 inside-indicator with
+        :math:`(1, x, y, x^2, xy, y^2)` gives the count, first and second moments inside the
+        disc; the outside part is the total minus the inside.
+        """
+        spec, z = pb.reward, self.z_
+        S = len(z)
+        N, A = h1.shape[:2]
+        T = m1.shape[1]
+        hfirst, hinv = _unique_rows(h1.reshape(-1, 2))
+        uh = h1.reshape(-1, 2)[hfirst]                             # (H, 2)
+        H = len(uh)
+        p_obs = np.empty((N, A, T))
+        p_int = np.empty((N, A, T))
+        pair = np.empty((N, A, T), dtype=np.intp)
+        m_in: list = []
+        C_in: list = []
+        m_out: list = []
+        C_out: list = []
+        for t in range(T):
+            bfirst, binv = _unique_rows(np.concatenate(
+                [m1[:, t], P1[:, t].reshape(N, 4)], axis=1))
+            mu_b, P_b = m1[bfirst, t], P1[bfirst, t]                # (U, 2), (U, 2, 2)
+            code = binv[:, None] * H + hinv.reshape(N, A)
+            pc, pinv = np.unique(code.reshape(-1), return_inverse=True)
+            pair[:, :, t] = pinv.reshape(N, A)
+            ub, uhh = pc // H, pc % H                               # (Q,)
+            xs = np.einsum("ude,se->usd", chol2(P_b), z)            # (U, S, 2) around m
+            rel = uh[uhh] - mu_b[ub]                                # (Q, 2)
+            xq = xs[ub]                                             # (Q, S, 2)
+            d2 = ((xq**2).sum(-1) - 2.0 * (rel[:, None, :] @ np.swapaxes(xq, -1, -2))[:, 0]
+                  + (rel**2).sum(-1)[:, None])                      # (Q, S)
+            inside = d2 <= spec.r_obs**2
+            p_int[:, :, t] = (np.count_nonzero(d2 <= spec.r_int**2, axis=-1) / S)[pinv].reshape(
+                N, A)
+            if not need_moments:
+                p_obs[:, :, t] = (np.count_nonzero(inside, axis=-1) / S)[pinv].reshape(N, A)
+                continue
+            # aug_s = (1, x, y, xx, xy, yy) relative to the belief mean
+            cols = [np.ones(xs.shape[:-1] + (1,)), xs]
+            if need_cov:
+                cols += [xs[..., :1] ** 2, xs[..., :1] * xs[..., 1:], xs[..., 1:] ** 2]
+            aug = np.concatenate(cols, axis=-1)                     # (U, S, 3|6)
+            st_in = (inside.astype(float)[:, None, :] @ aug[ub])[:, 0]   # (Q, 3|6)
+            p_obs[:, :, t] = (st_in[:, 0] / S)[pinv].reshape(N, A)
+            mb, Pb = mu_b[ub], P_b[ub]
+            mi, ci = _moments(st_in, mb, Pb, need_cov)
+            m_in.append(mi)
+            C_in.append(ci)
+            if pb.negative_information:
+                mo, co = _moments(aug.sum(axis=1)[ub] - st_in, mb, Pb, need_cov)
+            else:
+                mo, co = None, None
+            m_out.append(mo)
+            C_out.append(co)
+        return _DiscStats(p_obs, p_int, m_in, C_in, m_out, C_out, pair)
+
     # ---- one level of expansion --------------------------------------------------------
     def _expand(self, pb: PlanningProblem, d: int, heli: np.ndarray, m: np.ndarray,
                 P: np.ndarray, q: np.ndarray, need_cov: bool):
-        spec, z = pb.reward, self.z_
+        spec = pb.reward
         N, T = m.shape[0], m.shape[1]
         A = len(pb.actions)
         m1 = m + pb.dm[d]
@@ -212,29 +306,14 @@ class ForwardSearch:
             children = (h1.reshape(-1, 2), np.zeros((N * A, 0, 2)), np.zeros((N * A, 0, 2, 2)),
                         np.zeros((N * A, 0)))
             return R, np.arange(N * A), np.ones(N * A), children
-        L = chol2(P1)                                             # (N, T, 2, 2)
-        xs = np.einsum("ntde,se->ntsd", L, z)                     # samples relative to m1
-        S = len(z)
         mb = np.broadcast_to(m1[:, None], (N, A, T, 2))
         Pb = np.broadcast_to(P1[:, None], (N, A, T, 2, 2))
         qb = np.broadcast_to(q[:, None], (N, A, T))
         full = pb.full_information or spec.kind == "cell"
+        st: _DiscStats | None = None
         if spec.kind == "intercept":
-            # |x_s - h|^2 = |x_s|^2 - 2 x_s.(h - m) + |h - m|^2, laid out (N, T, A, S)
-            rel = np.swapaxes(h1[:, :, None, :] - m1[:, None, :, :], 1, 2)   # (N, T, A, 2)
-            d2 = ((xs**2).sum(-1)[:, :, None, :] - 2.0 * rel @ np.swapaxes(xs, -1, -2)
-                  + (rel**2).sum(-1)[..., None])
-            in_obs = (d2 <= spec.r_obs**2).astype(float)          # (N, T, A, S)
-            p_int = np.swapaxes(np.count_nonzero(d2 <= spec.r_int**2, axis=-1) / S, 1, 2)
-            # one batched product gives counts, first and second moments of the inside part:
-            # aug_s = (1, x, y, xx, xy, yy)
-            aug = np.concatenate([np.ones(xs.shape[:-1] + (1,)), xs,
-                                  xs[..., :1] ** 2, xs[..., :1] * xs[..., 1:], xs[..., 1:] ** 2],
-                                 axis=-1) if (need_cov and not full) else np.concatenate(
-                                     [np.ones(xs.shape[:-1] + (1,)), xs], axis=-1)
-            st_in = np.swapaxes(in_obs @ aug, 1, 2)               # (N, A, T, 6|3)
-            st_tot = aug.sum(axis=2)[:, None]                      # (N, 1, T, 6|3)
-            p_obs = st_in[..., 0] / S
+            st = self._disc_stats(pb, m1, P1, h1, need_moments=not full, need_cov=need_cov)
+            p_obs, p_int = st.p_obs, st.p_int
         else:
             p_obs = np.ones((N, A, T))
             p_int = np.zeros((N, A, T))
@@ -249,39 +328,28 @@ class ForwardSearch:
         parent = np.repeat(np.arange(N * A), K)[keep]
         wk = w.reshape(-1)[keep]
         seen = table[idx.reshape(-1)[keep]]                        # (M, T)
+        node = parent // A                                         # (M,) belief node
 
         if full:
-            mc = mb.reshape(N * A, T, 2)[parent]
-            Pc = Pb.reshape(N * A, T, 2, 2)[parent]
+            mc = m1[node]
+            Pc = P1[node]
             qc = (qb * (1.0 - p_int)).reshape(N * A, T)[parent]
         else:
-            st_out = st_tot - st_in
-
-            def moments(st):
-                n = st[..., 0]
-                ok = n > 0
-                nn = np.where(ok, n, 1.0)
-                mu = st[..., 1:3] / nn[..., None]
-                mean = np.where(ok[..., None], mb + mu, mb)
-                if not need_cov:
-                    return mean, None
-                sxx, sxy, syy = (st[..., k] / nn for k in (3, 4, 5))
-                c = np.empty(n.shape + (2, 2))
-                c[..., 0, 0] = sxx - mu[..., 0] ** 2
-                c[..., 0, 1] = c[..., 1, 0] = sxy - mu[..., 0] * mu[..., 1]
-                c[..., 1, 1] = syy - mu[..., 1] ** 2
-                return mean, np.where(ok[..., None, None], c, Pb) + MIN_VAR * np.eye(2)
-
-            m_in, C_in = moments(st_in)
-            if pb.negative_information:
-                m_out, C_out = moments(st_out)
-            else:
-                m_out, C_out = mb, Pb
+            assert st is not None
+            M = len(parent)
+            mc = np.empty((M, T, 2))
+            Pc = np.empty((M, T, 2, 2)) if need_cov else None
             flat = (N * A, T)
-            mc = np.where(seen[..., None], m_in.reshape(*flat, 2)[parent],
-                          m_out.reshape(*flat, 2)[parent])
-            Pc = (np.where(seen[..., None, None], C_in.reshape(*flat, 2, 2)[parent],
-                           C_out.reshape(*flat, 2, 2)[parent]) if need_cov else None)
+            pr = st.pair.reshape(flat)[parent]                    # (M, T) pair per target
+            for t in range(T):
+                s_t, k_t = seen[:, t], pr[:, t]
+                if st.m_out[t] is not None:
+                    mc[:, t] = np.where(s_t[:, None], st.m_in[t][k_t], st.m_out[t][k_t])
+                else:
+                    mc[:, t] = np.where(s_t[:, None], st.m_in[t][k_t], m1[node, t])
+                if Pc is not None:
+                    Co = st.C_out[t][k_t] if st.C_out[t] is not None else P1[node, t]
+                    Pc[:, t] = np.where(s_t[:, None, None], st.C_in[t][k_t], Co)
             ratio = np.where(p_obs > 0, p_int / np.where(p_obs > 0, p_obs, 1.0), 0.0)
             q_seen = (qb * (1.0 - ratio)).reshape(flat)[parent]
             qc = np.where(seen, q_seen, qb.reshape(flat)[parent])
@@ -292,7 +360,7 @@ class ForwardSearch:
         """Expectimax backup from the fringe; returns root Q-values (A,)."""
         v = v_leaf
         for lev in reversed(levels):
-            ev = np.bincount(lev.parent, weights=lev.w * v, minlength=lev.n * A)
+            ev = np.bincount(lev.parent, weights=lev.w * v[lev.inv], minlength=lev.n * A)
             Q = lev.R + self.gamma * ev.reshape(lev.n, A)
             v = Q.max(axis=1)
             q_root = Q
@@ -321,7 +389,16 @@ class ForwardSearch:
             need_cov = d < D - 1
             R, parent, w, (hc, mc, Pc, qc) = self._expand(problem, d, heli, m, P, q, need_cov)
             nodes += len(m)
-            levels.append(_Level(R, parent, w, len(m)))
+            # identical children (same position, beliefs, q) are one belief node: expanding
+            # them once is exact, since a node's value is a function of its state alone
+            T = mc.shape[1]
+            key = [hc, mc.reshape(-1, 2 * T), qc]
+            if Pc is not None:
+                key.append(Pc.reshape(-1, 4 * T))
+            first, inv = _unique_rows(np.concatenate(key, axis=1))
+            hc, mc, qc = hc[first], mc[first], qc[first]
+            Pc = Pc[first] if Pc is not None else None
+            levels.append(_Level(R, parent, w, inv, len(m)))
             v_leaf = leaf_value(problem, hc, mc, qc, self.heuristic_weight)
             qv = self._backup(levels, v_leaf, A)
             last_cost = (self.clock() - ts) * 1e3
@@ -331,6 +408,28 @@ class ForwardSearch:
         assert best is not None
         return SearchResult(best.action, best.value, best.q_values, best.depth, nodes,
                             (self.clock() - t0) * 1e3)
+
+
+def _moments(st: np.ndarray, mb: np.ndarray, Pb: np.ndarray, need_cov: bool
+             ) -> tuple[np.ndarray, np.ndarray | None]:
+    """Mean (Q, 2) and covariance (Q, 2, 2) from sums ``st`` = (n, Σx, Σy[, Σxx, Σxy, Σyy])
+    of points relative to the belief mean ``mb``; parts with no points keep ``(mb, Pb)``.
+
+    .. math:: \\mu = \\bar x,\\qquad C = \\overline{x x^T} - \\mu \\mu^T + \\epsilon I
+    """
+    n = st[..., 0]
+    ok = n > 0
+    nn = np.where(ok, n, 1.0)
+    mu = st[..., 1:3] / nn[..., None]
+    mean = np.where(ok[..., None], mb + mu, mb)
+    if not need_cov:
+        return mean, None
+    sxx, sxy, syy = (st[..., k] / nn for k in (3, 4, 5))
+    c = np.empty(n.shape + (2, 2))
+    c[..., 0, 0] = sxx - mu[..., 0] ** 2
+    c[..., 0, 1] = c[..., 1, 0] = sxy - mu[..., 0] * mu[..., 1]
+    c[..., 1, 1] = syy - mu[..., 1] ** 2
+    return mean, np.where(ok[..., None, None], c, Pb) + MIN_VAR * np.eye(2)
 
 
 # --------------------------------------------------------------------------------------------

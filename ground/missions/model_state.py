@@ -1,0 +1,113 @@
+"""Saving and reloading a planner's learned motion model between ground-station runs.
+
+Online learning (thesis §3.3.3) makes the model part of a mission's state: a ground station
+killed after episode e must, when restarted, plan episode e + 1 with the model learned from
+episodes 0 … e. After each episode :func:`save_planner_model` writes the model next to the
+mission progress file (``ground.link.progress.MissionProgress``) and the progress names it;
+:func:`load_planner_model` restores it into a fresh planner.
+
+Formats (never pickle):
+
+* ``dpgp`` — :func:`ground.motion.model_io.save_model` (NPZ with a JSON header; the loaded
+  model predicts exactly as the saved one and keeps learning).
+* ``markov`` — the Markov model is a deterministic function of its training trajectories
+  (``MarkovModel.add_trajectory`` refits on all of them), so its file is those trajectories:
+  versioned JSON ``{"format": "kestrel-markov-tracks", "version": 1, "params": {...},
+  "trajectories": [{"track_id", "t", "xy", "observed"}, ...]}``; loading refits on them.
+* ``pursuit`` / ``naive`` — stationary predictor, nothing learned, nothing saved (None).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from onboard.cli_support import InputError
+
+MARKOV_FORMAT = "kestrel-markov-tracks"
+MARKOV_VERSION = 1
+
+
+def _learned_model(planner: Any) -> Any | None:
+    pred = getattr(planner, "predictor", None)
+    if pred is None or getattr(pred, "n_learned_", 0) == 0:
+        return None
+    return getattr(pred, "model", None)
+
+
+def save_planner_model(planner: Any, state_dir: str | os.PathLike[str]) -> Path | None:
+    """Write ``planner``'s learned model into ``state_dir`` atomically; return its path, or
+    None when the planner has nothing learned (pursuit, naive, or no usable track yet)."""
+    model = _learned_model(planner)
+    if model is None:
+        return None
+    d = Path(state_dir)
+    if planner.name == "dpgp":
+        from ground.motion.model_io import save_model
+
+        return save_model(model, d / "model_dpgp.npz")
+    if planner.name == "markov":
+        trs = [{"track_id": str(tr.track_id), "t": np.asarray(tr.t, float).tolist(),
+                "xy": np.asarray(tr.xy, float).tolist(),
+                "observed": np.asarray(tr.observed, bool).tolist()}
+               for tr in getattr(model, "trajectories_", [])]
+        doc = {"format": MARKOV_FORMAT, "version": MARKOV_VERSION,
+               "params": {"cell_size": model.cell_size, "n_cells": model.n_cells,
+                          "n_velocity_bins": model.n_velocity_bins,
+                          "self_transition_prior": model.self_transition_prior,
+                          "dt": model.dt, "prune": model.prune},
+               "trajectories": trs}
+        return _write_atomic(d / "model_markov.json", json.dumps(doc))
+    raise ValueError(f"planner {planner.name!r} has a learned model of unknown kind "
+                     f"{type(model).__name__}; it cannot be saved")
+
+
+def load_planner_model(planner: Any, path: str | os.PathLike[str], n_learned: int) -> None:
+    """Put the model saved at ``path`` into ``planner`` (built by ``make_planner`` with the
+    same name); ``n_learned`` = episodes' tracks it had learned. :class:`InputError` on a
+    missing or malformed file."""
+    p = Path(path)
+    if planner.name == "dpgp":
+        from ground.motion.model_io import load_model
+
+        planner.predictor.model = load_model(p)
+    elif planner.name == "markov":
+        from ground.motion.baselines import MarkovModel
+        from ground.motion.trajectory import Trajectory
+
+        try:
+            doc = json.loads(p.read_text())
+            if doc.get("format") != MARKOV_FORMAT or doc.get("version") != MARKOV_VERSION:
+                raise ValueError(f"not a {MARKOV_FORMAT} file (version {MARKOV_VERSION})")
+            trs = [Trajectory(d["track_id"], np.asarray(d["t"], float),
+                              np.asarray(d["xy"], float).reshape(-1, 2),
+                              np.asarray(d["observed"], bool)) for d in doc["trajectories"]]
+            model = MarkovModel(**doc["params"])
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise InputError(f"{p}: {exc}") from None
+        planner.predictor.model = model.fit(trs) if trs else model
+    else:
+        raise InputError(f"{p}: planner {planner.name!r} has no learned model to load")
+    planner.predictor.n_learned_ = int(n_learned)
+    if hasattr(planner.predictor, "_w_cache"):
+        planner.predictor._w_cache = None
+
+
+def _write_atomic(path: Path, text: str) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
