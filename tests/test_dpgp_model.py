@@ -270,3 +270,94 @@ def test_prediction_conditions_on_the_histories_own_velocity() -> None:
     cond = m.predict(fast, h, mode="map").mean[0, 0] - fast.xy[-1, 0]
     assert 40 < base < 65          # pattern speed ~5 m/s
     assert base + 1.0 < cond < 80  # pulled towards the target's own 8 m/s
+
+
+def _set_partitions(items: list[int]):
+    if not items:
+        yield []
+        return
+    first, rest = items[0], items[1:]
+    for part in _set_partitions(rest):
+        for k in range(len(part)):
+            yield part[:k] + [[first] + part[k]] + part[k + 1:]
+        yield [[first]] + part
+
+
+def _canonical(z) -> tuple[int, ...]:
+    seen: dict[int, int] = {}
+    return tuple(seen.setdefault(int(v), len(seen)) for v in z)
+
+
+def _shared_theta_model(trajs, hyp: np.ndarray, alpha: float) -> DPGP:
+    """A DPGP whose patterns (and the single eq. 3.9 draw) all use the fixed ``hyp``: its
+    target is then exactly the DP posterior over partitions with θ shared."""
+    m = DPGP(n_sweeps=0, n_mc=1, refit_every=0, random_state=0, shared_noise=False).fit(trajs)
+    m._mc_hyp = hyp[None].copy()
+    m._lnew_s = np.array([m._new_loglik_samples(m._X[i], m._Y[i]) for i in range(len(trajs))])
+    m._lnew = m._lnew_s[:, 0].copy()
+    for p in m._patterns.values():
+        p.log_hyp = np.log(hyp)
+        p.invalidate()
+    m.alpha_ = alpha
+    return m
+
+
+@pytest.mark.parametrize("with_gibbs", [False, True])
+def test_split_merge_chain_matches_enumerated_posterior(with_gibbs: bool) -> None:
+    """Split–merge moves alone (and interleaved with Gibbs scans) sample the DP posterior
+    over partitions, computed by enumerating all 15 partitions of 4 trajectories with
+    dense-solve GP marginal likelihoods (α^K Π Γ(n_c) Π p(Y_c | θ))."""
+    rng = np.random.default_rng(4)
+    trajs = [_line("a0", (-30, 0), (3.0, 0.0), 5, rng, noise=1.5),
+             _line("a1", (-25, 4), (3.0, 0.5), 5, rng, noise=1.5),
+             _line("b0", (0, -30), (0.5, 3.0), 5, rng, noise=1.5),
+             _line("b1", (-4, -25), (1.0, 2.5), 5, rng, noise=1.5)]
+    hyp = np.array([[3.0, 2.0, 30.0, 30.0], [3.0, 2.0, 30.0, 30.0]])
+    alpha = 1.0
+    m = _shared_theta_model(trajs, hyp, alpha)
+    empty = np.zeros((0, 2))
+    logp = {}
+    for part in _set_partitions([0, 1, 2, 3]):
+        lp = len(part) * np.log(alpha)
+        for c in part:
+            X = np.concatenate([m._X[k] for k in c])
+            Y = np.concatenate([m._Y[k] for k in c])
+            lp += float(np.sum(np.log(np.arange(1, len(c))))) + _brute_loglik(
+                X, Y, empty, empty, hyp, "joint")
+        z = np.empty(4, int)
+        for ci, c in enumerate(part):
+            z[c] = ci
+        logp[_canonical(z)] = lp
+    keys = list(logp)
+    exact = np.exp(np.array([logp[k] for k in keys]) - logsumexp(list(logp.values())))
+    assert exact.max() < 0.6   # the posterior is spread (0.51 / 0.29 / …): the test can fail
+    counts = dict.fromkeys(keys, 0)
+    n_iter = 2500 if with_gibbs else 5000
+    for _ in range(n_iter):
+        if with_gibbs:
+            for i in m._rng.permutation(4):
+                m._gibbs_step(int(i))
+        m._split_merge()
+        counts[_canonical(m._z)] += 1
+    freq = np.array([counts[k] for k in keys]) / n_iter
+    assert 0.5 * np.abs(freq - exact).sum() < 0.05, (freq.round(3), exact.round(3))
+
+
+def test_split_merge_separates_two_flows_started_merged() -> None:
+    """Two crossing flows forced into one pattern: single-trajectory Gibbs moves rarely
+    undo that, a few split–merge moves do (to the true partition)."""
+    trajs, labels = crossing_flows(8, seed=1)
+    m = DPGP(n_sweeps=0, random_state=0).fit(trajs)
+    lab = m._z[0]
+    for k in range(len(trajs)):
+        m._move(k, lab)
+    m._fit_hyper(m._patterns[lab])
+    assert len(m._patterns) == 1
+    for _ in range(40):
+        if m._split_merge():
+            break
+    assert len(m._patterns) == 2                                # the first accepted move
+    for _ in range(2):
+        m._sweep()                                              # Gibbs + split–merge + refits
+    assert len(m._patterns) == 2
+    assert len(set(zip(m._z, labels, strict=True))) == 2

@@ -10,5 +10,6 @@
   :class:`~firmware_sim.world.mission_env.MissionEnv` interface over a real-time vehicle.
 - :mod:`ground.link.progress` — :class:`MissionProgress`, atomically persisted mission
   progress so a restarted ground station resumes.
-- :mod:`ground.link.cli` — ``ground status``.
+- :mod:`ground.link.cli` — ``ground status`` (``ground mission --mavlink`` is
+  :func:`ground.missions.runner.run_mavlink` on :class:`MavlinkMissionEnv`).
 """

@@ -3,7 +3,8 @@
 A killed ``ground mission --mavlink … --state DIR`` restarted with the same ``DIR`` reads
 ``DIR/mission_state.json`` and continues: completed episodes keep their rewards, the episode
 in flight is re-joined with the rewards and interceptions it had so far, and the learned
-motion model is reloaded from ``model_path`` (the runner writes it after each episode).
+motion model is reloaded from ``model_path`` (the runner writes it after each episode;
+``extra['model_n_learned']`` / ``extra['model_episodes']`` say how much it had learned).
 """
 
 from __future__ import annotations
@@ -31,7 +32,9 @@ class MissionProgress:
     vehicle_totals : the vehicle's own episode rewards (``EPISODE n end reward R``) by episode;
     episode, step, rewards, intercepted : the episode in flight — its index, the last step
     processed, its per-step rewards and interception flags so far;
-    model_path : the learned model file (set by the runner), or None;
+    model_path : the learned model's file name inside the state folder (set by
+    :func:`ground.missions.runner.run_mavlink` after each episode, see
+    :mod:`ground.missions.model_state`), or None;
     extra : anything else the runner wants kept (JSON-serialisable).
     """
 

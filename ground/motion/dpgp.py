@@ -60,7 +60,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import cholesky, solve_triangular
-from scipy.special import logsumexp
+from scipy.special import gammaln, logsumexp
 
 from ground.motion.base import Prediction
 from ground.motion.dpgp_prior import DataScale, HyperPrior
@@ -68,6 +68,7 @@ from ground.motion.gp import (
     LOG_2PI,
     OutputFactor,
     joint_log_predictive,
+    log_marginal_likelihood,
     log_predictive_from_kernels,
     marginal_log_predictive,
     optimize_output,
@@ -215,6 +216,12 @@ class DPGP:
         other trajectories only (ignores within-trajectory correlation; merges more). On
         BLOCKS (100 tracks, resampled to dt = 30 s) joint gave 8 patterns with co-clustering
         errors 0.32 / 0.02, marginal 4 patterns with 0.00 / 0.22 (thesis: 0.26 / 0.16).
+    n_split_merge : int
+        Split–merge Metropolis–Hastings moves (Jain & Neal 2004) per sweep, after the Gibbs
+        scan of the assignments (see :meth:`_split_merge`); 0 gives the thesis's plain
+        Gibbs sampler. Single-trajectory Gibbs moves cannot undo a pattern that mixes two
+        flows early on (moving one trajectory out at a time is improbable); a split–merge
+        move proposes the whole reassignment at once.
 
     Attributes
     ----------
@@ -235,7 +242,8 @@ class DPGP:
                  support_spacing: float = 0.5,
                  min_noise_rel: float = 0.01, include_noise: bool = True,
                  likelihood: str = "joint", shared_noise: bool = True,
-                 noise_model: str = "persistent", history_points: int = 5) -> None:
+                 noise_model: str = "persistent", history_points: int = 5,
+                 n_split_merge: int = 10) -> None:
         self.alpha_prior = alpha_prior
         self.n_sweeps = n_sweeps
         self.n_mc = n_mc
@@ -254,6 +262,7 @@ class DPGP:
         self.shared_noise = shared_noise
         self.noise_model = noise_model
         self.history_points = history_points
+        self.n_split_merge = n_split_merge
         self._validate()
 
     # ------------------------------------------------------------------ configuration
@@ -269,6 +278,8 @@ class DPGP:
                 raise ValueError(f"{name} must be >= 1")
         if int(self.history_points) < 0:
             raise ValueError("history_points must be >= 0")
+        if int(self.n_split_merge) < 0:
+            raise ValueError("n_split_merge must be >= 0")
         if not self.support_spacing >= 0:
             raise ValueError("support_spacing must be >= 0")
         if self.dt is not None and not self.dt > 0:
@@ -552,11 +563,116 @@ class DPGP:
         """One Gibbs sweep (Algorithm 1): assignments, then hyperparameters, then α."""
         for i in self._rng.permutation(len(self._X)):
             self._gibbs_step(int(i))
+        for _ in range(int(self.n_split_merge)):
+            self._split_merge()
         for p in self._patterns.values():
             self._fit_hyper(p)
         if self.shared_noise:
             self._pool_noise()
         self._resample_alpha()
+
+    SM_CAP = 600      # points per marginal likelihood in a split–merge move (thinning above)
+    SM_EPS = 0.02     # anchor-proposal probabilities are kept in [ε, 1 − ε]
+
+    def _cluster_logml(self, members: Sequence[int], log_hyp: np.ndarray, stride: int
+                       ) -> float:
+        """log p(Y_c | θ) of a set of trajectories as one pattern: the joint GP marginal
+        likelihood of all their flow tuples (both outputs), eq. 3.3's product over the
+        trajectories by the chain rule. With ``stride`` > 1 every ``stride``-th point of each
+        trajectory is used and the result multiplied by ``stride`` (deviation, cost bound:
+        a pseudo-likelihood for patterns of more than ``SM_CAP`` points)."""
+        X = np.concatenate([self._X[k][::stride] for k in members])
+        Y = np.concatenate([self._Y[k][::stride] for k in members])
+        return stride * sum(float(log_marginal_likelihood(log_hyp[d], X, Y[:, d]))
+                            for d in range(2))
+
+    def _split_merge(self) -> bool:
+        """One split–merge Metropolis–Hastings move (Jain & Neal 2004) on the assignments.
+
+        Two distinct trajectories i, j are drawn uniformly; S = the other members of their
+        pattern(s). If z_i = z_j a *split* is proposed: i starts a new pattern, j keeps its
+        own, and every k ∈ S joins i's side with probability ``p_k`` (below); otherwise the
+        *merge* of the two patterns is proposed. With the DP prior of eqs. 3.6–3.7
+        (partition probability ∝ α^K Π_c Γ(n_c)) and the pattern marginal likelihoods
+        ``L(c) = log p(Y_c | θ)`` of :meth:`_cluster_logml`, the acceptance probability of a
+        split of c into (c_i, c_j) is min(1, r) with
+
+            log r = log α + log Γ(n_ci) + log Γ(n_cj) − log Γ(n_c)
+                    + L(c_i) + L(c_j) − L(c) − log q(split),
+
+        q(split) = Π_{k∈S} p_k^{[k→i]} (1 − p_k)^{[k→j]}, and the merge is accepted with the
+        reciprocal ratio, q evaluated at the current split (the merge proposal is
+        deterministic). This leaves the DP posterior over partitions invariant.
+
+        Proposal (deviation from Jain & Neal's restricted-Gibbs launch, same validity: any
+        proposal whose probability can be evaluated in both directions gives a correct MH
+        move): ``p_k`` = the posterior probability, clipped to [ε, 1 − ε], that trajectory k
+        follows the flow of trajectory i rather than j, each anchor alone conditioning a GP
+        with θ (eq. 3.3 likelihoods). It depends only on (i, j, k), so q of the reverse
+        split is exact, and it costs two small GP solves per member instead of
+        restricted-Gibbs scans over whole patterns.
+
+        Hyperparameters. The move is conditional on one θ for the patterns involved: a split
+        evaluates both halves under the parent's θ (the new pattern inherits it; the sweep's
+        hyperparameter fit follows), a merge evaluates all three under the θ of the pattern
+        with more points. When patterns share θ the move is exact for the DP posterior
+        (tested against enumeration); with per-pattern maximum-likelihood θ it is the same
+        empirical-Bayes approximation the Gibbs step makes. Returns True if accepted."""
+        usable = [k for k, z in enumerate(self._z) if z >= 0]
+        if len(usable) < 2:
+            return False
+        a, b = self._rng.choice(len(usable), size=2, replace=False)
+        i, j = usable[int(a)], usable[int(b)]
+        ci, cj = self._z[i], self._z[j]
+        split = ci == cj
+        if split:
+            S = [k for k in self._patterns[ci].members if k != i and k != j]
+            log_hyp = self._patterns[ci].log_hyp
+        else:
+            S = [k for k in self._patterns[ci].members + self._patterns[cj].members
+                 if k != i and k != j]
+            pts = [sum(len(self._X[k]) for k in self._patterns[c].members) for c in (ci, cj)]
+            log_hyp = self._patterns[ci if pts[0] > pts[1] else cj].log_hyp
+        hyp = np.exp(log_hyp)
+        # anchor proposal probabilities p_k = P(k follows i's flow | anchors i, j)
+        facs = {a_: [OutputFactor.build(self._X[a_], self._Y[a_][:, d], hyp[d])
+                     for d in range(2)] for a_ in (i, j)}
+        p = np.empty(len(S))
+        for n_, k in enumerate(S):
+            ll = [sum(self._lp(self._X[a_], facs[a_][d], hyp[d], self._X[k], self._Y[k][:, d])
+                      for d in range(2)) for a_ in (i, j)]
+            p[n_] = 1.0 / (1.0 + np.exp(np.clip(ll[1] - ll[0], -700.0, 700.0)))
+        p = np.clip(p, self.SM_EPS, 1.0 - self.SM_EPS)
+        if split:
+            to_i = self._rng.random(len(S)) < p
+        else:
+            to_i = np.array([self._z[k] == ci for k in S], bool)
+        log_q = float(np.log(np.where(to_i, p, 1.0 - p)).sum())
+        side_i = [i] + [k for k, t in zip(S, to_i, strict=True) if t]
+        side_j = [j] + [k for k, t in zip(S, to_i, strict=True) if not t]
+        merged = side_i + side_j
+        total = sum(len(self._X[k]) for k in merged)
+        stride = max(1, int(np.ceil(total / self.SM_CAP)))
+        # log [π(split) / π(merge)] (DP prior × marginal likelihoods)
+        log_ratio = (np.log(self.alpha_) + gammaln(len(side_i)) + gammaln(len(side_j))
+                     - gammaln(len(merged))
+                     + self._cluster_logml(side_i, log_hyp, stride)
+                     + self._cluster_logml(side_j, log_hyp, stride)
+                     - self._cluster_logml(merged, log_hyp, stride))
+        log_r = log_ratio - log_q if split else log_q - log_ratio
+        if not np.log(self._rng.random()) < log_r:
+            return False
+        if split:
+            lab = self._next_label
+            self._next_label += 1
+            self._patterns[lab] = _Pattern([], log_hyp.copy())
+            for k in side_i:
+                self._move(k, lab)
+        else:
+            self._patterns[cj].log_hyp = log_hyp.copy()
+            for k in list(self._patterns[ci].members):
+                self._move(k, cj)
+        return True
 
     def _pool_noise(self) -> None:
         """§3.2.3: "the noise parameter σ_n … was fit from the current trajectory set": one

@@ -131,6 +131,22 @@ def leaf_value(problem: PlanningProblem, heli: np.ndarray, means: np.ndarray, q:
     return -weight * val.sum(axis=-1)
 
 
+def leaf_terms(problem: PlanningProblem, heli: np.ndarray, means: np.ndarray, q: np.ndarray,
+               weight: float) -> np.ndarray:
+    """(..., T) per-target terms of :func:`leaf_value` (whose sum over targets it is).
+
+    heli (..., 2), means (..., T, 2), q (..., T)."""
+    spec = problem.reward
+    v = max(float(np.max(np.linalg.norm(problem.actions, axis=1))), 1e-9)
+    diff = means - heli[..., None, :]
+    d = np.sqrt((diff**2).sum(axis=-1))
+    if spec.kind == "cell":
+        return -weight * spec.cell_bonus * (np.maximum(d - spec.cell_m / 2, 0.0) / v)
+    s_int = np.maximum(d - spec.r_int, 0.0) / v
+    s_obs = np.maximum(d - spec.r_obs, 0.0) / v
+    return -weight * (q * abs(spec.step_penalty) * s_int + (1.0 - q) * spec.track_bonus * s_obs)
+
+
 # --------------------------------------------------------------------------------------------
 # Vectorised anytime search
 # --------------------------------------------------------------------------------------------
@@ -164,9 +180,25 @@ class _Level:
 def _unique_rows(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(first index of each distinct row, inverse (N,)) of a 2-D float array, exact equality.
 
-    Rows are compared bit for bit (``-0.0 == 0.0`` is normalised first)."""
-    x = np.ascontiguousarray(x + 0.0)
-    v = x.view(np.dtype((np.void, x.dtype.itemsize * x.shape[1]))).ravel()
+    Rows are compared bit for bit (``-0.0`` is normalised to ``0.0`` first). Each row is
+    hashed to one 64-bit integer (multiply-add over its words) so a 1-D sort finds the
+    groups; the grouping is then verified word by word and, on a hash collision, redone by
+    sorting the raw rows — the result is exact either way.
+    """
+    x = np.ascontiguousarray(x, dtype=float) + 0.0
+    if x.shape[0] == 0:
+        return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
+    b = x.view(np.uint64)
+    h = np.full(len(b), 0x243F6A8885A308D3, dtype=np.uint64)
+    mult = np.uint64(0x9E3779B97F4A7C15)
+    for c in range(b.shape[1]):
+        h = (h ^ b[:, c]) * mult
+        h ^= h >> np.uint64(29)
+    _, first, inv = np.unique(h, return_index=True, return_inverse=True)
+    inv = inv.reshape(-1)
+    if np.array_equal(b[first][inv], b):
+        return first, inv
+    v = b.view(np.dtype((np.void, 8 * b.shape[1]))).ravel()
     _, first, inv = np.unique(v, return_index=True, return_inverse=True)
     return first, inv.reshape(-1)
 
@@ -293,19 +325,20 @@ class ForwardSearch:
         return _DiscStats(p_obs, p_int, m_in, C_in, m_out, C_out, pair)
 
     # ---- one level of expansion --------------------------------------------------------
-    def _expand(self, pb: PlanningProblem, d: int, heli: np.ndarray, m: np.ndarray,
-                P: np.ndarray, q: np.ndarray, need_cov: bool):
+    def _branch(self, pb: PlanningProblem, d: int, heli: np.ndarray, m: np.ndarray,
+                P: np.ndarray, q: np.ndarray, need_cov: bool) -> dict:
+        """Propagate the N nodes' beliefs one step, reward every action, select branches.
+
+        Returns a dict: m1 (N,T,2), P1 (N,T,2,2), h1 (N,A,2), q (N,T), st (disc statistics
+        or None), p_obs / p_int (N,A,T), R (N,A), idx / w (N,A,K) kept outcomes and weights,
+        table (C,T), full.
+        """
         spec = pb.reward
         N, T = m.shape[0], m.shape[1]
         A = len(pb.actions)
         m1 = m + pb.dm[d]
         P1 = P + pb.dP[d]
         h1 = pb.move(heli)                                        # (N, A, 2)
-        if T == 0:
-            R = np.broadcast_to(pb.action_costs, (N, A)).copy()
-            children = (h1.reshape(-1, 2), np.zeros((N * A, 0, 2)), np.zeros((N * A, 0, 2, 2)),
-                        np.zeros((N * A, 0)))
-            return R, np.arange(N * A), np.ones(N * A), children
         mb = np.broadcast_to(m1[:, None], (N, A, T, 2))
         Pb = np.broadcast_to(P1[:, None], (N, A, T, 2, 2))
         qb = np.broadcast_to(q[:, None], (N, A, T))
@@ -318,47 +351,108 @@ class ForwardSearch:
             p_obs = np.ones((N, A, T))
             p_int = np.zeros((N, A, T))
         R = pb.action_costs[None, :] + step_reward(spec, h1, mb, Pb, qb, p_obs, p_int)
-
-        # ---- observation outcomes -------------------------------------------------------
         table = outcome_table(T, full)
         probs = outcome_probs(p_obs, table, full)                 # (N, A, C)
         idx, w = select_branches(probs, self.max_branches, self.min_branch_prob)
+        return {"m1": m1, "P1": P1, "h1": h1, "q": q, "st": st, "p_obs": p_obs,
+                "p_int": p_int, "R": R, "idx": idx, "w": w, "table": table, "full": full}
+
+    @staticmethod
+    def _seen_q(b: dict) -> np.ndarray:
+        """(N,A,T) P(not intercepted) after a *seen* outcome: :math:`q (1 - p_{int}/p_{obs})`
+        (the target was inside r_obs; the part of it inside r_int was intercepted)."""
+        p_obs, p_int = b["p_obs"], b["p_int"]
+        ratio = np.where(p_obs > 0, p_int / np.where(p_obs > 0, p_obs, 1.0), 0.0)
+        return b["q"][:, None] * (1.0 - ratio)
+
+    def _expand(self, pb: PlanningProblem, d: int, heli: np.ndarray, m: np.ndarray,
+                P: np.ndarray, q: np.ndarray, need_cov: bool):
+        """Expand N nodes into their (action, kept outcome) children, materialised."""
+        N, T = m.shape[0], m.shape[1]
+        A = len(pb.actions)
+        if T == 0:
+            h1 = pb.move(heli)
+            R = np.broadcast_to(pb.action_costs, (N, A)).copy()
+            children = (h1.reshape(-1, 2), np.zeros((N * A, 0, 2)), np.zeros((N * A, 0, 2, 2)),
+                        np.zeros((N * A, 0)))
+            return R, np.arange(N * A), np.ones(N * A), children
+        b = self._branch(pb, d, heli, m, P, q, need_cov)
+        m1, P1, h1, st, w, idx = b["m1"], b["P1"], b["h1"], b["st"], b["w"], b["idx"]
         K = idx.shape[-1]
         keep = (w > 0).reshape(-1)
         parent = np.repeat(np.arange(N * A), K)[keep]
         wk = w.reshape(-1)[keep]
-        seen = table[idx.reshape(-1)[keep]]                        # (M, T)
+        seen = b["table"][idx.reshape(-1)[keep]]                   # (M, T)
         node = parent // A                                         # (M,) belief node
-
-        if full:
+        flat = (N * A, T)
+        if b["full"]:
             mc = m1[node]
             Pc = P1[node]
-            qc = (qb * (1.0 - p_int)).reshape(N * A, T)[parent]
+            qc = (q[:, None] * (1.0 - b["p_int"])).reshape(flat)[parent]
         else:
             assert st is not None
             M = len(parent)
             mc = np.empty((M, T, 2))
             Pc = np.empty((M, T, 2, 2)) if need_cov else None
-            flat = (N * A, T)
             pr = st.pair.reshape(flat)[parent]                    # (M, T) pair per target
             for t in range(T):
                 s_t, k_t = seen[:, t], pr[:, t]
-                if st.m_out[t] is not None:
-                    mc[:, t] = np.where(s_t[:, None], st.m_in[t][k_t], st.m_out[t][k_t])
-                else:
-                    mc[:, t] = np.where(s_t[:, None], st.m_in[t][k_t], m1[node, t])
+                mo = st.m_out[t][k_t] if st.m_out[t] is not None else m1[node, t]
+                mc[:, t] = np.where(s_t[:, None], st.m_in[t][k_t], mo)
                 if Pc is not None:
                     Co = st.C_out[t][k_t] if st.C_out[t] is not None else P1[node, t]
                     Pc[:, t] = np.where(s_t[:, None, None], st.C_in[t][k_t], Co)
-            ratio = np.where(p_obs > 0, p_int / np.where(p_obs > 0, p_obs, 1.0), 0.0)
-            q_seen = (qb * (1.0 - ratio)).reshape(flat)[parent]
-            qc = np.where(seen, q_seen, qb.reshape(flat)[parent])
+            q_seen = self._seen_q(b).reshape(flat)[parent]
+            qc = np.where(seen, q_seen, q[node])
         hc = h1.reshape(N * A, 2)[parent]
-        return R, parent, wk, (hc, mc, Pc, qc)
+        return b["R"], parent, wk, (hc, mc, Pc, qc)
 
-    def _backup(self, levels: list[_Level], v_leaf: np.ndarray, A: int) -> np.ndarray:
-        """Expectimax backup from the fringe; returns root Q-values (A,)."""
-        v = v_leaf
+    def _expand_last(self, pb: PlanningProblem, d: int, heli: np.ndarray, m: np.ndarray,
+                     P: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The fringe level without materialising its children: (R, E[V̂]) both (N, A).
+
+        The heuristic :func:`leaf_value` is a sum of per-target terms and a child's target
+        ``t`` is in one of two states (seen / unseen), so
+
+        .. math:: E[\\hat V] = \\sum_k w_k \\sum_t \\hat v_t(s_{kt})
+
+        needs :math:`\\hat v_t` only for the two states of each (node, action, target).
+        """
+        N, T = m.shape[0], m.shape[1]
+        A = len(pb.actions)
+        if T == 0:
+            return np.broadcast_to(pb.action_costs, (N, A)).copy(), np.zeros((N, A))
+        b = self._branch(pb, d, heli, m, P, q, need_cov=False)
+        m1, h1, st, w, idx = b["m1"], b["h1"], b["st"], b["w"], b["idx"]
+        wt = self.heuristic_weight
+        if b["full"]:
+            v = leaf_terms(pb, h1, np.broadcast_to(m1[:, None], (N, A, T, 2)),
+                           q[:, None] * (1.0 - b["p_int"]), wt).sum(axis=-1)
+            return b["R"], w.sum(axis=-1) * v
+        assert st is not None
+        m_seen = np.empty((N, A, T, 2))
+        m_uns = np.empty((N, A, T, 2))
+        for t in range(T):
+            k_t = st.pair[:, :, t]
+            m_seen[:, :, t] = st.m_in[t][k_t]
+            m_uns[:, :, t] = st.m_out[t][k_t] if st.m_out[t] is not None else m1[:, None, t]
+        v_seen = leaf_terms(pb, h1, m_seen, self._seen_q(b), wt)            # (N, A, T)
+        v_uns = leaf_terms(pb, h1, m_uns, np.broadcast_to(q[:, None], (N, A, T)), wt)
+        seen = b["table"][idx]                                               # (N, A, K, T)
+        vk = np.where(seen, v_seen[:, :, None], v_uns[:, :, None]).sum(axis=-1)
+        return b["R"], (w * vk).sum(axis=-1)
+
+    def _backup(self, levels: list[_Level], v_leaf: np.ndarray | None, A: int,
+                last: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """Expectimax backup from the fringe; returns root Q-values (A,).
+
+        ``v_leaf`` : values of the deepest level's (deduplicated) children, or ``last`` =
+        (R, E[V̂]) of a fringe level expanded by :meth:`_expand_last`."""
+        if last is not None:
+            Q = last[0] + self.gamma * last[1]
+            v, q_root = Q.max(axis=1), Q
+        else:
+            v = v_leaf
         for lev in reversed(levels):
             ev = np.bincount(lev.parent, weights=lev.w * v[lev.inv], minlength=lev.n * A)
             Q = lev.R + self.gamma * ev.reshape(lev.n, A)
@@ -386,25 +480,27 @@ class ForwardSearch:
                 if (now - t0) * 1e3 + last_cost * growth > self.budget_ms:
                     break
             ts = self.clock()
-            need_cov = d < D - 1
-            R, parent, w, (hc, mc, Pc, qc) = self._expand(problem, d, heli, m, P, q, need_cov)
-            nodes += len(m)
-            # identical children (same position, beliefs, q) are one belief node: expanding
-            # them once is exact, since a node's value is a function of its state alone
-            T = mc.shape[1]
-            key = [hc, mc.reshape(-1, 2 * T), qc]
-            if Pc is not None:
-                key.append(Pc.reshape(-1, 4 * T))
-            first, inv = _unique_rows(np.concatenate(key, axis=1))
-            hc, mc, qc = hc[first], mc[first], qc[first]
-            Pc = Pc[first] if Pc is not None else None
-            levels.append(_Level(R, parent, w, inv, len(m)))
-            v_leaf = leaf_value(problem, hc, mc, qc, self.heuristic_weight)
-            qv = self._backup(levels, v_leaf, A)
+            if d == D - 1:
+                # the fringe: children are leaves, only their expected value is needed
+                R, ev = self._expand_last(problem, d, heli, m, P, q)
+                nodes += len(m)
+                qv = self._backup(levels, None, A, last=(R, ev))
+            else:
+                R, parent, w, (hc, mc, Pc, qc) = self._expand(problem, d, heli, m, P, q, True)
+                nodes += len(m)
+                # identical children (same position, beliefs, q) are one belief node:
+                # expanding them once is exact, a node's value being a function of its state
+                T = mc.shape[1]
+                first, inv = _unique_rows(np.concatenate(
+                    [hc, mc.reshape(-1, 2 * T), qc, Pc.reshape(-1, 4 * T)], axis=1))
+                hc, mc, Pc, qc = hc[first], mc[first], Pc[first], qc[first]
+                levels.append(_Level(R, parent, w, inv, len(m)))
+                v_leaf = leaf_value(problem, hc, mc, qc, self.heuristic_weight)
+                qv = self._backup(levels, v_leaf, A)
+                heli, m, P, q = hc, mc, Pc, qc
             last_cost = (self.clock() - ts) * 1e3
             a = int(np.argmax(qv))
             best = SearchResult(a, float(qv[a]), qv, d + 1, nodes, 0.0)
-            heli, m, P, q = hc, mc, Pc, qc
         assert best is not None
         return SearchResult(best.action, best.value, best.q_values, best.depth, nodes,
                             (self.clock() - t0) * 1e3)
