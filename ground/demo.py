@@ -48,6 +48,15 @@ def _free_port(kind: int = socket.SOCK_STREAM) -> int:
         return int(s.getsockname()[1])
 
 
+def _udp_port_bound(port: int) -> bool:
+    """Whether some process has bound UDP ``port`` on this host (Linux /proc; else True)."""
+    try:
+        table = Path("/proc/net/udp").read_text()
+    except OSError:
+        return True
+    return f":{port:04X} " in table
+
+
 def _atomic_json(path: Path, data: dict) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(json.dumps(data))
@@ -236,12 +245,6 @@ def main(argv: list[str] | None = None) -> int:
 
         say(f"[3/4] helicopter on MAVLink udpout:127.0.0.1:{mav_port}, ground station "
             f"flying {args.episodes} BLOCKS episodes (DPGP forward search) ...")
-        heli = Step("heli", _cmd(
-            "firmware-sim", "heli", "--scenario", "blocks", "--seed", str(args.seed),
-            "--mavlink", f"udpout:127.0.0.1:{mav_port}", "--tlog", str(run_dir / "heli.tlog"),
-            "--speedup", str(args.speedup), "--battery-file", str(battery_file),
-            "--episodes", str(args.episodes), "--quiet"), run_dir).start()
-        children.append(heli)
         ground = Step("ground", _cmd(
             "ground", "mission", "--scenario", "blocks", "--planner", "dpgp", "--episodes",
             str(args.episodes), "--seed", str(args.seed), "--mavlink",
@@ -249,6 +252,16 @@ def main(argv: list[str] | None = None) -> int:
             "--json", str(run_dir / "mission.json"), "--quiet"), run_dir).start()
         children.append(ground)
 
+        # the ground station listens first, so the vehicle's episode 0 is flown from step 0
+        _wait_for(lambda: _udp_port_bound(mav_port) or ground.proc.poll() is not None, 60,
+                  "the ground station to listen on MAVLink")
+        time.sleep(1.0)
+        heli = Step("heli", _cmd(
+            "firmware-sim", "heli", "--scenario", "blocks", "--seed", str(args.seed),
+            "--mavlink", f"udpout:127.0.0.1:{mav_port}", "--tlog", str(run_dir / "heli.tlog"),
+            "--speedup", str(args.speedup), "--battery-file", str(battery_file),
+            "--episodes", str(args.episodes), "--quiet"), run_dir).start()
+        children.append(heli)
         say(f"[4/4] streaming the helicopter's pack {HELI_PACK_ID} on the CAN bus until it "
             "dies; the onboard monitor watches it ...")
         stream = Step("charger-stream", _cmd(

@@ -8,6 +8,7 @@ from scipy.special import logsumexp
 
 from ground.motion.base import Prediction
 from ground.motion.dpgp import DPGP
+from ground.motion.gp_threads import blas_single_thread
 from ground.motion.trajectory import Trajectory
 
 
@@ -333,12 +334,13 @@ def test_split_merge_chain_matches_enumerated_posterior(with_gibbs: bool) -> Non
     assert exact.max() < 0.6   # the posterior is spread (0.51 / 0.29 / …): the test can fail
     counts = dict.fromkeys(keys, 0)
     n_iter = 2500 if with_gibbs else 5000
-    for _ in range(n_iter):
-        if with_gibbs:
-            for i in m._rng.permutation(4):
-                m._gibbs_step(int(i))
-        m._split_merge()
-        counts[_canonical(m._z)] += 1
+    with blas_single_thread():
+        for _ in range(n_iter):
+            if with_gibbs:
+                for i in m._rng.permutation(4):
+                    m._gibbs_step(int(i))
+            m._split_merge()
+            counts[_canonical(m._z)] += 1
     freq = np.array([counts[k] for k in keys]) / n_iter
     assert 0.5 * np.abs(freq - exact).sum() < 0.05, (freq.round(3), exact.round(3))
 
@@ -357,7 +359,8 @@ def test_split_merge_separates_two_flows_started_merged() -> None:
         if m._split_merge():
             break
     assert len(m._patterns) == 2                                # the first accepted move
-    for _ in range(2):
-        m._sweep()                                              # Gibbs + split–merge + refits
+    with blas_single_thread():
+        for _ in range(2):
+            m._sweep()                                          # Gibbs + split–merge + refits
     assert len(m._patterns) == 2
     assert len(set(zip(m._z, labels, strict=True))) == 2

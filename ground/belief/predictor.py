@@ -176,15 +176,22 @@ class DPGPPredictor:
         self.process_var = float(process_var)
         self.partial_learner = partial_learner
         self.n_learned_ = 0
-        self._w_cache: tuple[int, str, np.ndarray] | None = None
+        self._w_cache: dict[str, tuple[bytes, np.ndarray]] = {}
 
     def weights(self, history: Trajectory) -> np.ndarray:
-        """Pattern posterior of the observed history (cached per history length)."""
-        key = (len(history), history.track_id)
-        if self._w_cache is not None and self._w_cache[:2] == key:
-            return self._w_cache[2]
+        """Pattern posterior of the observed history, cached per target.
+
+        The estimator's predict and the planner's forecast ask for the same target's weights
+        every step, and an unseen target's history does not change between steps; the cache
+        holds one entry per track id, keyed by the exact bytes of the history (times,
+        positions, observed flags), and is cleared whenever the model learns.
+        """
+        key = history.t.tobytes() + history.xy.tobytes() + history.observed.tobytes()
+        hit = self._w_cache.get(history.track_id)
+        if hit is not None and hit[0] == key:
+            return hit[1]
         w = np.asarray(self.model.pattern_posterior(history.observed_part()), float)
-        self._w_cache = (key[0], key[1], w)
+        self._w_cache[history.track_id] = (key, w)
         return w
 
     def open_loop(self, history: Trajectory, mean: np.ndarray, cov: np.ndarray, dt: float,
@@ -216,7 +223,7 @@ class DPGPPredictor:
             try:
                 self.partial_learner(self.model, trajectory, observer_xy, r_obs)
                 self.n_learned_ += 1
-                self._w_cache = None
+                self._w_cache.clear()
                 return
             except Exception as exc:  # noqa: BLE001 - fall back to the observed part
                 log.warning("partial-observability update failed (%s); using observed part", exc)
@@ -225,4 +232,4 @@ class DPGPPredictor:
         else:
             self.model.add_trajectory(obs)
         self.n_learned_ += 1
-        self._w_cache = None
+        self._w_cache.clear()

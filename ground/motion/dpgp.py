@@ -586,6 +586,7 @@ class DPGP:
         return stride * sum(float(log_marginal_likelihood(log_hyp[d], X, Y[:, d]))
                             for d in range(2))
 
+    @single_threaded
     def _split_merge(self) -> bool:
         """One split–merge Metropolis–Hastings move (Jain & Neal 2004) on the assignments.
 
