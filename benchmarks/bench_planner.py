@@ -2,22 +2,35 @@
 
 Measures, on decision problems recorded while flying BLOCKS (three targets, 17 grid moves):
 
-1. the full decision (belief forecasts through the motion model + vectorised forward search)
-   with the DPGP predictor (trained on 30 BLOCKS tracks) and the pursuit predictor, depth 3
-   and 4, no time budget (so the numbers are the cost of the complete search), p50 / p95;
-2. the named baseline: the same expectimax written node by node without vectorisation
-   (:func:`ground.planner.search.expectimax_reference`), on the same problems, depth 3 —
-   printed as a speed-up ratio;
+1. the full decision — belief forecasts through the motion model (``SearchPlanner.problem``)
+   + forward search (``ForwardSearch.plan``) — with the DPGP predictor (trained on 30 BLOCKS
+   tracks) and the pursuit predictor, depth 3 and 4, no time budget (so the numbers are the
+   cost of the complete search), p50 / p95 of wall time and of process CPU time (the machine
+   is shared: wall time includes waiting for a core, CPU time does not);
+2. named baselines measured in the same run on the same problems:
+
+   * ``reference`` — the same expectimax written node by node
+     (:func:`ground.planner.search.expectimax_reference`), depth 3, search only;
+   * ``--baseline-rev REV`` (optional) — ``ground/planner/search.py`` as of git revision
+     ``REV`` (read with ``git show``, never checked out), e.g. the search before the
+     per-pair / shared-node / fringe rewrite; its Q-values are compared too;
+
 3. lockstep mission speed (simulated steps per second) with the pursuit planner, against the
    naive-pursuit policy (no search) measured in the same run.
 
-Run: ``.venv/bin/python benchmarks/bench_planner.py [--quick]``
+Run: ``.venv/bin/python benchmarks/bench_planner.py [--quick] [--baseline-rev 93f7de6]``
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
@@ -27,91 +40,123 @@ from ground.missions.runner import fly_episode
 from ground.planner.policies import geometry_from_config, make_planner
 from ground.planner.search import ForwardSearch, expectimax_reference
 
+ROOT = Path(__file__).resolve().parents[1]
+
 
 def record_problems(planner, env, n_episodes: int, max_problems: int):
     """Fly episodes with ``planner``; keep the decision problems met along the way (with
-    their real belief forecasts) and the time each forecast took (ms)."""
-    problems, forecast_ms = [], []
+    their real belief forecasts) and the (wall, cpu) ms each forecast took."""
+    problems, forecast = [], []
     orig = planner.decide
 
     def spy(heli, actions, costs):
         if len(problems) < max_problems:
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             pb = planner.problem(heli, actions, costs)
-            forecast_ms.append((time.perf_counter() - t) * 1e3)
-            if pb.q.sum() > 0 or len(problems) < max_problems // 2:
-                problems.append(pb)
+            forecast.append(((time.perf_counter() - t) * 1e3, (time.process_time() - c) * 1e3))
+            problems.append(pb)
         return orig(heli, actions, costs)
 
     planner.decide = spy
     for e in range(n_episodes):
         fly_episode(env, planner, e)
     planner.decide = orig
-    return problems, forecast_ms
+    return problems, np.array(forecast).reshape(-1, 2)
 
 
-def pct(x):
-    return np.percentile(x, 50), np.percentile(x, 95)
+def timed(fn, *args, **kw):
+    """(result, wall ms, cpu ms)."""
+    t, c = time.perf_counter(), time.process_time()
+    r = fn(*args, **kw)
+    return r, (time.perf_counter() - t) * 1e3, (time.process_time() - c) * 1e3
+
+
+def pct(x) -> str:
+    return f"p50 {np.percentile(x, 50):7.2f}  p95 {np.percentile(x, 95):7.2f}"
+
+
+def load_search_at(rev: str) -> ModuleType:
+    """``ground/planner/search.py`` at git revision ``rev`` as a separate module."""
+    src = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:ground/planner/search.py"],
+                         check=True, capture_output=True, text=True).stdout
+    path = Path(tempfile.mkdtemp()) / f"search_{rev}.py"
+    path.write_text(src)
+    spec = importlib.util.spec_from_file_location(f"search_{rev}", path)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod
+    spec.loader.exec_module(mod)
+    return mod
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="fewer problems")
+    ap.add_argument("--baseline-rev", default=None,
+                    help="also time ground/planner/search.py of this git revision")
     args = ap.parse_args()
     n_prob = 30 if args.quick else 80
+    old = load_search_at(args.baseline_rev) if args.baseline_rev else None
 
     env = MissionEnv("blocks", seed=11)
     env.reset(0)
     geo = geometry_from_config(env.config)
     print(f"BLOCKS: {env.config.n_targets} targets, {len(env.actions())} actions at the start")
 
-    # -- DPGP predictor trained on 30 tracks -------------------------------------------------
     spec = get_scenario("blocks")
     tracks, _ = spec.generate(30, seed=5)
     t0 = time.perf_counter()
-    # flown with the usual anytime budget; the recorded problems carry 4-step forecasts
-    dp = make_planner("dpgp", geo, depth=4, budget_ms=80.0)
+    dp = make_planner("dpgp", geo, depth=4, budget_ms=80.0)   # forecasts 4 steps ahead
     dp.predictor.model.fit(tracks)
     dp.predictor.n_learned_ = len(tracks)
     print(f"DPGP fitted on 30 tracks in {time.perf_counter() - t0:.1f} s, "
           f"{dp.n_patterns} patterns")
     pu = make_planner("pursuit", geo, depth=4, budget_ms=80.0)
 
-    rows = {}
+    print("times in ms; decision = forecast + search; wall | cpu")
     for name, pl in (("dpgp", dp), ("pursuit", pu)):
-        probs, fc_ms = record_problems(pl, MissionEnv("blocks", seed=11), 2, n_prob)
-        f50, f95 = pct(fc_ms)
-        print(f"{name:8s} belief forecasts for the decision (3 targets, 4 steps): "
-              f"p50 {f50:.2f} ms, p95 {f95:.2f} ms")
+        probs, fc = record_problems(pl, MissionEnv("blocks", seed=11), 2, n_prob)
+        print(f"{name:8s} forecast (3 targets, 4 steps)        wall {pct(fc[:, 0])} | "
+              f"cpu {pct(fc[:, 1])}  (n={len(probs)})")
         for depth in (3, 4):
-            fs = ForwardSearch(max_depth=depth, max_branches=3, budget_ms=None)
-            full, depths = [], []
-            n_eval = len(probs) if depth == 3 else min(len(probs), 12 if args.quick else 30)
-            for pb, f in list(zip(probs, fc_ms, strict=False))[:n_eval]:
-                r = fs.plan(pb)
-                full.append(f + r.elapsed_ms)
-                depths.append(r.depth)
-            p50, p95 = pct(full)
-            rows[(name, depth)] = (p50, p95)
-            print(f"{name:8s} depth {depth}: decision (forecast + search) p50 {p50:7.2f} ms  "
-                  f"p95 {p95:7.2f} ms  (n={len(full)}, depth reached {min(depths)}..{max(depths)})")
-        if name == "pursuit":
-            # -- baseline: node-by-node expectimax on the same problems ----------------------
-            sub = probs[: 5 if args.quick else 10]
-            fs = ForwardSearch(max_depth=3, max_branches=3, budget_ms=None)
-            tv, tr, agree = [], [], 0
-            for pb in sub:
-                t = time.perf_counter()
-                a = fs.plan(pb)
-                tv.append(time.perf_counter() - t)
-                t = time.perf_counter()
-                ref = expectimax_reference(pb, 3, max_branches=3)
-                tr.append(time.perf_counter() - t)
-                agree += int(np.allclose(ref, a.q_values, atol=1e-6))
-            print(f"baseline node-by-node expectimax, depth 3: median "
-                  f"{np.median(tr) * 1e3:.1f} ms vs vectorised {np.median(tv) * 1e3:.2f} ms "
-                  f"-> speed-up x{np.median(tr) / np.median(tv):.1f} "
-                  f"(same Q-values on {agree}/{len(sub)} problems)")
+            n_eval = len(probs) if depth == 3 else min(len(probs), 10 if args.quick else 25)
+            sub = list(zip(probs, fc, strict=True))[:n_eval]
+            impls = [("new", ForwardSearch)] + ([(f"rev {args.baseline_rev}", old.ForwardSearch)]
+                                               if old is not None else [])
+            res = {}
+            for lab, cls in impls:
+                fs = cls(max_depth=depth, max_branches=3, budget_ms=None)
+                rows = [(timed(fs.plan, pb), f) for pb, f in sub]
+                wall = np.array([f[0] + w for (_, w, _), f in rows])
+                cpu = np.array([f[1] + c for (_, _, c), f in rows])
+                sw = np.array([w for (_, w, _), _ in rows])
+                sc = np.array([c for (_, _, c), _ in rows])
+                res[lab] = (wall, cpu, sw, sc, [r.q_values for (r, _, _), _ in rows],
+                            [r.nodes for (r, _, _), _ in rows])
+                print(f"{name:8s} depth {depth} {lab:12s} decision wall {pct(wall)} | "
+                      f"cpu {pct(cpu)};  search only cpu {pct(sc)}  "
+                      f"(n={len(rows)}, nodes p50 {np.median(res[lab][5]):.0f})")
+            if old is not None:
+                lab = f"rev {args.baseline_rev}"
+                same = sum(int(np.allclose(a, b, atol=1e-9))
+                           for a, b in zip(res["new"][4], res[lab][4], strict=True))
+                r50 = np.percentile(res[lab][3], 50) / np.percentile(res["new"][3], 50)
+                r95 = np.percentile(res[lab][3], 95) / np.percentile(res["new"][3], 95)
+                print(f"{'':8s} -> search cpu speed-up vs {lab}: p50 x{r50:.1f}, p95 x{r95:.1f}; "
+                      f"same Q-values on {same}/{len(sub)} problems")
+        # -- baseline: node-by-node expectimax on the same problems --------------------------
+        sub = probs[: 5 if args.quick else 10]
+        fs = ForwardSearch(max_depth=3, max_branches=3, budget_ms=None)
+        tv, tr, agree = [], [], 0
+        for pb in sub:
+            a, _, cv = timed(fs.plan, pb)
+            ref, _, cr = timed(expectimax_reference, pb, 3, max_branches=3)
+            tv.append(cv)
+            tr.append(cr)
+            agree += int(np.allclose(ref, a.q_values, atol=1e-6))
+        print(f"{name:8s} baseline 'reference' (node-by-node expectimax), depth 3: cpu median "
+              f"{np.median(tr):.1f} ms vs {np.median(tv):.2f} ms -> speed-up "
+              f"x{np.median(tr) / np.median(tv):.1f} (same Q-values on {agree}/{len(sub)})")
 
     # -- lockstep speed -----------------------------------------------------------------------
     n_ep = 3 if args.quick else 10

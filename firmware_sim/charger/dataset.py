@@ -25,7 +25,6 @@ from __future__ import annotations
 import gzip
 import io
 import os
-import tempfile
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +33,7 @@ import numpy as np
 
 from firmware_sim.charger.pack import PackDesign
 from firmware_sim.charger.stand import COOL, StandConfig, TestStand
+from onboard.atomic import write_atomic
 from onboard.progress import progress
 
 COOLING_COLUMNS = ("pack_id", "cycle", "t_s", "voltage_v", "temp_c")
@@ -123,20 +123,8 @@ def simulate_stand(
 
 # --------------------------------------------------------------------------- writing
 def _atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (temp file in the same dir, fsync, replace)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        os.fchmod(fd, 0o644)  # mkstemp makes 0600; data sets are meant to be shared
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    """Write ``data`` to ``path`` atomically, readable by all (data sets are shared)."""
+    write_atomic(path, data, mode=0o644)
 
 
 def cooling_csv_text(rows: CoolingRows) -> str:

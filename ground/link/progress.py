@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from onboard.atomic import write_json_atomic
 from onboard.cli_support import InputError
 
 FORMAT = "kestrel-mission-progress"
@@ -100,14 +100,4 @@ class MissionProgress:
             return
         d = {"format": FORMAT, "version": VERSION}
         d.update({k: v for k, v in asdict(self).items() if k != "path"})
-        text = json.dumps(d, indent=1, allow_nan=True)
-        fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=".mission_state.")
-        try:
-            with os.fdopen(fd, "w") as f:
-                f.write(text)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, self.path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        write_json_atomic(self.path, d, indent=1, allow_nan=True)

@@ -21,12 +21,12 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from onboard.atomic import write_atomic
 from onboard.cli_support import InputError
 
 MARKOV_FORMAT = "kestrel-markov-tracks"
@@ -94,20 +94,10 @@ def load_planner_model(planner: Any, path: str | os.PathLike[str], n_learned: in
     else:
         raise InputError(f"{p}: planner {planner.name!r} has no learned model to load")
     planner.predictor.n_learned_ = int(n_learned)
-    if hasattr(planner.predictor, "_w_cache"):
-        planner.predictor._w_cache = None
+    cache = getattr(planner.predictor, "_w_cache", None)
+    if isinstance(cache, dict):  # pattern weights cached per target belong to the old model
+        cache.clear()
 
 
 def _write_atomic(path: Path, text: str) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return write_atomic(path, text)

@@ -15,9 +15,6 @@ models without patterns. Written atomically.
 
 from __future__ import annotations
 
-import json
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -26,6 +23,7 @@ import numpy as np
 from scipy import stats
 
 from ground.missions.runner import EpisodeResult
+from onboard.atomic import write_json_atomic as _write_json_atomic
 
 
 def ci95_halfwidth(values: Sequence[float]) -> float:
@@ -59,19 +57,8 @@ def summarise(planner: str, scenario: str, runs: list[list[EpisodeResult]]) -> d
 
 
 def write_json_atomic(path: str | Path, obj: Any) -> None:
-    """Write JSON to ``path`` atomically (temp file in the same folder, fsync, replace)."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f, indent=1)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write JSON to ``path`` atomically."""
+    _write_json_atomic(path, obj, indent=1)
 
 
 def sliding_window(rewards: np.ndarray, window: int) -> np.ndarray:

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import zipfile
 from pathlib import Path
 
@@ -30,6 +29,7 @@ import numpy as np
 
 from ground.motion.dpgp import DPGP, N_DESC, _Pattern, descriptor
 from ground.motion.dpgp_prior import DataScale, HyperPrior
+from onboard.atomic import write_npz_atomic
 from onboard.cli_support import InputError
 
 FORMAT = "kestrel-dpgp"
@@ -98,18 +98,7 @@ def save_model(model: DPGP, path: str | os.PathLike) -> Path:
         "mc_hyp": model._mc_hyp,
         "lnew_s": model._lnew_s,
     }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez_compressed(f, **arrays)  # type: ignore[arg-type]
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_npz_atomic(path, arrays)
     return path
 
 

@@ -8,12 +8,10 @@
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
-import tempfile
 from typing import Any
 
+from onboard.atomic import write_json_atomic
 from onboard.cli_support import InputError, common_options
 from onboard.progress import progress
 
@@ -70,18 +68,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def _write_json_atomic(path: str, obj: Any) -> None:
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".eval-", suffix=".tmp", dir=d)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(obj, fh, indent=1)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_json_atomic(path, obj, indent=1)
 
 
 def _fmt(x: float | None) -> str:

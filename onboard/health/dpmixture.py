@@ -43,13 +43,13 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 from scipy.special import gammaln, logsumexp
 
+from onboard.atomic import write_json_atomic
 from onboard.cli_support import InputError
 from onboard.health.curves import (
     DEFAULT_B3_GRID,
@@ -619,20 +619,7 @@ class CoolingBehaviourModel:
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the model as JSON atomically (temp file in the same dir, fsync, os.replace)."""
-        data = json.dumps(self.to_dict(), separators=(",", ":"))
-        path = os.fspath(path)
-        d = os.path.dirname(os.path.abspath(path))
-        fd, tmp = tempfile.mkstemp(prefix=".model-", suffix=".tmp", dir=d)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                fh.write(data)
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        write_json_atomic(path, self.to_dict(), separators=(",", ":"))
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> CoolingBehaviourModel:

@@ -35,10 +35,10 @@ The restarted monitor also re-broadcasts each pack's last PackHealth/PackLife
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
 
+from onboard.atomic import write_json_atomic
 from onboard.cli_support import InputError
 
 FORMAT = "kestrel.monitor.pack_state"
@@ -46,21 +46,9 @@ VERSION = 1
 
 
 def atomic_write_json(path: Path, obj: Any) -> None:
-    """Write ``obj`` as JSON to ``path`` so that a reader sees the old or the new file only."""
-    tmp = path.with_name(path.name + ".tmp")
-    data = json.dumps(obj, sort_keys=True, allow_nan=False).encode()
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-    try:
-        os.write(fd, data)
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-    os.replace(tmp, path)
-    dfd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dfd)
-    finally:
-        os.close(dfd)
+    """Write ``obj`` as JSON to ``path`` so that a reader sees the old or the new file only
+    (the directory entry is fsync'ed too: the rename must survive a power cut)."""
+    write_json_atomic(path, obj, sync_dir=True, sort_keys=True, allow_nan=False)
 
 
 class StateStore:
