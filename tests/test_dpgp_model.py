@@ -303,6 +303,7 @@ def _shared_theta_model(trajs, hyp: np.ndarray, alpha: float) -> DPGP:
     return m
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("with_gibbs", [False, True])
 def test_split_merge_chain_matches_enumerated_posterior(with_gibbs: bool) -> None:
     """Split–merge moves alone (and interleaved with Gibbs scans) sample the DP posterior
@@ -349,7 +350,7 @@ def test_split_merge_separates_two_flows_started_merged() -> None:
     """Two crossing flows forced into one pattern: single-trajectory Gibbs moves rarely
     undo that, a few split–merge moves do (to the true partition)."""
     trajs, labels = crossing_flows(8, seed=1)
-    m = DPGP(n_sweeps=0, random_state=0).fit(trajs)
+    m = DPGP(n_sweeps=0, random_state=0, n_split_merge=5).fit(trajs)
     lab = m._z[0]
     for k in range(len(trajs)):
         m._move(k, lab)

@@ -135,3 +135,44 @@ def test_configuration_errors():
         ForwardSearch(budget_ms=-1)
     with pytest.raises(ValueError):
         RewardSpec(r_obs=10.0, r_int=20.0)
+
+
+@pytest.mark.parametrize("negative_information", [True, False])
+def test_shared_nodes_and_fringe_shortcut_match_reference(negative_information):
+    """Three targets, a helicopter in the corner of its region (clipped moves duplicate
+    positions, so many branches share belief nodes), depth 3, limited branching: the
+    deduplicated search with the fringe shortcut equals node-by-node expectimax."""
+    rng = np.random.default_rng(7)
+    T, D = 3, 3
+    pb = PlanningProblem(
+        heli=[0.0, 0.0], actions=np.vstack([ACTIONS5, 2 * ACTIONS5[1:]]),
+        means=np.array([[60.0, 40.0], [400.0, 300.0], [-20.0, 90.0]]),
+        covs=np.array([np.eye(2) * s for s in (900.0, 100.0, 2500.0)]), q=np.array([1, 1, 0.0]),
+        dm=rng.normal(0, 15, (D, T, 2)), dP=np.tile(np.eye(2) * 80.0, (D, T, 1, 1)),
+        reward=RewardSpec(r_obs=90.0, r_int=30.0, penalise_intercept_step=False),
+        negative_information=negative_information, bounds=(0.0, 0.0, 500.0, 500.0))
+    res = ForwardSearch(max_depth=D, max_branches=3, budget_ms=None).plan(pb)
+    ref = expectimax_reference(pb, D, max_branches=3)
+    assert np.allclose(res.q_values, ref, atol=1e-8)
+    assert res.action == int(np.argmax(ref))
+    # the corner clips 4 of 9 moves: fewer belief nodes than branches were expanded
+    A = len(pb.actions)
+    assert res.nodes < 1 + A * 3 + (A * 3) ** 2
+
+
+def test_unique_rows_and_dense_unique_are_exact():
+    from ground.planner.search import _dense_unique, _unique_rows
+
+    rng = np.random.default_rng(0)
+    x = rng.integers(0, 3, (500, 4)).astype(float)
+    x[::5, 1] = -0.0
+    first, inv = _unique_rows(x)
+    assert len(first) == len(np.unique(x, axis=0))
+    assert np.array_equal(x[first][inv], x)
+    y = x.copy()
+    y[3, 2] += 1e-12                       # differs in the last bits: a distinct row
+    assert len(_unique_rows(y)[0]) == len(np.unique(y, axis=0))
+    code = rng.integers(0, 300, 1000)
+    pc, pinv = _dense_unique(code, 300)
+    ref_pc, ref_inv = np.unique(code, return_inverse=True)
+    assert np.array_equal(pc, ref_pc) and np.array_equal(pinv, ref_inv)

@@ -93,6 +93,7 @@ N_DESC = 8          # descriptor points per trajectory (nearest-trajectory dista
 # saves one component's propagation each (a component of weight 1e-3 at 1 km from the rest
 # shifts the mean by ~1 m).
 WEIGHT_FLOOR = 1e-3
+STACK_CACHE_SIZE = 16   # stacked-support sets kept for propagate (see _propagate_grid)
 
 
 def prepare(traj: Trajectory, dt: float | None) -> tuple[np.ndarray, np.ndarray]:
@@ -218,10 +219,15 @@ class DPGP:
         errors 0.32 / 0.02, marginal 4 patterns with 0.00 / 0.22 (thesis: 0.26 / 0.16).
     n_split_merge : int
         Split–merge Metropolis–Hastings moves (Jain & Neal 2004) per sweep, after the Gibbs
-        scan of the assignments (see :meth:`_split_merge`); 0 gives the thesis's plain
-        Gibbs sampler. Single-trajectory Gibbs moves cannot undo a pattern that mixes two
-        flows early on (moving one trajectory out at a time is improbable); a split–merge
-        move proposes the whole reassignment at once.
+        scan of the assignments (see :meth:`_split_merge`); 0 (default) is the thesis's
+        plain Gibbs sampler. Single-trajectory Gibbs moves rarely undo a pattern that mixes
+        two flows (moving one trajectory out at a time is improbable); a split–merge move
+        proposes the whole reassignment at once. Off by default because on BLOCKS (100
+        tracks, ``ground clusters`` protocol) it moved the chain to *more* patterns (10 vs 8,
+        same-pattern split 0.58 vs 0.46, merged 0.03 vs 0.11): the extra patterns are speed
+        bands (the generator draws a per-target speed in 4–6 m/s; the derivative flow field
+        with white noise σ_n scores a persistent speed offset as a different flow). With all
+        targets at one speed (diagnostic) plain Gibbs gave split error 0.00.
 
     Attributes
     ----------
@@ -243,7 +249,7 @@ class DPGP:
                  min_noise_rel: float = 0.01, include_noise: bool = True,
                  likelihood: str = "joint", shared_noise: bool = True,
                  noise_model: str = "persistent", history_points: int = 5,
-                 n_split_merge: int = 10) -> None:
+                 n_split_merge: int = 0) -> None:
         self.alpha_prior = alpha_prior
         self.n_sweeps = n_sweeps
         self.n_mc = n_mc
@@ -315,7 +321,7 @@ class DPGP:
         self.dt_ = float(self.dt) if self.dt is not None else 1.0
         self.completion_models_: list[tuple[float, DPGP]] = []
         self._log_sn: np.ndarray | None = None
-        self._stack_cache: StackedSupports | None = None
+        self._stack_cache: dict[tuple[int, ...], StackedSupports] = {}
 
     def _ensure_init(self) -> None:
         if not hasattr(self, "_rng"):
@@ -987,13 +993,21 @@ class DPGP:
             return np.zeros((0, 2)), np.zeros((0, 2, 2))
         persistent = self.include_noise and self.noise_model == "persistent"
         sups = [s for _, s in comps]
-        st = getattr(self, "_stack_cache", None)
+        # padded per-pattern constants, built once per set of supports: a pattern change
+        # rebuilds its support object, so object identity is the cache key (the cached entry
+        # holds the supports, so their ids cannot be reused while it lives); a few entries
+        # are kept because the planner alternates between targets' weight vectors
+        cache = getattr(self, "_stack_cache", None)
+        if cache is None:
+            cache = self._stack_cache = {}
+        key = tuple(id(s) for s in sups)
+        st = cache.get(key)
         if st is None or not st.matches(sups):
-            # padded per-pattern constants, built once per set of supports (a pattern change
-            # rebuilds its support object, so identity is the cache key)
             st = StackedSupports.build(sups)
             if extra is None or not len(extra[0]):
-                self._stack_cache = st
+                if len(cache) >= STACK_CACHE_SIZE:
+                    cache.clear()
+                cache[key] = st
         ms, cs = propagate_stacked(mu0, S0, st, dts, self.include_noise and not persistent)
         if persistent:
             # the target's own deviation from the flow persists: Δx_noise = ε·t
@@ -1011,7 +1025,12 @@ class DPGP:
                   dt: float, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
         """Planner interface: push ``N(mean (2,), cov (2, 2))`` through ``n_steps`` moment-
         matched steps of ``dt`` seconds per pattern, mixed with ``weights`` (K,) or (K+1,)
-        (default DP prior weights). Returns means (n_steps, 2), covs (n_steps, 2, 2)."""
+        (default DP prior weights). Returns means (n_steps, 2), covs (n_steps, 2, 2).
+
+        Cost: components below ``WEIGHT_FLOOR`` are dropped (renormalised); the remaining
+        components are propagated together in one batched pass per step
+        (:func:`~ground.motion.moment_matching.propagate_stacked`) from padded per-pattern
+        constants that are built once and cached until a pattern changes."""
         self._check_fitted()
         if not dt > 0 or n_steps < 0:
             raise ValueError("dt must be > 0 and n_steps >= 0")

@@ -61,7 +61,7 @@ def _params(model: DPGP) -> dict:
         "min_noise_rel": model.min_noise_rel,
         "include_noise": model.include_noise, "likelihood": model.likelihood,
         "shared_noise": model.shared_noise, "noise_model": model.noise_model,
-        "history_points": model.history_points,
+        "history_points": model.history_points, "n_split_merge": model.n_split_merge,
     }
 
 

@@ -64,8 +64,11 @@ def outcome_probs(p_obs: np.ndarray, table: np.ndarray, full_information: bool) 
     """(..., C) joint outcome probabilities :math:`\\prod_t p_t^{s_t}(1-p_t)^{1-s_t}`."""
     if full_information:
         return np.ones(p_obs.shape[:-1] + (1,))
-    p = p_obs[..., None, :]
-    return np.prod(np.where(table, p, 1.0 - p), axis=-1)
+    out = np.ones(p_obs.shape[:-1] + (table.shape[0],))
+    for t in range(table.shape[1]):          # T passes over (..., C), no (..., C, T) array
+        p = p_obs[..., t, None]
+        out *= np.where(table[:, t], p, 1.0 - p)
+    return out
 
 
 def select_branches(probs: np.ndarray, max_branches: int, min_prob: float
@@ -203,6 +206,18 @@ def _unique_rows(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return first, inv.reshape(-1)
 
 
+def _dense_unique(code: np.ndarray, n_codes: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(code, return_inverse=True)`` for integers in ``[0, n_codes)``: a mark
+    table and its running count instead of a sort when the table is small."""
+    if n_codes > 8 * len(code) + 1024:
+        pc, inv = np.unique(code, return_inverse=True)
+        return pc, inv.reshape(-1)
+    mark = np.zeros(n_codes, dtype=bool)
+    mark[code] = True
+    rank = np.cumsum(mark) - 1
+    return np.flatnonzero(mark), rank[code]
+
+
 @dataclass
 class _DiscStats:
     """Per (node, action, target) disc statistics, each computed once per distinct
@@ -268,9 +283,9 @@ class ForwardSearch:
 
         .. math:: \\|x_s - h\\|^2 = \\|L z_s\\|^2 - 2\\, r \\cdot L z_s + \\|r\\|^2
 
-        and one batched product of the 0/1 inside-indicator with
-        :math:`(1, x, y, x^2, xy, y^2)` gives the count, first and second moments inside the
-        disc; the outside part is the total minus the inside.
+        and sums of the 0/1 inside-indicator times :math:`(1, x, y, x^2, xy, y^2)` give the
+        count, first and second moments inside the disc; the outside part is the total minus
+        the inside. Costs O(Q S) per target for Q distinct pairs (Q <= N A).
         """
         spec, z = pb.reward, self.z_
         S = len(z)
@@ -290,14 +305,18 @@ class ForwardSearch:
             bfirst, binv = _unique_rows(np.concatenate(
                 [m1[:, t], P1[:, t].reshape(N, 4)], axis=1))
             mu_b, P_b = m1[bfirst, t], P1[bfirst, t]                # (U, 2), (U, 2, 2)
-            code = binv[:, None] * H + hinv.reshape(N, A)
-            pc, pinv = np.unique(code.reshape(-1), return_inverse=True)
+            code = (binv[:, None] * H + hinv.reshape(N, A)).reshape(-1)
+            pc, pinv = _dense_unique(code, (int(binv.max()) + 1) * H)
             pair[:, :, t] = pinv.reshape(N, A)
             ub, uhh = pc // H, pc % H                               # (Q,)
             xs = np.einsum("ude,se->usd", chol2(P_b), z)            # (U, S, 2) around m
+            # per-belief columns (U, S): x, y [, xx, xy, yy]; gathered per pair (Q, S)
+            cols = [xs[..., 0], xs[..., 1]]
+            if need_moments and need_cov:
+                cols += [cols[0] ** 2, cols[0] * cols[1], cols[1] ** 2]
             rel = uh[uhh] - mu_b[ub]                                # (Q, 2)
-            xq = xs[ub]                                             # (Q, S, 2)
-            d2 = ((xq**2).sum(-1) - 2.0 * (rel[:, None, :] @ np.swapaxes(xq, -1, -2))[:, 0]
+            g0, g1 = cols[0][ub], cols[1][ub]
+            d2 = ((xs**2).sum(-1)[ub] - 2.0 * (rel[:, :1] * g0 + rel[:, 1:] * g1)
                   + (rel**2).sum(-1)[:, None])                      # (Q, S)
             inside = d2 <= spec.r_obs**2
             p_int[:, :, t] = (np.count_nonzero(d2 <= spec.r_int**2, axis=-1) / S)[pinv].reshape(
@@ -305,19 +324,19 @@ class ForwardSearch:
             if not need_moments:
                 p_obs[:, :, t] = (np.count_nonzero(inside, axis=-1) / S)[pinv].reshape(N, A)
                 continue
-            # aug_s = (1, x, y, xx, xy, yy) relative to the belief mean
-            cols = [np.ones(xs.shape[:-1] + (1,)), xs]
-            if need_cov:
-                cols += [xs[..., :1] ** 2, xs[..., :1] * xs[..., 1:], xs[..., 1:] ** 2]
-            aug = np.concatenate(cols, axis=-1)                     # (U, S, 3|6)
-            st_in = (inside.astype(float)[:, None, :] @ aug[ub])[:, 0]   # (Q, 3|6)
+            w_in = inside.astype(float)
+            # sums over the points inside: (n, Σx, Σy[, Σxx, Σxy, Σyy]) per pair (Q, 3|6)
+            st_in = np.stack([w_in.sum(axis=1), (w_in * g0).sum(axis=1), (w_in * g1).sum(axis=1)]
+                             + [(w_in * c[ub]).sum(axis=1) for c in cols[2:]], axis=1)
+            st_tot = np.stack([np.full(len(xs), float(S))] + [c.sum(axis=1) for c in cols],
+                              axis=1)                               # (U, 3|6)
             p_obs[:, :, t] = (st_in[:, 0] / S)[pinv].reshape(N, A)
             mb, Pb = mu_b[ub], P_b[ub]
             mi, ci = _moments(st_in, mb, Pb, need_cov)
             m_in.append(mi)
             C_in.append(ci)
             if pb.negative_information:
-                mo, co = _moments(aug.sum(axis=1)[ub] - st_in, mb, Pb, need_cov)
+                mo, co = _moments(st_tot[ub] - st_in, mb, Pb, need_cov)
             else:
                 mo, co = None, None
             m_out.append(mo)
