@@ -19,6 +19,9 @@ class CountingModel:
         s = float(history.xy.sum())
         return np.array([1.0 / (1.0 + abs(s)), 1.0 - 1.0 / (1.0 + abs(s))])
 
+    def fit(self, trajs: list[Trajectory]) -> CountingModel:
+        return self
+
     def add_trajectory(self, traj: Trajectory) -> None:
         pass
 

@@ -139,25 +139,25 @@ def test_configuration_errors():
 
 @pytest.mark.parametrize("negative_information", [True, False])
 def test_shared_nodes_and_fringe_shortcut_match_reference(negative_information):
-    """Three targets, a helicopter in the corner of its region (clipped moves duplicate
-    positions, so many branches share belief nodes), depth 3, limited branching: the
-    deduplicated search with the fringe shortcut equals node-by-node expectimax."""
+    """Three targets, a helicopter in the corner of its region (two of five moves clip to
+    'stay', so branches share belief nodes), depth 3, limited branching: the deduplicated
+    search with the fringe shortcut equals node-by-node expectimax."""
     rng = np.random.default_rng(7)
-    T, D = 3, 3
+    T, D, K = 3, 3, 2
     pb = PlanningProblem(
-        heli=[0.0, 0.0], actions=np.vstack([ACTIONS5, 2 * ACTIONS5[1:]]),
+        heli=[0.0, 0.0], actions=ACTIONS5,
         means=np.array([[60.0, 40.0], [400.0, 300.0], [-20.0, 90.0]]),
         covs=np.array([np.eye(2) * s for s in (900.0, 100.0, 2500.0)]), q=np.array([1, 1, 0.0]),
         dm=rng.normal(0, 15, (D, T, 2)), dP=np.tile(np.eye(2) * 80.0, (D, T, 1, 1)),
         reward=RewardSpec(r_obs=90.0, r_int=30.0, penalise_intercept_step=False),
         negative_information=negative_information, bounds=(0.0, 0.0, 500.0, 500.0))
-    res = ForwardSearch(max_depth=D, max_branches=3, budget_ms=None).plan(pb)
-    ref = expectimax_reference(pb, D, max_branches=3)
+    res = ForwardSearch(max_depth=D, max_branches=K, budget_ms=None).plan(pb)
+    ref = expectimax_reference(pb, D, max_branches=K)
     assert np.allclose(res.q_values, ref, atol=1e-8)
     assert res.action == int(np.argmax(ref))
-    # the corner clips 4 of 9 moves: fewer belief nodes than branches were expanded
+    # fewer belief nodes were expanded than the tree has internal nodes
     A = len(pb.actions)
-    assert res.nodes < 1 + A * 3 + (A * 3) ** 2
+    assert res.nodes < 1 + A * K + (A * K) ** 2
 
 
 def test_unique_rows_and_dense_unique_are_exact():
@@ -176,3 +176,20 @@ def test_unique_rows_and_dense_unique_are_exact():
     pc, pinv = _dense_unique(code, 300)
     ref_pc, ref_inv = np.unique(code, return_inverse=True)
     assert np.array_equal(pc, ref_pc) and np.array_equal(pinv, ref_inv)
+
+
+def test_city_cell_reward_depth3_matches_reference():
+    """The city's cell-sharing reward (no observation branching) through the fringe path."""
+    rng = np.random.default_rng(1)
+    c = 254.5
+    acts = np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1], [2, 0]], float) * c
+    pb = PlanningProblem(
+        heli=[c / 2, c / 2], actions=acts, means=rng.uniform(0, 2000, (2, 2)),
+        covs=np.tile(np.eye(2) * 1e4, (2, 1, 1)), q=np.ones(2),
+        dm=rng.normal(0, 100, (3, 2, 2)), dP=np.tile(np.eye(2) * 500.0, (3, 2, 1, 1)),
+        reward=RewardSpec(kind="cell", cell_m=c, r_obs=np.inf, r_int=c / 2),
+        action_costs=np.array([0, -1, -1, -1, -1, -2.0]), bounds=(c / 2, c / 2, 19.5 * c, 19.5 * c))
+    res = ForwardSearch(max_depth=3, budget_ms=None).plan(pb)
+    ref = expectimax_reference(pb, 3)
+    assert np.allclose(res.q_values, ref, atol=1e-8)
+    assert res.action == int(np.argmax(ref))

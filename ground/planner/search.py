@@ -32,8 +32,21 @@ Beliefs and observations here (§3.3.1–3.3.2):
 :class:`ForwardSearch` is anytime: iterative deepening 1, 2, ... ``max_depth``, each deeper
 level built from the previous frontier, stopping when the next level would exceed the
 per-decision budget; it returns the best action of the deepest completed depth. Everything
-is vectorised over the nodes of a level. :func:`expectimax_reference` is the same recursion
-written node by node (the brute-force reference for tests and the benchmark baseline).
+is vectorised over the nodes of a level, and three exact reductions keep the work small
+(same values as expanding every branch separately, up to float rounding):
+
+* the sample-point work (masses and moments in the two discs) is done once per distinct
+  (belief of target t, helicopter position) pair of a level and gathered to every
+  (node, action) that has it — beliefs of a far-away, unseen target repeat across branches,
+  and different move sequences reach the same cell;
+* children that are bit-for-bit identical (position, beliefs, q) are one belief node of the
+  next level — a node's value depends on its state alone (clipped moves, unchanged beliefs);
+* the fringe level is not materialised: :func:`leaf_value` is a sum over targets and each
+  target is either seen or unseen, so the expected fringe value of an action needs the
+  heuristic only for the two states of each target (:meth:`ForwardSearch._expand_last`).
+
+:func:`expectimax_reference` is the same recursion written node by node (the brute-force
+reference for tests and the benchmark baseline).
 """
 
 from __future__ import annotations
