@@ -366,6 +366,28 @@ class MavlinkMissionEnv:
     def next_heli_xy(self, heli_xy: np.ndarray, action: Any) -> tuple[np.ndarray, int]:
         return self._ref.next_heli_xy(heli_xy, action)
 
+    def _score_rest_unreported(self, e: int, covered: list[int]
+                               ) -> tuple[float, np.ndarray, Observation, np.ndarray]:
+        """Score episode ``e``'s remaining steps as reported by nothing (their reports were
+        lost or the episode ended unseen) and end the episode; returns (reward, newly
+        intercepted, last observation, seen)."""
+        total = 0.0
+        newly = np.zeros(len(self.manifest(e).ids), dtype=bool)
+        obs = seen = None
+        k_end = (self.t0_ms(e + 1) - self.t0_ms(e)) // self.dt_ms
+        for gap_k in range(self.k + 1, max(k_end, self.k + 1) + 1):
+            r, nw, _mv, obs, seen = self._advance(e, gap_k, None)
+            total += r
+            newly |= nw
+            covered.append(gap_k)
+            self.stats["steps_without_report"] += 1
+            if self.done:
+                break
+        if obs is None:
+            obs, seen = self._observe(e, self.k, None)
+        self.done = True
+        return total, newly, obs, seen
+
     def step(self, action: Any) -> tuple[Observation, float, bool, dict[str, Any]]:
         """Fly ``action`` (a move from :meth:`actions`) until the vehicle's next world step.
 
@@ -406,18 +428,9 @@ class MavlinkMissionEnv:
                 if fe > e:
                     # the next episode's (left for reset()): ours ended unseen — score its
                     # remaining steps as reported by nothing
-                    k_end = (self.t0_ms(e + 1) - self.t0_ms(e)) // self.dt_ms
-                    for gap_k in range(self.k + 1, max(k_end, self.k + 1) + 1):
-                        r, nw, _mv, obs, seen = self._advance(e, gap_k, None)
-                        total += r
-                        newly |= nw
-                        covered.append(gap_k)
-                        self.stats["steps_without_report"] += 1
-                        if self.done:
-                            break
-                    if obs is None:
-                        obs, seen = self._observe(e, self.k, None)
-                    self.done = True
+                    r, nw, obs, seen = self._score_rest_unreported(e, covered)
+                    total += r
+                    newly |= nw
                     break
                 f = queue.pop(0)
                 if fe < e or fk <= self.k:
@@ -447,18 +460,9 @@ class MavlinkMissionEnv:
                 if why is not None:
                     # its last steps' reports were lost: score them as reported by nothing
                     self.stats[why] += 1
-                    k_end = (self.t0_ms(e + 1) - self.t0_ms(e)) // self.dt_ms
-                    for gap_k in range(self.k + 1, max(k_end, self.k + 1) + 1):
-                        r, nw, _mv, obs, seen = self._advance(e, gap_k, None)
-                        total += r
-                        newly |= nw
-                        covered.append(gap_k)
-                        self.stats["steps_without_report"] += 1
-                        if self.done:
-                            break
-                    if obs is None:
-                        obs, seen = self._observe(e, self.k, None)
-                    self.done = True
+                    r, nw, obs, seen = self._score_rest_unreported(e, covered)
+                    total += r
+                    newly |= nw
                     break
                 now = time.monotonic()
                 if now > deadline:
