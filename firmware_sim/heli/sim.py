@@ -56,6 +56,7 @@ from pymavlink import mavutil  # noqa: E402
 
 from firmware_sim.heli.geo import GeoOrigin  # noqa: E402
 from firmware_sim.heli.params import ParamStore, default_params  # noqa: E402
+from firmware_sim.heli.signing_key import read_signing_key
 from firmware_sim.heli.vehicle import (  # noqa: E402
     ACCEPTED,
     DENIED,
@@ -94,22 +95,7 @@ FTP_NAK, FTP_ACK = 129, 128
 FTP_ERR_UNKNOWN_COMMAND = 7
 
 
-def load_signing_key(path: str | os.PathLike[str]) -> bytes:
-    """Signing key file: 64 hexadecimal digits (whitespace ignored) or exactly 32 raw bytes."""
-    p = Path(path)
-    if not p.is_file():
-        raise InputError(f"{p}: no such signing key file")
-    raw = p.read_bytes()
-    text = raw.decode("ascii", errors="replace").strip()
-    if len(text) == 64:
-        try:
-            return bytes.fromhex(text)
-        except ValueError:
-            pass
-    if len(raw) == 32:
-        return raw
-    raise InputError(f"{p}: signing key must be 64 hex digits or 32 raw bytes "
-                     f"(got {len(raw)} bytes)")
+load_signing_key = read_signing_key  # the key-file format lives in signing_key.py
 
 
 def icao_for(track_id: str) -> int:

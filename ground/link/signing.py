@@ -1,32 +1,12 @@
 """MAVLink 2 signing keys for the ground station.
 
-Key file format (the same as ``firmware-sim heli --signing-key-file``): 64 hexadecimal digits
-(the 32-byte secret key; surrounding whitespace ignored) or exactly 32 raw bytes.
+Key file format (the same as ``firmware-sim heli --signing-key-file``, defined once in
+:mod:`firmware_sim.heli.signing_key`): 64 hexadecimal digits or exactly 32 raw bytes.
 """
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
+from firmware_sim.heli.signing_key import KEY_BYTES
+from firmware_sim.heli.signing_key import read_signing_key as read_key
 
-from onboard.cli_support import InputError
-
-KEY_BYTES = 32
-
-
-def read_key(path: str | os.PathLike[str]) -> bytes:
-    """The 32-byte signing key in ``path``; :class:`InputError` naming the file otherwise."""
-    p = Path(path)
-    if not p.is_file():
-        raise InputError(f"{p}: no such signing key file")
-    raw = p.read_bytes()
-    text = raw.decode("ascii", errors="replace").strip()
-    if len(text) == 2 * KEY_BYTES:
-        try:
-            return bytes.fromhex(text)
-        except ValueError:
-            pass
-    if len(raw) == KEY_BYTES:
-        return raw
-    raise InputError(f"{p}: signing key must be 64 hex digits or 32 raw bytes "
-                     f"(got {len(raw)} bytes)")
+__all__ = ["KEY_BYTES", "read_key"]
