@@ -35,14 +35,19 @@ def _dense_kernel(A, B, h):
     return h[0] ** 2 * np.exp(-0.5 * ((d[..., 0] / h[2]) ** 2 + (d[..., 1] / h[3]) ** 2))
 
 
-def _brute_loglik(X, Y, Xc, Yc, hyp, likelihood):
-    """log l of eq. 3.3 by dense linear algebra (np.linalg.solve)."""
+def _brute_loglik(X, Y, Xc, Yc, hyp, likelihood, gc=None, rho=0.0):
+    """log l of eq. 3.3 by dense linear algebra (np.linalg.solve); ``gc`` = trajectory of
+    each conditioning point, ``rho`` = per-trajectory flow deviation (kernel × (1 + ρ) within
+    a trajectory, the query being one trajectory of its own)."""
     tot = 0.0
+    gc = np.zeros(len(Xc)) if gc is None else np.asarray(gc)
+    same = (gc[:, None] == gc[None, :]).astype(float)
     for d in range(2):
         h = hyp[d]
-        Kqq = _dense_kernel(X, X, h) + (h[1] ** 2 + 1e-8) * np.eye(len(X))
+        Kqq = (1 + rho) * _dense_kernel(X, X, h) + (h[1] ** 2 + 1e-8) * np.eye(len(X))
         if len(Xc):
-            K = _dense_kernel(Xc, Xc, h) + (h[1] ** 2 + 1e-8) * np.eye(len(Xc))
+            K = (_dense_kernel(Xc, Xc, h) * (1 + rho * same)
+                 + (h[1] ** 2 + 1e-8) * np.eye(len(Xc)))
             ks = _dense_kernel(Xc, X, h)
             mu = ks.T @ np.linalg.solve(K, Yc[:, d])
             S = Kqq - ks.T @ np.linalg.solve(K, ks)
@@ -57,14 +62,18 @@ def _brute_loglik(X, Y, Xc, Yc, hyp, likelihood):
     return tot
 
 
+@pytest.mark.parametrize("rho", [0.0, 0.3])
 @pytest.mark.parametrize("likelihood", ["joint", "marginal"])
 @pytest.mark.parametrize("n_max", [10, 1])
-def test_gibbs_conditional_matches_enumeration(likelihood: str, n_max: int) -> None:
+def test_gibbs_conditional_matches_enumeration(likelihood: str, n_max: int, rho: float
+                                               ) -> None:
     """p(z_i | z_−i) used by the sampler equals eqs. 3.8–3.9 computed by brute force on a
     4-trajectory problem, for every trajectory, including the N_max-nearest path (n_max=1)
-    and the cached leave-self-out path (n_max=10)."""
+    and the cached leave-self-out path (n_max=10), with and without the per-trajectory
+    flow deviation ``track_effect``."""
     trajs, _ = crossing_flows(2, seed=1, n=6)
-    m = DPGP(n_sweeps=1, random_state=0, n_max=n_max, likelihood=likelihood, n_mc=7)
+    m = DPGP(n_sweeps=1, random_state=0, n_max=n_max, likelihood=likelihood, n_mc=7,
+             track_effect=rho)
     m.fit(trajs)
     for i in range(len(trajs)):
         labels, lw = m._log_weights(m._X[i], m._Y[i], m._desc[i], i, float(m._lnew[i]))
@@ -77,11 +86,12 @@ def test_gibbs_conditional_matches_enumeration(likelihood: str, n_max: int) -> N
                 others = m._nearest(m._desc[i], others)
             Xc = np.concatenate([m._X[k] for k in others])
             Yc = np.concatenate([m._Y[k] for k in others])
+            gc = np.concatenate([np.full(len(m._X[k]), k) for k in others])
             want.append(np.log(len([k for k in p.members if k != i]))
                         + _brute_loglik(m._X[i], m._Y[i], Xc, Yc, np.exp(p.log_hyp),
-                                        likelihood))
+                                        likelihood, gc, rho))
         lnew = logsumexp([_brute_loglik(m._X[i], m._Y[i], np.zeros((0, 2)), np.zeros((0, 2)),
-                                        m._mc_hyp[s], likelihood)
+                                        m._mc_hyp[s], likelihood, rho=rho)
                           for s in range(m.n_mc)]) - np.log(m.n_mc)
         want.append(np.log(m.alpha_) + lnew)
         want = np.exp(np.array(want) - logsumexp(want))
@@ -236,7 +246,8 @@ def test_far_pattern_shortcut_matches_conditioning() -> None:
     got = m._loglik(X, Y, descriptor(X), p, None)
     Xc = np.concatenate([m._X[k] for k in p.members])
     Yc = np.concatenate([m._Y[k] for k in p.members])
-    want = _brute_loglik(X, Y, Xc, Yc, hyp, m.likelihood)
+    gc = np.concatenate([np.full(len(m._X[k]), k) for k in p.members])
+    want = _brute_loglik(X, Y, Xc, Yc, hyp, m.likelihood, gc, m.track_effect)
     assert got == pytest.approx(want, abs=1e-6)
 
 
@@ -284,6 +295,19 @@ def _set_partitions(items: list[int]):
         yield [[first]] + part
 
 
+def _brute_cluster_logml(X, Y, g, hyp, rho):
+    """log p(Y | θ) of a set of trajectories as one pattern (points of trajectory g), with
+    the per-trajectory deviation: signal kernel × (1 + ρ [same trajectory])."""
+    same = (g[:, None] == g[None, :]).astype(float)
+    tot = 0.0
+    for d in range(2):
+        h = hyp[d]
+        K = _dense_kernel(X, X, h) * (1 + rho * same) + (h[1] ** 2 + 1e-8) * np.eye(len(X))
+        tot += (-0.5 * Y[:, d] @ np.linalg.solve(K, Y[:, d])
+                - 0.5 * np.linalg.slogdet(2 * np.pi * K)[1])
+    return tot
+
+
 def _canonical(z) -> tuple[int, ...]:
     seen: dict[int, int] = {}
     return tuple(seen.setdefault(int(v), len(seen)) for v in z)
@@ -317,15 +341,15 @@ def test_split_merge_chain_matches_enumerated_posterior(with_gibbs: bool) -> Non
     hyp = np.array([[3.0, 2.0, 30.0, 30.0], [3.0, 2.0, 30.0, 30.0]])
     alpha = 1.0
     m = _shared_theta_model(trajs, hyp, alpha)
-    empty = np.zeros((0, 2))
     logp = {}
     for part in _set_partitions([0, 1, 2, 3]):
         lp = len(part) * np.log(alpha)
         for c in part:
             X = np.concatenate([m._X[k] for k in c])
             Y = np.concatenate([m._Y[k] for k in c])
-            lp += float(np.sum(np.log(np.arange(1, len(c))))) + _brute_loglik(
-                X, Y, empty, empty, hyp, "joint")
+            g = np.concatenate([np.full(len(m._X[k]), k) for k in c])
+            lp += float(np.sum(np.log(np.arange(1, len(c))))) + _brute_cluster_logml(
+                X, Y, g, hyp, m.track_effect)
         z = np.empty(4, int)
         for ci, c in enumerate(part):
             z[c] = ci

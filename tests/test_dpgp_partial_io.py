@@ -92,10 +92,11 @@ def test_partial_trajectory_validation() -> None:
 
 def test_save_load_round_trip(tmp_path) -> None:
     trajs, _ = crossing_flows(5, seed=2)
-    m = DPGP(n_sweeps=1, random_state=4).fit(trajs)
+    m = DPGP(n_sweeps=1, random_state=4, track_effect=0.07).fit(trajs)
     path = save_model(m, tmp_path / "model.npz")
     assert not list(tmp_path.glob(".*tmp"))
     m2 = load_model(path)
+    assert m2.track_effect == 0.07
     np.testing.assert_array_equal(m.assignments_, m2.assignments_)
     assert m2.alpha_ == m.alpha_ and m2.dt_ == m.dt_
     q = trajs[0].until(trajs[0].t[6])
@@ -131,7 +132,11 @@ def test_load_rejects_bad_files(tmp_path) -> None:
     with pytest.raises(InputError, match="version"):
         load_model(tmp_path / "v99.npz")
     hdr["version"] = 1
+    # a file written before ``track_effect`` existed keeps the kernel it was trained with
+    del hdr["params"]["track_effect"]
     data["header"] = np.array(json.dumps(hdr))
+    np.savez(tmp_path / "old.npz", **data)
+    assert load_model(tmp_path / "old.npz").track_effect == 0.0
     data["z"] = data["z"][:-1]
     np.savez(tmp_path / "short.npz", **data)
     with pytest.raises(InputError, match="short.npz"):

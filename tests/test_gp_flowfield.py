@@ -11,6 +11,7 @@ from ground.motion.gp import (
     joint_log_predictive,
     log_marginal_likelihood,
     marginal_log_predictive,
+    track_effect_factor,
 )
 from ground.motion.moment_matching import (
     PatternSupport,
@@ -86,6 +87,29 @@ def test_analytic_gradient_matches_finite_differences() -> None:
     want = (-0.5 * Y[:, 0] @ np.linalg.solve(K, Y[:, 0])
             - 0.5 * np.linalg.slogdet(2 * np.pi * K)[1])
     assert lml == pytest.approx(want, rel=1e-8)
+
+
+def test_track_effect_kernel_gradient_and_value() -> None:
+    """With the per-trajectory deviation (signal kernel × (1 + ρ δ_ij)) the marginal
+    likelihood equals a dense solve of that kernel and its gradient the finite differences."""
+    X, Y = _data(30, seed=4)
+    groups = np.repeat(np.arange(5), 6)
+    mult = track_effect_factor(groups, groups, 0.3)
+    assert mult.shape == (30, 30) and mult[0, 0] == pytest.approx(1.3) and mult[0, 6] == 1.0
+    p = np.log(np.array([0.9, 0.2, 20.0, 35.0]))
+    lml, g = log_marginal_likelihood(p, X, Y[:, 1], eval_gradient=True, mult=mult)
+    eps = 1e-6
+    fd = np.array([(log_marginal_likelihood(p + eps * e, X, Y[:, 1], mult=mult)
+                    - log_marginal_likelihood(p - eps * e, X, Y[:, 1], mult=mult)) / (2 * eps)
+                   for e in np.eye(4)])
+    np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-6)
+    K = _dense_kernel(X, X, np.exp(p)) * mult + (np.exp(p[1]) ** 2 + 1e-8) * np.eye(len(X))
+    want = (-0.5 * Y[:, 1] @ np.linalg.solve(K, Y[:, 1])
+            - 0.5 * np.linalg.slogdet(2 * np.pi * K)[1])
+    assert lml == pytest.approx(want, rel=1e-8)
+    # ρ = 0 is the thesis's kernel
+    assert log_marginal_likelihood(p, X, Y[:, 1], mult=track_effect_factor(
+        groups, groups, 0.0)) == pytest.approx(log_marginal_likelihood(p, X, Y[:, 1]))
 
 
 def test_fit_increases_likelihood_and_add_points_matches_refactorisation() -> None:

@@ -35,6 +35,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="model file to write")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--sweeps", type=int, default=None, help="Gibbs sweeps (default: model's)")
+    p.add_argument("--track-effect", type=float, default=None, metavar="RHO",
+                   help="DPGP per-trajectory flow deviation, variance as a fraction of the "
+                        "pattern's signal variance (default: model's; 0 = thesis kernel)")
     p.set_defaults(func=_train)
 
     p = sub.add_parser("predict-eval", parents=[co],
@@ -57,6 +60,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="use a random subset (seeded) of at most this many test tracks")
     p.add_argument("--dpgp-model", help="use this trained DPGP model file instead of fitting")
     p.add_argument("--sweeps", type=int, default=None, help="DPGP Gibbs sweeps when fitting")
+    p.add_argument("--track-effect", type=float, default=None, metavar="RHO",
+                   help="DPGP per-trajectory flow deviation, variance as a fraction of the "
+                        "pattern's signal variance (default: model's; 0 = thesis kernel)")
     p.set_defaults(func=_predict_eval)
 
     p = sub.add_parser("clusters", parents=[co],
@@ -68,6 +74,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plots", help="directory for the patterns-vs-trajectories PNG")
     p.add_argument("--sweeps", type=int, default=None,
                    help="Gibbs sweeps at each online refit (default: model's, thesis 5)")
+    p.add_argument("--track-effect", type=float, default=None, metavar="RHO",
+                   help="DPGP per-trajectory flow deviation, variance as a fraction of the "
+                        "pattern's signal variance (default: model's; 0 = thesis kernel)")
     p.add_argument("--refit-every", type=int, default=None,
                    help="full sweeps after every this many trajectories (default: model's, "
                         "thesis 10)")
@@ -105,10 +114,15 @@ def _write_json(path: str, doc: dict) -> None:
     write_atomic(path, json.dumps(doc, indent=2, allow_nan=True) + "\n", gzip_by_suffix=False)
 
 
-def _dpgp_kwargs(sweeps: int | None) -> dict:
-    """Map ``--sweeps`` to the DPGP constructor's parameter name (if it has one)."""
+def _dpgp_kwargs(sweeps: int | None, track_effect: float | None = None) -> dict:
+    """DPGP constructor arguments of ``--sweeps`` and ``--track-effect``."""
+    kw: dict = {}
+    if track_effect is not None:
+        if not (np.isfinite(track_effect) and track_effect >= 0):
+            raise InputError("--track-effect must be a finite number >= 0")
+        kw["track_effect"] = float(track_effect)
     if sweeps is None:
-        return {}
+        return kw
     if sweeps < 0:
         raise InputError("--sweeps must be >= 0")
     from ground.motion.dpgp import DPGP
@@ -116,7 +130,7 @@ def _dpgp_kwargs(sweeps: int | None) -> dict:
     params = inspect.signature(DPGP).parameters
     for name in ("n_sweeps", "sweeps", "n_gibbs_sweeps", "max_sweeps"):
         if name in params:
-            return {name: sweeps}
+            return {**kw, name: sweeps}
     raise InputError("this DPGP has no sweeps parameter")
 
 
@@ -146,7 +160,8 @@ def _train(args: argparse.Namespace) -> int:
     from ground.motion.model_io import save_model
 
     tracks = read_tracks(args.tracks)
-    model = DPGP(random_state=args.seed, **_dpgp_kwargs(args.sweeps)).fit(tracks)
+    model = DPGP(random_state=args.seed,
+                 **_dpgp_kwargs(args.sweeps, args.track_effect)).fit(tracks)
     save_model(model, args.out)
     if not args.quiet:
         sys.stderr.write(f"trained DPGP on {len(tracks)} tracks: {model.n_patterns_} "
@@ -188,7 +203,7 @@ def _predict_eval(args: argparse.Namespace) -> int:
             models["dpgp"] = load_model(args.dpgp_model)
     train = _subset(read_tracks(args.train), args.max_train, args.seed, "train")
     test = _subset(read_tracks(args.test), args.max_test, args.seed + 1, "test")
-    kw = _dpgp_kwargs(args.sweeps) if "dpgp" in methods else {}
+    kw = _dpgp_kwargs(args.sweeps, args.track_effect) if "dpgp" in methods else {}
     doc = run_predict_eval(train, test, horizons, methods=methods, seed=args.seed,
                            n_cuts=args.cuts, ade_step_s=args.ade_step_s, models=models,
                            quiet=args.quiet, dpgp_kwargs=kw)
@@ -219,7 +234,7 @@ def _clusters(args: argparse.Namespace) -> int:
     labels = read_labels(args.labels) if args.labels else None
     from ground.motion.dpgp import DPGP
 
-    kw = _dpgp_kwargs(args.sweeps)
+    kw = _dpgp_kwargs(args.sweeps, args.track_effect)
     if args.refit_every is not None:
         if args.refit_every < 0:
             raise InputError("--refit-every must be >= 0")

@@ -65,6 +65,7 @@ from scipy.special import gammaln, logsumexp
 from ground.motion.base import Prediction
 from ground.motion.dpgp_prior import DataScale, HyperPrior
 from ground.motion.gp import (
+    JITTER,
     LOG_2PI,
     OutputFactor,
     joint_log_predictive,
@@ -74,6 +75,7 @@ from ground.motion.gp import (
     optimize_output,
     se_from_d2,
     sq_diffs,
+    track_effect_factor,
 )
 from ground.motion.gp_threads import single_threaded
 from ground.motion.moment_matching import (
@@ -228,6 +230,19 @@ class DPGP:
         bands (the generator draws a per-target speed in 4–6 m/s; the derivative flow field
         with white noise σ_n scores a persistent speed offset as a different flow). With all
         targets at one speed (diagnostic) plain Gibbs gave split error 0.00.
+    track_effect : float
+        ρ ≥ 0, a per-trajectory flow deviation (kestrel deviation from eq. 3.4: a
+        hierarchical GP). Trajectory i of a pattern follows ``f_i = f + g_i`` with
+        ``g_i ~ GP(0, ρ k)`` independent per trajectory, so the signal kernel between
+        points of trajectories i and j is ``k (1 + ρ δ_ij)``
+        (:func:`ground.motion.gp.track_effect_factor`). It lets a target that drives a
+        pattern's route ~20 % faster or slower than the others (√ρ = 0.2 at the default
+        0.04) belong to it; with ρ = 0 (the thesis's kernel) and a small σ_n a steady speed
+        offset costs hundreds of nats over a trajectory, so every speed band becomes a
+        pattern of its own. ρ enters every likelihood (eqs. 3.3, 3.9), the leave-one-out
+        cache, the hyperparameter fits and split–merge; prediction uses the pattern's
+        population flow ``f``. Measurements with and without it are in the README
+        (BLOCKS clustering, CORRIDOR learning speed, NY Harbor prediction).
 
     Attributes
     ----------
@@ -249,7 +264,7 @@ class DPGP:
                  min_noise_rel: float = 0.01, include_noise: bool = True,
                  likelihood: str = "joint", shared_noise: bool = True,
                  noise_model: str = "persistent", history_points: int = 5,
-                 n_split_merge: int = 0) -> None:
+                 n_split_merge: int = 0, track_effect: float = 0.04) -> None:
         self.alpha_prior = alpha_prior
         self.n_sweeps = n_sweeps
         self.n_mc = n_mc
@@ -269,6 +284,7 @@ class DPGP:
         self.noise_model = noise_model
         self.history_points = history_points
         self.n_split_merge = n_split_merge
+        self.track_effect = track_effect
         self._validate()
 
     # ------------------------------------------------------------------ configuration
@@ -286,6 +302,8 @@ class DPGP:
             raise ValueError("history_points must be >= 0")
         if int(self.n_split_merge) < 0:
             raise ValueError("n_split_merge must be >= 0")
+        if not (np.isfinite(self.track_effect) and self.track_effect >= 0):
+            raise ValueError("track_effect must be a finite number >= 0")
         if not self.support_spacing >= 0:
             raise ValueError("support_spacing must be >= 0")
         if self.dt is not None and not self.dt > 0:
@@ -387,11 +405,27 @@ class DPGP:
     # ------------------------------------------------------------------ likelihoods
     def _gather(self, idx: Sequence[int], cap: int) -> tuple[np.ndarray, np.ndarray]:
         """Concatenate the points of trajectories ``idx``, thinned to about ``cap`` points."""
+        X, Y, _ = self._gather_groups(idx, cap)
+        return X, Y
+
+    def _gather_groups(self, idx: Sequence[int], cap: int
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_gather` plus the trajectory index of every point (n,)."""
         total = sum(len(self._X[k]) for k in idx)
         stride = max(1, int(np.ceil(total / cap)))
-        X = np.concatenate([self._X[k][::stride] for k in idx]) if idx else np.zeros((0, 2))
-        Y = np.concatenate([self._Y[k][::stride] for k in idx]) if idx else np.zeros((0, 2))
-        return X, Y
+        if not idx:
+            return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, int)
+        X = np.concatenate([self._X[k][::stride] for k in idx])
+        Y = np.concatenate([self._Y[k][::stride] for k in idx])
+        g = np.concatenate([np.full(len(self._X[k][::stride]), k) for k in idx])
+        return X, Y, g
+
+    def _mult(self, groups: np.ndarray) -> np.ndarray | None:
+        """Signal-kernel multiplier of the per-trajectory flow deviation (``track_effect``
+        ρ): ``1 + ρ [same trajectory]``; None when ρ = 0 (the thesis's kernel)."""
+        if self.track_effect == 0:
+            return None
+        return track_effect_factor(groups, groups, float(self.track_effect))
 
     def _hyp(self, p: _Pattern) -> np.ndarray:
         return np.exp(p.log_hyp)
@@ -400,9 +434,10 @@ class DPGP:
         total = sum(len(self._X[k]) for k in p.members)
         if len(p.members) > self.n_max + 1 or total > self.max_cond_points or total == 0:
             return None
-        X, Y = self._gather(p.members, 10 ** 9)
+        X, Y, g = self._gather_groups(p.members, 10 ** 9)
         hyp = self._hyp(p)
-        facs = [OutputFactor.build(X, Y[:, d], hyp[d]) for d in range(2)]
+        mult = self._mult(g)
+        facs = [OutputFactor.build(X, Y[:, d], hyp[d], mult) for d in range(2)]
         offsets, o = {}, 0
         for k in p.members:
             offsets[k] = (o, o + len(self._X[k]))
@@ -451,18 +486,31 @@ class DPGP:
                     return self._loo(c, exclude, hyp)
                 return sum(self._lp(c.X, c.facs[d], hyp[d], X, Y[:, d]) for d in range(2))
         near = self._nearest(desc, others)
-        Xc, Yc = self._gather(near, self.max_cond_points)
+        Xc, Yc, gc = self._gather_groups(near, self.max_cond_points)
+        mult = self._mult(gc)
         # squared differences shared by both outputs
         dcc, dcq, dqq = sq_diffs(Xc, Xc), sq_diffs(Xc, X), sq_diffs(X, X)
         joint = self.likelihood == "joint"
         tot = 0.0
         for d in range(2):
-            fac = OutputFactor.from_kernel(se_from_d2(dcc, hyp[d], noise=True), Yc[:, d],
-                                           hyp[d])
+            Kcc = se_from_d2(dcc, hyp[d])
+            if mult is not None:
+                Kcc *= mult
+            Kcc[np.diag_indices_from(Kcc)] += hyp[d, 1] ** 2 + JITTER
+            fac = OutputFactor.from_kernel(Kcc, Yc[:, d], hyp[d])
             tot += log_predictive_from_kernels(fac, se_from_d2(dcq, hyp[d]),
-                                               se_from_d2(dqq, hyp[d], noise=True), Y[:, d],
-                                               joint)
+                                               se_from_d2(dqq, self._self_hyp(hyp[d]),
+                                                          noise=True), Y[:, d], joint)
         return tot
+
+    def _self_hyp(self, hyp: np.ndarray) -> np.ndarray:
+        """Hyperparameters (4,) of the kernel *within* one query trajectory: σ_x scaled by
+        √(1 + ρ) (its own flow deviation, ``track_effect``)."""
+        if self.track_effect == 0:
+            return hyp
+        h = np.array(hyp, float)
+        h[0] *= np.sqrt(1.0 + self.track_effect)
+        return h
 
     def _loo(self, c: _Cache, i: int, hyp: np.ndarray) -> float:
         """Block leave-one-out log p(y_i | y_−i) from the cached inverse (module docstring)."""
@@ -476,8 +524,8 @@ class DPGP:
                 Lp = cholesky(Pii, lower=True, check_finite=False)
             except np.linalg.LinAlgError:
                 others = [k for k in c.offsets if k != i]
-                Xc, Yc = self._gather(others, 10 ** 9)
-                fac = OutputFactor.build(Xc, Yc[:, d], hyp[d])
+                Xc, Yc, gc = self._gather_groups(others, 10 ** 9)
+                fac = OutputFactor.build(Xc, Yc[:, d], hyp[d], self._mult(gc))
                 tot += self._lp(Xc, fac, hyp[d], self._X[i], self._Y[i][:, d])
                 continue
             if self.likelihood == "joint":
@@ -495,9 +543,12 @@ class DPGP:
 
     def _lp(self, X: np.ndarray, fac: OutputFactor | None, hyp: np.ndarray, Xq: np.ndarray,
             yq: np.ndarray) -> float:
+        """log predictive of one query trajectory's output ``yq`` given conditioning data
+        that does not include it (its within-trajectory kernel carries ``1 + ρ``)."""
+        s = 1.0 + float(self.track_effect)
         if self.likelihood == "joint":
-            return joint_log_predictive(X, fac, hyp, Xq, yq)
-        return marginal_log_predictive(X, fac, hyp, Xq, yq)
+            return joint_log_predictive(X, fac, hyp, Xq, yq, s)
+        return marginal_log_predictive(X, fac, hyp, Xq, yq, s)
 
     def _log_weights(self, X: np.ndarray, Y: np.ndarray, desc: np.ndarray,
                      exclude: int | None, lnew: float) -> tuple[list[int], np.ndarray]:
@@ -589,7 +640,9 @@ class DPGP:
         a pseudo-likelihood for patterns of more than ``SM_CAP`` points)."""
         X = np.concatenate([self._X[k][::stride] for k in members])
         Y = np.concatenate([self._Y[k][::stride] for k in members])
-        return stride * sum(float(log_marginal_likelihood(log_hyp[d], X, Y[:, d]))
+        g = np.concatenate([np.full(len(self._X[k][::stride]), k) for k in members])
+        mult = self._mult(g)
+        return stride * sum(float(log_marginal_likelihood(log_hyp[d], X, Y[:, d], mult=mult))
                             for d in range(2))
 
     @single_threaded
@@ -642,8 +695,9 @@ class DPGP:
             log_hyp = self._patterns[ci if pts[0] > pts[1] else cj].log_hyp
         hyp = np.exp(log_hyp)
         # anchor proposal probabilities p_k = P(k follows i's flow | anchors i, j)
-        facs = {a_: [OutputFactor.build(self._X[a_], self._Y[a_][:, d], hyp[d])
-                     for d in range(2)] for a_ in (i, j)}
+        facs = {a_: [OutputFactor.build(self._X[a_], self._Y[a_][:, d],
+                                        self._self_hyp(hyp[d])) for d in range(2)]
+                for a_ in (i, j)}
         p = np.empty(len(S))
         for n_, k in enumerate(S):
             ll = [sum(self._lp(self._X[a_], facs[a_][d], hyp[d], self._X[k], self._Y[k][:, d])
@@ -709,9 +763,10 @@ class DPGP:
                 if tot >= self.max_fit_points:
                     break
             members = keep
-        X, Y = self._gather(members, self.max_fit_points)
+        X, Y, g = self._gather_groups(members, self.max_fit_points)
         if len(X) < 2:
             return
+        mult = self._mult(g)
         new_lh = np.empty((2, 4))
         assert self.scale_ is not None
         for d in range(2):
@@ -723,7 +778,8 @@ class DPGP:
                 s = self.scale_
                 starts.append(np.log([s.rms[d], 0.3 * s.rms[d], 0.1 * s.extent,
                                       0.1 * s.extent]))
-            new_lh[d], _ = optimize_output(X, Y[:, d], np.array(starts), b, maxiter=100)
+            new_lh[d], _ = optimize_output(X, Y[:, d], np.array(starts), b, maxiter=100,
+                                           mult=mult)
         p.log_hyp = new_lh
         p.fitted_size = len(p.members)
         p.invalidate()

@@ -57,9 +57,26 @@ def se_kernel(A: np.ndarray, B: np.ndarray, hyp: np.ndarray) -> np.ndarray:
     return sf * sf * np.exp(-0.5 * (dx2 / (wx * wx) + dy2 / (wy * wy)))
 
 
-def kernel_matrix(X: np.ndarray, hyp: np.ndarray) -> np.ndarray:
-    """Eq. 3.4 on the training set including the noise term: ``K + σ_n² I`` (n, n)."""
+def track_effect_factor(ga: np.ndarray, gb: np.ndarray, rho: float) -> np.ndarray:
+    """Multiplier ``M_ab = 1 + ρ [g_a = g_b]`` (n, m) of the signal kernel between points of
+    trajectories ``ga (n,)`` and ``gb (m,)``: the per-trajectory flow deviation of
+    :class:`~ground.motion.dpgp.DPGP` (``track_effect``). Trajectory ``i``'s flow is
+    ``f_i = f + g_i`` with ``g_i ~ GP(0, ρ k)`` independent per trajectory, so
+
+        cov(f_i(p), f_j(p')) = k(p, p') (1 + ρ δ_ij).
+    """
+    ga, gb = np.asarray(ga), np.asarray(gb)
+    return 1.0 + rho * (ga[:, None] == gb[None, :])
+
+
+def kernel_matrix(X: np.ndarray, hyp: np.ndarray, mult: np.ndarray | None = None
+                  ) -> np.ndarray:
+    """Eq. 3.4 on the training set including the noise term: ``K + σ_n² I`` (n, n); with
+    ``mult`` (n, n) the signal part is multiplied elementwise by it
+    (:func:`track_effect_factor`)."""
     K = se_kernel(X, X, hyp)
+    if mult is not None:
+        K *= mult
     K[np.diag_indices_from(K)] += hyp[1] ** 2 + JITTER
     return K
 
@@ -70,16 +87,21 @@ def log_marginal_likelihood(
     y: np.ndarray,
     eval_gradient: bool = False,
     d2: tuple[np.ndarray, np.ndarray] | None = None,
+    mult: np.ndarray | None = None,
 ) -> float | tuple[float, np.ndarray]:
     """log p(y | X, θ) of one zero-mean GP output and, optionally, its gradient w.r.t.
     ``log θ`` (4,).
 
-    ``X (n, 2)``, ``y (n,)``; ``d2`` = precomputed :func:`sq_diffs` ``(X, X)`` (speed).
+    ``X (n, 2)``, ``y (n,)``; ``d2`` = precomputed :func:`sq_diffs` ``(X, X)`` (speed);
+    ``mult (n, n)`` multiplies the signal kernel elementwise (:func:`track_effect_factor`;
+    every derivative below is of the multiplied kernel, so the gradient is unchanged in form).
     """
     sf, sn, wx, wy = np.exp(log_hyp)
     dx2, dy2 = sq_diffs(X, X) if d2 is None else d2
     n = len(y)
     Ks = sf * sf * np.exp(-0.5 * (dx2 / (wx * wx) + dy2 / (wy * wy)))
+    if mult is not None:
+        Ks *= mult
     K = Ks.copy()
     K[np.diag_indices(n)] += sn * sn + JITTER
     try:
@@ -152,13 +174,15 @@ def optimize_output(
     starts: np.ndarray,
     bounds: np.ndarray,
     maxiter: int = 200,
+    mult: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float]:
     """Maximum-likelihood ``log θ`` (4,) of one output by L-BFGS-B with the analytic gradient,
-    best of the given starts ``(s, 4)``; returns (log θ, log marginal likelihood)."""
+    best of the given starts ``(s, 4)``; returns (log θ, log marginal likelihood).
+    ``mult``: see :func:`log_marginal_likelihood`."""
     d2 = sq_diffs(X, X)
 
     def neg(p: np.ndarray) -> tuple[float, np.ndarray]:
-        lml, g = log_marginal_likelihood(p, X, y, True, d2)  # type: ignore[misc]
+        lml, g = log_marginal_likelihood(p, X, y, True, d2, mult)  # type: ignore[misc]
         if not np.isfinite(lml):
             return 1e25, np.zeros(4)
         return -lml, -g
@@ -186,8 +210,9 @@ class OutputFactor:
     hyp: np.ndarray
 
     @classmethod
-    def build(cls, X: np.ndarray, y: np.ndarray, hyp: np.ndarray) -> OutputFactor:
-        return cls.from_kernel(kernel_matrix(X, hyp), y, hyp)
+    def build(cls, X: np.ndarray, y: np.ndarray, hyp: np.ndarray,
+              mult: np.ndarray | None = None) -> OutputFactor:
+        return cls.from_kernel(kernel_matrix(X, hyp, mult), y, hyp)
 
     @classmethod
     def from_kernel(cls, K: np.ndarray, y: np.ndarray, hyp: np.ndarray) -> OutputFactor:
@@ -203,16 +228,18 @@ class OutputFactor:
 
 def predict_output(
     X: np.ndarray, fac: OutputFactor | None, hyp: np.ndarray, Xs: np.ndarray,
-    include_noise: bool = False,
+    include_noise: bool = False, self_scale: float = 1.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Eq. 3.5 for one output: mean (m,) and variance (m,) at ``Xs (m, 2)``.
 
     ``μ* = k*ᵀ (K + σ_n² I)⁻¹ y``,  ``σ*² = σ_x² − k*ᵀ (K + σ_n² I)⁻¹ k*`` (+ σ_n² if
     ``include_noise``). The thesis writes the variance as the explained part
     ``k*ᵀ K⁻¹ k*``; the predictive variance is the prior variance minus it (R&W eq. 2.26).
-    ``fac=None`` means no data: the GP prior (mean 0, variance σ_x²).
+    ``fac=None`` means no data: the GP prior (mean 0, variance σ_x²). ``self_scale``
+    multiplies the prior variance σ_x² at the query points (``1 + ρ`` for a query trajectory
+    that is not in the training set, :func:`track_effect_factor`).
     """
-    sf2, sn2 = hyp[0] ** 2, hyp[1] ** 2
+    sf2, sn2 = self_scale * hyp[0] ** 2, hyp[1] ** 2
     if fac is None or len(X) == 0:
         mu = np.zeros(len(Xs))
         var = np.full(len(Xs), sf2)
@@ -259,27 +286,31 @@ def log_predictive_from_kernels(fac: OutputFactor, Ks: np.ndarray, Kqq: np.ndarr
 
 def marginal_log_predictive(
     X: np.ndarray, fac: OutputFactor | None, hyp: np.ndarray, Xq: np.ndarray, yq: np.ndarray,
+    self_scale: float = 1.0,
 ) -> float:
     """Σ_t log N(yq_t; μ_t, σ_t² + σ_n²): the product over the query points of the
     *pointwise* predictive densities of eq. 3.5 given the training data (``fac``; ``None`` =
     GP prior, where it reduces to N(0, σ_x² + σ_n²) per point)."""
-    mu, var = predict_output(X, fac, hyp, Xq, include_noise=True)
+    mu, var = predict_output(X, fac, hyp, Xq, include_noise=True, self_scale=self_scale)
     r = yq - mu
     return float(-0.5 * np.sum(r * r / var + np.log(var)) - 0.5 * len(yq) * LOG_2PI)
 
 
 def joint_log_predictive(
     X: np.ndarray, fac: OutputFactor | None, hyp: np.ndarray, Xq: np.ndarray, yq: np.ndarray,
+    self_scale: float = 1.0,
 ) -> float:
     """log N(yq; μ, Σ) of the query targets ``yq (m,)`` at ``Xq (m, 2)`` *jointly*, given the
     training data (``fac``) — the chain-rule product of eq. 3.3 (each derivative conditioned
     on the pattern's trajectories and on the query trajectory's own earlier points).
 
     ``Σ = K** + σ_n² I − Vᵀ V`` with ``V = L⁻¹ K(X, Xq)``; with no data ``Σ = K** + σ_n² I``
-    (the GP prior predictive used by eq. 3.9).
+    (the GP prior predictive used by eq. 3.9). ``self_scale`` multiplies the signal part of
+    ``K**`` (``1 + ρ``: the query is one trajectory not in the training set, whose own flow
+    deviation correlates its points, :func:`track_effect_factor`).
     """
     m = len(yq)
-    Kqq = kernel_matrix(Xq, hyp)
+    Kqq = kernel_matrix(Xq, hyp, None if self_scale == 1.0 else np.full((m, m), self_scale))
     if fac is None or len(X) == 0:
         r, S = yq, Kqq
     else:

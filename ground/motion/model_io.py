@@ -62,6 +62,7 @@ def _params(model: DPGP) -> dict:
         "include_noise": model.include_noise, "likelihood": model.likelihood,
         "shared_noise": model.shared_noise, "noise_model": model.noise_model,
         "history_points": model.history_points, "n_split_merge": model.n_split_merge,
+        "track_effect": model.track_effect,
     }
 
 
@@ -131,6 +132,7 @@ def load_model(path: str | os.PathLike) -> DPGP:
         params = dict(header["params"])
         hp = params.pop("hyper_prior")
         params["alpha_prior"] = tuple(params["alpha_prior"])
+        params.setdefault("track_effect", 0.0)   # files written before the parameter existed
         model = DPGP(**params, hyper_prior=None if hp is None else HyperPrior.from_dict(hp))
         model._reset()
         X, Y, lengths = data["X"], data["Y"], data["lengths"].astype(int)
