@@ -58,6 +58,21 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "restarted ground station with the same DIR resumes the mission")
     p.set_defaults(func=_mission)
 
+    p = sub.add_parser("mission-compare", parents=[common_options()],
+                       help="compare planners' mission JSONs: table and Fig. 3-13-style plot",
+                       description="Mean episode reward ± 95%% CI, paired per-run "
+                                   "differences against the first planner given, and "
+                                   "episodes to plateau (ground.missions.compare).")
+    p.add_argument("--json", nargs="+", required=True, type=Path,
+                   help="ground mission JSON files (same scenario); the first is the reference")
+    p.add_argument("--plot", type=Path, default=None, help="PNG with all planners' curves")
+    p.add_argument("--window", type=int, default=10, help="sliding window of the plot")
+    p.add_argument("--plateau-window", type=int, default=5,
+                   help="leading window for episodes to plateau")
+    p.add_argument("--first", type=int, default=5, help="report the mean of the first N")
+    p.add_argument("--out", type=Path, default=None, help="comparison JSON to write")
+    p.set_defaults(func=_mission_compare)
+
 
 def _validate(args: argparse.Namespace) -> None:
     if args.episodes < 1:
@@ -142,6 +157,25 @@ def _mission(args: argparse.Namespace) -> int:
               f"{summary['mean_reward']:.2f} ± {summary['ci95']:.2f} (95% CI), "
               f"{summary['steps']} steps, decision p95 "
               f"{p95 if p95 is None else round(p95, 2)} ms")
+    return 0
+
+
+def _mission_compare(args: argparse.Namespace) -> int:
+    from ground.missions.compare import compare, format_table, load_summary
+    from ground.missions.results import plot_sliding, write_json_atomic
+
+    for name in ("window", "plateau_window", "first"):
+        if getattr(args, name) < 1:
+            raise InputError(f"--{name.replace('_', '-')} must be >= 1")
+    docs = [load_summary(p) for p in args.json]
+    doc = compare(docs, window=args.plateau_window, first=args.first)
+    print(format_table(doc))
+    if args.out:
+        write_json_atomic(args.out, doc)
+    if args.plot:
+        for d, row in zip(docs, doc["planners"], strict=True):
+            d["mean_reward"], d["ci95"] = row["mean_reward"], row["ci95"]
+        plot_sliding(docs, args.plot, window=args.window)
     return 0
 
 

@@ -1,0 +1,122 @@
+"""Compare planners' mission results (thesis Figs. 3-8 and 3-13): one plot, one table.
+
+Input: the JSON documents that ``ground mission --json`` writes (one per planner, same
+scenario). For each planner the table gives the runs × episodes, the mean episode reward with
+the 95% CI from the run means (Student t, R − 1 degrees of freedom, as
+:mod:`ground.missions.results`), the mean over the first ``first`` episodes, and the
+*episodes to plateau*; against the first planner given (the reference) it gives the paired
+per-run difference of the mean rewards over the episodes both flew, with its 95% CI.
+
+Plateau (the learning-speed claim of §3.2.3, Fig. 3-8). The plateau level is the mean reward
+over the second half of the episodes (all runs); the episodes to plateau are the smallest
+``e`` such that the mean of episodes ``e … e+W−1`` over all runs (a *leading* window of
+``W`` episodes) is within ``tol`` of the plateau level, with ``tol = tol_frac·|plateau|``
+(default 5 %). A planner that starts at its plateau scores 1.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ground.missions.results import ci95_halfwidth
+from onboard.cli_support import InputError
+
+
+def load_summary(path: str | Path) -> dict[str, Any]:
+    """One ``ground mission`` JSON document, validated (one-line :class:`InputError`)."""
+    p = Path(path)
+    try:
+        doc = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise InputError(f"{p}: no such file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"{p}: not a mission results JSON ({exc})") from None
+    if not isinstance(doc, dict):
+        raise InputError(f"{p}: not a mission results JSON (top level is not an object)")
+    for key in ("planner", "scenario", "runs"):
+        if key not in doc:
+            raise InputError(f"{p}: not a mission results JSON (no {key!r})")
+    runs = doc["runs"]
+    if (not isinstance(runs, list) or not runs
+            or not all(isinstance(r, list) and r for r in runs)):
+        raise InputError(f"{p}: 'runs' must be a non-empty list of non-empty reward lists")
+    try:
+        doc["runs"] = [[float(v) for v in r] for r in runs]
+    except (TypeError, ValueError):
+        raise InputError(f"{p}: 'runs' holds a non-numeric reward") from None
+    return doc
+
+
+def episodes_to_plateau(runs: Sequence[Sequence[float]], window: int,
+                        tol_frac: float = 0.05) -> tuple[float, int | None]:
+    """(plateau level, episodes to reach it) per the module docstring; None if never."""
+    n = min(len(r) for r in runs)
+    R = np.array([r[:n] for r in runs], float)
+    per_ep = R.mean(axis=0)
+    plateau = float(per_ep[n // 2:].mean())
+    tol = tol_frac * abs(plateau)
+    w = max(1, min(window, n))
+    lead = np.convolve(per_ep, np.ones(w) / w, mode="valid")     # (n − w + 1,)
+    hit = np.flatnonzero(lead >= plateau - tol)
+    return plateau, (int(hit[0]) + 1 if len(hit) else None)
+
+
+def compare(docs: Sequence[dict[str, Any]], window: int = 5, first: int = 5,
+            tol_frac: float = 0.05) -> dict[str, Any]:
+    """The comparison document (module docstring); ``docs[0]`` is the reference."""
+    if not docs:
+        raise InputError("give at least one results JSON")
+    scen = {d["scenario"] for d in docs}
+    if len(scen) > 1:
+        raise InputError(f"results are from different scenarios: {', '.join(sorted(scen))}")
+    ref = docs[0]
+    rows = []
+    for d in docs:
+        runs = d["runs"]
+        run_means = [float(np.mean(r)) for r in runs]
+        plateau, reach = episodes_to_plateau(runs, window, tol_frac)
+        row: dict[str, Any] = {
+            "planner": d["planner"], "runs": len(runs),
+            "episodes": [len(r) for r in runs],
+            "mean_reward": float(np.mean(np.concatenate([np.asarray(r) for r in runs]))),
+            "ci95": ci95_halfwidth(run_means) if len(runs) > 1 else ci95_halfwidth(
+                runs[0]),
+            "run_means": run_means,
+            "first_episodes_mean": float(np.mean([np.mean(r[:first]) for r in runs])),
+            "plateau": plateau, "episodes_to_plateau": reach,
+        }
+        k = min(len(runs), len(ref["runs"]))
+        if d is not ref and k:
+            diffs = []
+            for a, b in zip(runs[:k], ref["runs"][:k], strict=True):
+                m = min(len(a), len(b))
+                diffs.append(float(np.mean(a[:m]) - np.mean(b[:m])))
+            row["minus_reference"] = {"reference": ref["planner"], "per_run": diffs,
+                                      "mean": float(np.mean(diffs)),
+                                      "ci95": ci95_halfwidth(diffs)}
+        rows.append(row)
+    return {"scenario": ref["scenario"], "window": window, "first": first,
+            "tol_frac": tol_frac, "planners": rows}
+
+
+def format_table(doc: dict[str, Any]) -> str:
+    """Plain-text table of :func:`compare`'s document."""
+    lines = [f"{doc['scenario']}: mean episode reward ± 95% CI over runs; first "
+             f"{doc['first']} episodes; episodes to plateau (window {doc['window']}, "
+             f"within {100 * doc['tol_frac']:.0f}%)",
+             f"{'planner':<10}{'runs×eps':>10}{'mean ± CI':>18}{'first':>9}{'plateau':>9}"
+             f"{'reach':>7}   vs {doc['planners'][0]['planner']} (paired per run)"]
+    for r in doc["planners"]:
+        eps = min(r["episodes"])
+        reach = "-" if r["episodes_to_plateau"] is None else str(r["episodes_to_plateau"])
+        d = r.get("minus_reference")
+        vs = "" if d is None else f"{d['mean']:+.1f} ± {d['ci95']:.1f}"
+        lines.append(f"{r['planner']:<10}{r['runs']:>4}×{eps:<5}"
+                     f"{r['mean_reward']:>11.1f} ± {r['ci95']:<5.1f}"
+                     f"{r['first_episodes_mean']:>9.1f}{r['plateau']:>9.1f}{reach:>7}   {vs}")
+    return "\n".join(lines)
