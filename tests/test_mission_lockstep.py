@@ -112,3 +112,27 @@ def test_cli_startup_is_light_and_status_registered_once():
     import ground.missions.cli as mcli
 
     assert not hasattr(mcli, "_status")
+
+
+def test_markov_resolution_and_track_effect_options_reach_the_planner(tmp_path, capsys):
+    from ground.missions.runner import MissionSettings
+
+    geo = geometry_from_config(MissionEnv("corridor", seed=0).config)
+    pl = make_planner("markov", geo, markov_cell_m=20.0, markov_velocity_bins=4)
+    assert pl.predictor.model.cell_size == 20.0 and pl.predictor.model.n_velocity_bins == 4
+    dp = make_planner("dpgp", geo, dpgp_params={"track_effect": 0.0})
+    assert dp.predictor.model.track_effect == 0.0
+    res = run_lockstep(MissionSettings("corridor", "markov", 2, planner_kwargs={
+        "markov_cell_m": 20.0, "markov_velocity_bins": 4}))
+    assert len(res[0]) == 2
+    out = tmp_path / "m.json"
+    assert ground_main(["mission", "--scenario", "corridor", "--planner", "markov",
+                        "--episodes", "2", "--markov-cell", "25", "--markov-bins", "4",
+                        "--json", str(out), "--quiet"]) == 0
+    assert json.loads(out.read_text())["planner"] == "markov"
+    capsys.readouterr()
+    for bad in (["--markov-cell", "0"], ["--markov-bins", "0"], ["--track-effect", "-1"]):
+        rc = ground_main(["mission", "--scenario", "corridor", "--planner", "markov",
+                          "--episodes", "1", "--quiet", *bad])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and bad[0] in err and "Traceback" not in err

@@ -1,12 +1,16 @@
-"""``ground mission``.
+"""``ground mission`` and ``ground mission-compare``.
 
 ``ground mission --scenario corridor|blocks|city|tracks:FILE --planner dpgp|markov|pursuit|naive
 --episodes N [--runs R] [--seed S] [--depth D] [--budget-ms B] [--branches K] [--info I]
+[--markov-cell M] [--markov-bins B] [--track-effect RHO]
 [--json OUT] [--plots DIR] [--window W] [--rrd-dir DIR] [--mavlink URL]
 [--signing-key-file F] [--timeout S] [--state DIR]``: lockstep in-process by default; with
 ``--mavlink`` the same planner loop flies a running ``firmware-sim heli`` in real time
 (:func:`ground.missions.runner.run_mavlink`), keeping its progress and learned model in
 ``--state DIR`` so a restarted ground station resumes the mission.
+
+``ground mission-compare --json A.json B.json … [--plot PNG] [--out JSON]``: one table and
+one sliding-window plot of several planners' results (:mod:`ground.missions.compare`).
 
 Exit codes: 0 done; 1 the vehicle was silent or refused the mission (one line on stderr);
 2 bad usage / input. (``ground status`` is :mod:`ground.link.cli`.)
@@ -42,6 +46,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="per-decision time budget (anytime search); 0 = unlimited")
     p.add_argument("--branches", type=int, default=3,
                    help="joint observation outcomes kept per node")
+    p.add_argument("--markov-cell", type=float, default=None, metavar="M",
+                   help="Markov planner: position cell in metres (default: interception "
+                        "radius, §3.3.3)")
+    p.add_argument("--markov-bins", type=int, default=2,
+                   help="Markov planner: velocity bins per axis (default 2, §3.3.3)")
+    p.add_argument("--track-effect", type=float, default=None, metavar="RHO",
+                   help="DPGP planner: per-trajectory flow deviation (default: model's; "
+                        "0 = thesis kernel)")
     p.add_argument("--info", choices=("full", "partial"), default=None,
                    help="override the scenario's observability")
     p.add_argument("--json", type=Path, default=None, help="results JSON")
@@ -116,7 +128,8 @@ def _mission(args: argparse.Namespace) -> int:
     settings = MissionSettings(
         scenario=args.scenario, planner=args.planner, episodes=args.episodes, runs=args.runs,
         seed=args.seed, depth=args.depth, budget_ms=args.budget_ms or None,
-        max_branches=args.branches, env_kwargs={"info": args.info} if args.info else {})
+        max_branches=args.branches, env_kwargs={"info": args.info} if args.info else {},
+        planner_kwargs=_planner_kwargs(args))
     recorder = None
     if args.rrd_dir is not None:
         from ground.missions.rrd import RunRecordings
@@ -158,6 +171,22 @@ def _mission(args: argparse.Namespace) -> int:
               f"{summary['steps']} steps, decision p95 "
               f"{p95 if p95 is None else round(p95, 2)} ms")
     return 0
+
+
+def _planner_kwargs(args: argparse.Namespace) -> dict:
+    kw: dict = {}
+    if args.markov_cell is not None:
+        if not args.markov_cell > 0:
+            raise InputError("--markov-cell must be > 0")
+        kw["markov_cell_m"] = float(args.markov_cell)
+    if args.markov_bins < 1:
+        raise InputError("--markov-bins must be >= 1")
+    kw["markov_velocity_bins"] = int(args.markov_bins)
+    if args.track_effect is not None:
+        if not args.track_effect >= 0:
+            raise InputError("--track-effect must be >= 0")
+        kw["dpgp_params"] = {"track_effect": float(args.track_effect)}
+    return kw
 
 
 def _mission_compare(args: argparse.Namespace) -> int:

@@ -136,6 +136,7 @@ class MissionSettings:
     budget_ms: float | None = 80.0
     max_branches: int = 3
     env_kwargs: dict = field(default_factory=dict)
+    planner_kwargs: dict = field(default_factory=dict)   # extra make_planner arguments
 
     def __post_init__(self) -> None:
         if self.episodes < 1 or self.runs < 1:
@@ -160,7 +161,7 @@ def run_lockstep(settings: MissionSettings,
         geo = geometry_from_config(env.config)
         planner = make_planner(settings.planner, geo, depth=settings.depth,
                                budget_ms=settings.budget_ms, max_branches=settings.max_branches,
-                               seed=settings.seed + r)
+                               seed=settings.seed + r, **settings.planner_kwargs)
         eps = range(settings.episodes)
         results = []
         for e in (progress(eps) if progress else eps):
@@ -242,7 +243,8 @@ def run_mavlink(settings: MissionSettings, url: str, *, signing_key: bytes | Non
     try:
         planner = make_planner(settings.planner, geometry_from_config(env.config),
                                depth=settings.depth, budget_ms=settings.budget_ms,
-                               max_branches=settings.max_branches, seed=settings.seed)
+                               max_branches=settings.max_branches, seed=settings.seed,
+                               **settings.planner_kwargs)
         prog = env.progress
         e = 0
         if prog is not None:

@@ -242,9 +242,14 @@ class NaivePursuit(SearchPlanner):
 
 def make_planner(name: str, geometry: MissionGeometry, *, depth: int = 3,
                  budget_ms: float | None = 80.0, max_branches: int = 3, seed: int = 0,
-                 markov_cell_m: float | None = None, dpgp_params: dict | None = None
-                 ) -> SearchPlanner:
-    """Build planner ``name`` (one of :data:`PLANNERS`) for a mission."""
+                 markov_cell_m: float | None = None, markov_velocity_bins: int = 2,
+                 dpgp_params: dict | None = None) -> SearchPlanner:
+    """Build planner ``name`` (one of :data:`PLANNERS`) for a mission.
+
+    ``markov_cell_m`` / ``markov_velocity_bins``: the Markov model's position cell
+    (default: the interception radius) and velocity bins per axis (default 2, §3.3.3; the
+    §3.2.3 comparison used several resolutions). ``dpgp_params``: DPGP constructor
+    arguments (e.g. ``{"track_effect": 0.0}`` for the thesis's kernel)."""
     if name not in PLANNERS:
         raise ValueError(f"unknown planner {name!r}; choose from {', '.join(PLANNERS)}")
     search = ForwardSearch(max_depth=depth, max_branches=max_branches, budget_ms=budget_ms,
@@ -260,7 +265,7 @@ def make_planner(name: str, geometry: MissionGeometry, *, depth: int = 3,
         from ground.motion.baselines import MarkovModel
 
         cell = markov_cell_m or geometry.reward.r_int
-        pred = ModelPredictor(MarkovModel(cell_size=cell, n_velocity_bins=2),
+        pred = ModelPredictor(MarkovModel(cell_size=cell, n_velocity_bins=markov_velocity_bins),
                               process_var=q_proc / geometry.dt_s)
         return SearchPlanner(name, pred, search, geometry, True, seed)
     q_pursuit = (geometry.reward.r_int if np.isfinite(geometry.reward.r_int) else 10.0)
