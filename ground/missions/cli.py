@@ -157,6 +157,7 @@ def _mission(args: argparse.Namespace) -> int:
         sys.stderr.write("ground mission: no episode completed\n")
         return 1
     summary = summarise(args.planner, args.scenario, runs)
+    summary["planner_options"] = _planner_options(args.planner, settings.planner_kwargs)
     if extra:
         summary["mavlink"] = extra
     if args.json:
@@ -187,6 +188,15 @@ def _planner_kwargs(args: argparse.Namespace) -> dict:
             raise InputError("--track-effect must be >= 0")
         kw["dpgp_params"] = {"track_effect": float(args.track_effect)}
     return kw
+
+
+def _planner_options(planner: str, kw: dict) -> dict:
+    """The options that change this planner (recorded in the results JSON)."""
+    if planner == "markov":
+        return {"cell_m": kw.get("markov_cell_m"), "velocity_bins": kw["markov_velocity_bins"]}
+    if planner == "dpgp" and "dpgp_params" in kw:
+        return dict(kw["dpgp_params"])
+    return {}
 
 
 def _mission_compare(args: argparse.Namespace) -> int:

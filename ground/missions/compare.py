@@ -66,6 +66,13 @@ def episodes_to_plateau(runs: Sequence[Sequence[float]], window: int,
     return plateau, (int(hit[0]) + 1 if len(hit) else None)
 
 
+def label(doc: dict[str, Any]) -> str:
+    """Planner name plus the options recorded in its results (``planner_options``)."""
+    opts = doc.get("planner_options") or {}
+    shown = ", ".join(f"{k}={v}" for k, v in opts.items() if v is not None)
+    return f"{doc['planner']} ({shown})" if shown else str(doc["planner"])
+
+
 def compare(docs: Sequence[dict[str, Any]], window: int = 5, first: int = 5,
             tol_frac: float = 0.05) -> dict[str, Any]:
     """The comparison document (module docstring); ``docs[0]`` is the reference."""
@@ -81,7 +88,7 @@ def compare(docs: Sequence[dict[str, Any]], window: int = 5, first: int = 5,
         run_means = [float(np.mean(r)) for r in runs]
         plateau, reach = episodes_to_plateau(runs, window, tol_frac)
         row: dict[str, Any] = {
-            "planner": d["planner"], "runs": len(runs),
+            "planner": label(d), "runs": len(runs),
             "episodes": [len(r) for r in runs],
             "mean_reward": float(np.mean(np.concatenate([np.asarray(r) for r in runs]))),
             "ci95": ci95_halfwidth(run_means) if len(runs) > 1 else ci95_halfwidth(
@@ -96,7 +103,7 @@ def compare(docs: Sequence[dict[str, Any]], window: int = 5, first: int = 5,
             for a, b in zip(runs[:k], ref["runs"][:k], strict=True):
                 m = min(len(a), len(b))
                 diffs.append(float(np.mean(a[:m]) - np.mean(b[:m])))
-            row["minus_reference"] = {"reference": ref["planner"], "per_run": diffs,
+            row["minus_reference"] = {"reference": label(ref), "per_run": diffs,
                                       "mean": float(np.mean(diffs)),
                                       "ci95": ci95_halfwidth(diffs)}
         rows.append(row)
@@ -106,17 +113,18 @@ def compare(docs: Sequence[dict[str, Any]], window: int = 5, first: int = 5,
 
 def format_table(doc: dict[str, Any]) -> str:
     """Plain-text table of :func:`compare`'s document."""
+    w = max(10, max(len(r["planner"]) for r in doc["planners"]) + 1)
     lines = [f"{doc['scenario']}: mean episode reward ± 95% CI over runs; first "
              f"{doc['first']} episodes; episodes to plateau (window {doc['window']}, "
              f"within {100 * doc['tol_frac']:.0f}%)",
-             f"{'planner':<10}{'runs×eps':>10}{'mean ± CI':>18}{'first':>9}{'plateau':>9}"
+             f"{'planner':<{w}}{'runs×eps':>10}{'mean ± CI':>18}{'first':>9}{'plateau':>9}"
              f"{'reach':>7}   vs {doc['planners'][0]['planner']} (paired per run)"]
     for r in doc["planners"]:
         eps = min(r["episodes"])
         reach = "-" if r["episodes_to_plateau"] is None else str(r["episodes_to_plateau"])
         d = r.get("minus_reference")
         vs = "" if d is None else f"{d['mean']:+.1f} ± {d['ci95']:.1f}"
-        lines.append(f"{r['planner']:<10}{r['runs']:>4}×{eps:<5}"
+        lines.append(f"{r['planner']:<{w}}{r['runs']:>4}×{eps:<5}"
                      f"{r['mean_reward']:>11.1f} ± {r['ci95']:<5.1f}"
                      f"{r['first_episodes_mean']:>9.1f}{r['plateau']:>9.1f}{reach:>7}   {vs}")
     return "\n".join(lines)

@@ -86,7 +86,10 @@ def plot_sliding(summaries: Sequence[dict[str, Any]], out_png: str | Path,
         m = R.mean(axis=0)
         ci = np.array([ci95_halfwidth(R[:, k]) for k in range(n)])
         x = np.arange(1, n + 1)
-        ax.plot(x, m, label=f"{s['planner']} (mean {s['mean_reward']:.1f} ± {s['ci95']:.1f})")
+        opts = ", ".join(f"{k}={v}" for k, v in (s.get("planner_options") or {}).items()
+                         if v is not None)
+        name = f"{s['planner']} ({opts})" if opts else s["planner"]
+        ax.plot(x, m, label=f"{name}: mean {s['mean_reward']:.1f} ± {s['ci95']:.1f}")
         ax.fill_between(x, m - ci, m + ci, alpha=0.25)
     ax.set_xlabel("episode")
     ax.set_ylabel(f"episode reward ({window}-episode sliding mean)")
