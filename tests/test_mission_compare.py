@@ -83,3 +83,16 @@ def test_bad_files_give_one_line_errors(tmp_path, capsys, content, msg) -> None:
     assert rc == 2 and "bad.json" in err and "\n" not in err and "Traceback" not in err
     rc = ground_main(["mission-compare", "--json", str(tmp_path / "missing.json")])
     assert rc == 2 and "no such file" in capsys.readouterr().err
+
+
+def test_episodes_to_the_best_plateau() -> None:
+    fast = _doc("dpgp", [[70.0] * 20, [70.0] * 20])
+    slow = _doc("markov", [[0.0] * 6 + [70.0] * 14, [0.0] * 6 + [70.0] * 14])
+    low = _doc("coarse", [[40.0] * 20, [40.0] * 20])
+    doc = compare([fast, slow, low], window=3)
+    assert doc["best_plateau"] == pytest.approx(70.0)
+    rows = {r["planner"]: r for r in doc["planners"]}
+    assert rows["dpgp"]["episodes_to_best_plateau"] == 1
+    assert rows["markov"]["episodes_to_best_plateau"] == 7
+    assert rows["coarse"]["episodes_to_plateau"] == 1
+    assert rows["coarse"]["episodes_to_best_plateau"] is None

@@ -11,7 +11,9 @@ Plateau (the learning-speed claim of §3.2.3, Fig. 3-8). The plateau level is th
 over the second half of the episodes (all runs); the episodes to plateau are the smallest
 ``e`` such that the mean of episodes ``e … e+W−1`` over all runs (a *leading* window of
 ``W`` episodes) is within ``tol`` of the plateau level, with ``tol = tol_frac·|plateau|``
-(default 5 %). A planner that starts at its plateau scores 1.
+(default 5 %). A planner that starts at its plateau scores 1. *Episodes to the best
+plateau* uses the highest plateau level among the planners compared instead of the
+planner's own (a planner that learns quickly to a worse level never gets there: "-").
 """
 
 from __future__ import annotations
@@ -52,18 +54,29 @@ def load_summary(path: str | Path) -> dict[str, Any]:
     return doc
 
 
+def episodes_to_level(runs: Sequence[Sequence[float]], window: int, level: float,
+                      tol: float) -> int | None:
+    """Smallest episode e (1-based) whose leading window of ``window`` episodes, averaged
+    over runs, is ≥ ``level − tol``; None if no window gets there."""
+    n = min(len(r) for r in runs)
+    per_ep = np.array([r[:n] for r in runs], float).mean(axis=0)
+    w = max(1, min(window, n))
+    lead = np.convolve(per_ep, np.ones(w) / w, mode="valid")     # (n − w + 1,)
+    hit = np.flatnonzero(lead >= level - tol)
+    return int(hit[0]) + 1 if len(hit) else None
+
+
+def plateau_level(runs: Sequence[Sequence[float]]) -> float:
+    """Mean reward over the second half of the episodes (all runs)."""
+    n = min(len(r) for r in runs)
+    return float(np.array([r[:n] for r in runs], float)[:, n // 2:].mean())
+
+
 def episodes_to_plateau(runs: Sequence[Sequence[float]], window: int,
                         tol_frac: float = 0.05) -> tuple[float, int | None]:
     """(plateau level, episodes to reach it) per the module docstring; None if never."""
-    n = min(len(r) for r in runs)
-    R = np.array([r[:n] for r in runs], float)
-    per_ep = R.mean(axis=0)
-    plateau = float(per_ep[n // 2:].mean())
-    tol = tol_frac * abs(plateau)
-    w = max(1, min(window, n))
-    lead = np.convolve(per_ep, np.ones(w) / w, mode="valid")     # (n − w + 1,)
-    hit = np.flatnonzero(lead >= plateau - tol)
-    return plateau, (int(hit[0]) + 1 if len(hit) else None)
+    plateau = plateau_level(runs)
+    return plateau, episodes_to_level(runs, window, plateau, tol_frac * abs(plateau))
 
 
 def label(doc: dict[str, Any]) -> str:
@@ -82,6 +95,7 @@ def compare(docs: Sequence[dict[str, Any]], window: int = 5, first: int = 5,
     if len(scen) > 1:
         raise InputError(f"results are from different scenarios: {', '.join(sorted(scen))}")
     ref = docs[0]
+    best = max(plateau_level(d["runs"]) for d in docs)
     rows = []
     for d in docs:
         runs = d["runs"]
@@ -96,6 +110,8 @@ def compare(docs: Sequence[dict[str, Any]], window: int = 5, first: int = 5,
             "run_means": run_means,
             "first_episodes_mean": float(np.mean([np.mean(r[:first]) for r in runs])),
             "plateau": plateau, "episodes_to_plateau": reach,
+            "episodes_to_best_plateau": episodes_to_level(runs, window, best,
+                                                          tol_frac * abs(best)),
         }
         k = min(len(runs), len(ref["runs"]))
         if d is not ref and k:
@@ -108,7 +124,7 @@ def compare(docs: Sequence[dict[str, Any]], window: int = 5, first: int = 5,
                                       "ci95": ci95_halfwidth(diffs)}
         rows.append(row)
     return {"scenario": ref["scenario"], "window": window, "first": first,
-            "tol_frac": tol_frac, "planners": rows}
+            "tol_frac": tol_frac, "best_plateau": best, "planners": rows}
 
 
 def format_table(doc: dict[str, Any]) -> str:
@@ -118,13 +134,16 @@ def format_table(doc: dict[str, Any]) -> str:
              f"{doc['first']} episodes; episodes to plateau (window {doc['window']}, "
              f"within {100 * doc['tol_frac']:.0f}%)",
              f"{'planner':<{w}}{'runs×eps':>10}{'mean ± CI':>18}{'first':>9}{'plateau':>9}"
-             f"{'reach':>7}   vs {doc['planners'][0]['planner']} (paired per run)"]
+             f"{'reach':>7}{'best':>6}   vs {doc['planners'][0]['planner']} (paired per run)"]
     for r in doc["planners"]:
         eps = min(r["episodes"])
         reach = "-" if r["episodes_to_plateau"] is None else str(r["episodes_to_plateau"])
+        rb = r["episodes_to_best_plateau"]
+        best = "-" if rb is None else str(rb)
         d = r.get("minus_reference")
         vs = "" if d is None else f"{d['mean']:+.1f} ± {d['ci95']:.1f}"
         lines.append(f"{r['planner']:<{w}}{r['runs']:>4}×{eps:<5}"
                      f"{r['mean_reward']:>11.1f} ± {r['ci95']:<5.1f}"
-                     f"{r['first_episodes_mean']:>9.1f}{r['plateau']:>9.1f}{reach:>7}   {vs}")
+                     f"{r['first_episodes_mean']:>9.1f}{r['plateau']:>9.1f}{reach:>7}{best:>6}"
+                     f"   {vs}")
     return "\n".join(lines)

@@ -923,13 +923,14 @@ class DPGP:
         for lab in self._order:
             p = self._patterns[lab]
             if p.support is None:
-                X, Y = self._gather(p.members, 10 ** 9)
+                X, Y, g = self._gather_groups(p.members, 10 ** 9)
                 w_min = float(np.exp(p.log_hyp[:, 2:]).min())
                 if len(X) > 16:
                     sel = farthest_point_subset(X, self.max_support,
                                                 self.support_spacing * w_min)
-                    X, Y = X[sel], Y[sel]
-                p.support = PatternSupport.build(X, Y, self._hyp(p))
+                    X, Y, g = X[sel], Y[sel], g[sel]
+                p.support = PatternSupport.build(X, Y, self._hyp(p), g,
+                                                 float(self.track_effect))
             out.append(p.support)
         return out
 

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ground.motion.gp import OutputFactor, se_kernel
+from ground.motion.gp import OutputFactor, se_kernel, track_effect_factor
 
 # Support points whose squared Mahalanobis distance to the input (under Σ + Λ/2) exceeds
 # this contribute less than e^(−PRUNE/2) ≈ 2e-9 of a kernel value and are skipped.
@@ -38,32 +38,48 @@ PRUNE_D2 = 40.0
 class PatternSupport:
     """What moment matching needs of one pattern, precomputed once per hyperparameter
     setting: support positions ``X (n, 2)``, natural hyperparameters ``hyp (2, 4)``,
-    ``beta (2, n)`` = (K_a + σ_n² I)⁻¹ y_a and ``Kinv (2, n, n)``."""
+    ``beta (2, n)`` = (K_a + σ_n² I)⁻¹ y_a and ``Kinv (2, n, n)``.
+
+    With ``groups (n,)`` (the trajectory of each point) and ``rho`` > 0 the training kernel
+    carries the per-trajectory flow deviation of :class:`~ground.motion.dpgp.DPGP`
+    (signal × (1 + ρ) within a trajectory); the support then describes the pattern's
+    population flow ``f``."""
 
     X: np.ndarray
     hyp: np.ndarray
     beta: np.ndarray
     Kinv: np.ndarray
     Y: np.ndarray | None = None
+    groups: np.ndarray | None = None
+    rho: float = 0.0
 
     @classmethod
-    def build(cls, X: np.ndarray, Y: np.ndarray, hyp: np.ndarray) -> PatternSupport:
+    def build(cls, X: np.ndarray, Y: np.ndarray, hyp: np.ndarray,
+              groups: np.ndarray | None = None, rho: float = 0.0) -> PatternSupport:
         X = np.asarray(X, float).reshape(-1, 2)
         hyp = np.asarray(hyp, float).reshape(2, 4)
         Y = np.asarray(Y, float).reshape(-1, 2)
+        g = None if groups is None else np.asarray(groups).reshape(-1)
         if len(X) == 0:
-            return cls(X, hyp, np.zeros((2, 0)), np.zeros((2, 0, 0)), Y)
-        facs = [OutputFactor.build(X, Y[:, a], hyp[a]) for a in range(2)]
+            return cls(X, hyp, np.zeros((2, 0)), np.zeros((2, 0, 0)), Y, g, rho)
+        mult = None if (g is None or rho == 0) else track_effect_factor(g, g, rho)
+        facs = [OutputFactor.build(X, Y[:, a], hyp[a], mult) for a in range(2)]
         return cls(X, hyp, np.vstack([f.alpha for f in facs]),
-                   np.stack([f.inverse() for f in facs]), Y)
+                   np.stack([f.inverse() for f in facs]), Y, g, rho)
 
     def with_points(self, X: np.ndarray, Y: np.ndarray) -> PatternSupport:
         """A support that also conditions on extra tuples ``X, Y (k, 2)`` (same
-        hyperparameters), e.g. the target's own recent derivatives."""
+        hyperparameters), e.g. the target's own recent derivatives — one more trajectory
+        of the pattern (its own group when the support has groups)."""
         if len(X) == 0:
             return self
         Y0 = self.Y if self.Y is not None else np.zeros((0, 2))
-        return PatternSupport.build(np.vstack([self.X, X]), np.vstack([Y0, Y]), self.hyp)
+        g = None
+        if self.groups is not None:
+            new = (int(self.groups.min()) - 1) if len(self.groups) else -1
+            g = np.concatenate([self.groups, np.full(len(X), min(new, -1))])
+        return PatternSupport.build(np.vstack([self.X, X]), np.vstack([Y0, Y]), self.hyp,
+                                    g, self.rho)
 
     def predict(self, Xs: np.ndarray, include_noise: bool = False
                 ) -> tuple[np.ndarray, np.ndarray]:

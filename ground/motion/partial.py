@@ -190,8 +190,8 @@ def _support_for(model: DPGP, i: int) -> PatternSupport:
     p = model._patterns[z]
     others = [k for k in p.members if k != i] or [i]
     near = model._nearest(model._desc[i], others)
-    X, Y = model._gather(near, model.max_cond_points)
-    return PatternSupport.build(X, Y, np.exp(p.log_hyp))
+    X, Y, g = model._gather_groups(near, model.max_cond_points)
+    return PatternSupport.build(X, Y, np.exp(p.log_hyp), g, float(model.track_effect))
 
 
 def _observed_loglik(model: DPGP, partials: Sequence[PartialTrajectory]) -> float:
