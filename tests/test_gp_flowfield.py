@@ -162,6 +162,47 @@ def test_moment_matching_tends_to_gp_posterior_as_input_covariance_vanishes() ->
     assert abs(V[0, 1]) < 1e-9 and np.allclose(C, 0.0)
 
 
+def _grouped_support(rho: float):
+    """Three trajectories of a pattern plus the predicted trajectory's own history."""
+    X, Y = _data(36, seed=8)
+    groups = np.repeat([0, 1, 2], 12)
+    sup = PatternSupport.build(X, Y, HYP, groups, rho)
+    hx, hy = _data(4, seed=9)
+    return X, Y, groups, hx, hy, sup.with_points(hx, hy)
+
+
+@pytest.mark.parametrize("rho", [0.0, 0.4])
+def test_track_effect_support_is_the_new_trajectorys_posterior(rho: float) -> None:
+    """With the per-trajectory deviation, the support predicts f_* = f + g_* of the target
+    whose history it holds: dense GP with cov(f_*, own history) = (1 + ρ) k, cov(f_*, other
+    trajectories) = k, prior variance (1 + ρ) σ²; moment matching tends to it as Σ → 0
+    and the stacked path equals the per-pattern path."""
+    X, Y, groups, hx, hy, sup = _grouped_support(rho)
+    Xa = np.vstack([X, hx])
+    ga = np.r_[groups, np.full(len(hx), -1)]
+    same = (ga[:, None] == ga[None, :]).astype(float)
+    xq = np.array([[48.0, 51.0], [10.0, 90.0]])
+    c = np.where(ga == -1, 1.0 + rho, 1.0)
+    mean, var = sup.predict(xq)
+    for a in range(2):
+        h = HYP[a]
+        K = _dense_kernel(Xa, Xa, h) * (1 + rho * same) + (h[1] ** 2 + 1e-8) * np.eye(len(Xa))
+        ks = _dense_kernel(Xa, xq, h) * c[:, None]
+        ya = np.r_[Y[:, a], hy[:, a]]
+        np.testing.assert_allclose(mean[:, a], ks.T @ np.linalg.solve(K, ya), rtol=1e-8)
+        want_v = (1 + rho) * h[0] ** 2 - np.sum(ks * np.linalg.solve(K, ks), axis=0)
+        np.testing.assert_allclose(var[:, a], want_v, rtol=1e-7, atol=1e-10)
+    m, V, _ = output_moments(xq[0], 1e-10 * np.eye(2), sup, include_noise=False)
+    np.testing.assert_allclose(m, mean[0], rtol=1e-6)
+    np.testing.assert_allclose(np.diag(V), var[0], rtol=1e-5, atol=1e-8)
+    st = StackedSupports.build([sup])
+    S0 = np.array([[30.0, 8.0], [8.0, 20.0]])
+    ms, cs = propagate_stacked(xq[0], S0, st, np.full(6, 3.0))
+    m1, c1 = propagate_pattern(xq[0], S0, sup, np.full(6, 3.0))
+    np.testing.assert_allclose(ms[0], m1, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(cs[0], c1, rtol=1e-9, atol=1e-9 * np.abs(c1).max())
+
+
 def test_multistep_moment_matching_agrees_with_sampling() -> None:
     """Several steps: the moment-matched Gaussian vs sampled trajectories (Joseph 2010)."""
     rng = np.random.default_rng(2)

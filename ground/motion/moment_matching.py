@@ -42,8 +42,15 @@ class PatternSupport:
 
     With ``groups (n,)`` (the trajectory of each point) and ``rho`` > 0 the training kernel
     carries the per-trajectory flow deviation of :class:`~ground.motion.dpgp.DPGP`
-    (signal × (1 + ρ) within a trajectory); the support then describes the pattern's
-    population flow ``f``."""
+    (signal × (1 + ρ) within a trajectory) and the support describes the flow
+    ``f_* = f + g_*`` of a *new* trajectory ``*``: its prior variance is (1 + ρ) σ²
+    (``self_scale``) and, if some support points are its own (``self_group``, e.g. its
+    recent history), their covariance with ``f_*`` is (1 + ρ) k instead of k. With
+    ``c`` = 1 + ρ on those points and 1 elsewhere (``C = diag(c)``) every formula of the
+    module docstring holds with ``β → C β`` and ``K⁻¹ → C K⁻¹ C``, which is what is stored:
+
+        μ_* = (C k_*)ᵀ K⁻¹ y,   σ_*² = (1 + ρ) σ² − (C k_*)ᵀ K⁻¹ (C k_*).
+    """
 
     X: np.ndarray
     hyp: np.ndarray
@@ -52,6 +59,9 @@ class PatternSupport:
     Y: np.ndarray | None = None
     groups: np.ndarray | None = None
     rho: float = 0.0
+    self_scale: float = 1.0
+
+    SELF = -1   # group id of the predicted trajectory's own points (with_points)
 
     @classmethod
     def build(cls, X: np.ndarray, Y: np.ndarray, hyp: np.ndarray,
@@ -60,12 +70,18 @@ class PatternSupport:
         hyp = np.asarray(hyp, float).reshape(2, 4)
         Y = np.asarray(Y, float).reshape(-1, 2)
         g = None if groups is None else np.asarray(groups).reshape(-1)
+        scale = 1.0 + float(rho) if (g is not None and rho > 0) else 1.0
         if len(X) == 0:
-            return cls(X, hyp, np.zeros((2, 0)), np.zeros((2, 0, 0)), Y, g, rho)
-        mult = None if (g is None or rho == 0) else track_effect_factor(g, g, rho)
+            return cls(X, hyp, np.zeros((2, 0)), np.zeros((2, 0, 0)), Y, g, rho, scale)
+        mult = None if scale == 1.0 else track_effect_factor(g, g, rho)
         facs = [OutputFactor.build(X, Y[:, a], hyp[a], mult) for a in range(2)]
-        return cls(X, hyp, np.vstack([f.alpha for f in facs]),
-                   np.stack([f.inverse() for f in facs]), Y, g, rho)
+        beta = np.vstack([f.alpha for f in facs])
+        Kinv = np.stack([f.inverse() for f in facs])
+        if scale != 1.0 and np.any(g == cls.SELF):
+            c = np.where(g == cls.SELF, scale, 1.0)
+            beta = beta * c
+            Kinv = Kinv * (c[:, None] * c[None, :])
+        return cls(X, hyp, beta, Kinv, Y, g, rho, scale)
 
     def with_points(self, X: np.ndarray, Y: np.ndarray) -> PatternSupport:
         """A support that also conditions on extra tuples ``X, Y (k, 2)`` (same
@@ -76,8 +92,7 @@ class PatternSupport:
         Y0 = self.Y if self.Y is not None else np.zeros((0, 2))
         g = None
         if self.groups is not None:
-            new = (int(self.groups.min()) - 1) if len(self.groups) else -1
-            g = np.concatenate([self.groups, np.full(len(X), min(new, -1))])
+            g = np.concatenate([self.groups, np.full(len(X), self.SELF)])
         return PatternSupport.build(np.vstack([self.X, X]), np.vstack([Y0, Y]), self.hyp,
                                     g, self.rho)
 
@@ -89,13 +104,13 @@ class PatternSupport:
         var = np.empty((len(Xs), 2))
         for a in range(2):
             h = self.hyp[a]
+            sf2 = self.self_scale * h[0] ** 2
             if len(self.X) == 0:
-                mean[:, a], var[:, a] = 0.0, h[0] ** 2
+                mean[:, a], var[:, a] = 0.0, sf2
             else:
                 Ks = se_kernel(self.X, Xs, h)
                 mean[:, a] = Ks.T @ self.beta[a]
-                var[:, a] = np.maximum(
-                    h[0] ** 2 - np.sum(Ks * (self.Kinv[a] @ Ks), axis=0), 0.0)
+                var[:, a] = np.maximum(sf2 - np.sum(Ks * (self.Kinv[a] @ Ks), axis=0), 0.0)
             if include_noise:
                 var[:, a] += h[1] ** 2
         return mean, var
@@ -115,9 +130,10 @@ def output_moments(mu: np.ndarray, S: np.ndarray, sup: PatternSupport,
     pairs (a, b) ∈ {(0,0), (1,1), (0,1)} of ``Q_ab``, are stacked into arrays (speed)."""
     hyp = sup.hyp
     sf2 = hyp[:, 0] ** 2
+    vf2 = sup.self_scale * sf2        # prior variance of the predicted flow (1 + ρ) σ²
     sn2 = hyp[:, 1] ** 2 if include_noise else np.zeros(2)
     if len(sup.X) == 0:
-        return np.zeros(2), np.diag(sf2 + sn2), np.zeros((2, 2))
+        return np.zeros(2), np.diag(vf2 + sn2), np.zeros((2, 2))
     s00, s01, s11 = float(S[0, 0]), float(0.5 * (S[0, 1] + S[1, 0])), float(S[1, 1])
     lam = hyp[:, 2:] ** 2                                         # Λ_a diagonals (2, 2)
     nx = sup.X[:, 0] - mu[0]
@@ -131,7 +147,7 @@ def output_moments(mu: np.ndarray, S: np.ndarray, sup: PatternSupport,
     if not keep.all():
         idx = np.flatnonzero(keep)
         if len(idx) == 0:
-            return np.zeros(2), np.diag(sf2 + sn2), np.zeros((2, 2))
+            return np.zeros(2), np.diag(vf2 + sn2), np.zeros((2, 2))
         nx, ny, beta = nx[idx], ny[idx], beta[:, idx]
         Kinv = Kinv[:, idx][:, :, idx]
     iL = 1.0 / lam                                                # (2, 2)
@@ -143,7 +159,7 @@ def output_moments(mu: np.ndarray, S: np.ndarray, sup: PatternSupport,
         m = np.einsum("an,an->a", beta, k)
         V = np.zeros((2, 2))
         for a in range(2):
-            V[a, a] = sf2[a] - float(k[a] @ Kinv[a] @ k[a]) + sn2[a]
+            V[a, a] = vf2[a] - float(k[a] @ Kinv[a] @ k[a]) + sn2[a]
         V[0, 0], V[1, 1] = max(V[0, 0], 0.0), max(V[1, 1], 0.0)
         return m, V, np.zeros((2, 2))
     B00 = s00 + lam[:, 0]
@@ -183,8 +199,8 @@ def output_moments(mu: np.ndarray, S: np.ndarray, sup: PatternSupport,
     Qb = np.matmul(Q, beta[_PAIRS_B][:, :, None])[:, :, 0]        # (3, n)
     bqb = (beta[_PAIRS_A] * Qb).sum(axis=1)
     tr = (Kinv.reshape(2, -1) * Q[:2].reshape(2, -1)).sum(axis=1)
-    v00 = bqb[0] - m[0] * m[0] + sf2[0] - tr[0] + sn2[0]
-    v11 = bqb[1] - m[1] * m[1] + sf2[1] - tr[1] + sn2[1]
+    v00 = bqb[0] - m[0] * m[0] + vf2[0] - tr[0] + sn2[0]
+    v11 = bqb[1] - m[1] * m[1] + vf2[1] - tr[1] + sn2[1]
     v01 = bqb[2] - m[0] * m[1]
     V = np.array([[max(v00, 0.0), v01], [v01, max(v11, 0.0)]])
     return m, V, C
@@ -252,6 +268,7 @@ class StackedSupports:
     valid: np.ndarray
     hyp: np.ndarray
     sups: tuple[PatternSupport, ...]
+    self_scale: np.ndarray | None = None   # (K,) PatternSupport.self_scale
 
     @classmethod
     def build(cls, sups: list[PatternSupport] | tuple[PatternSupport, ...]) -> StackedSupports:
@@ -272,7 +289,8 @@ class StackedSupports:
                 M[k, 1, :m, :m] = np.outer(b[1], b[1]) - s.Kinv[1]
                 M[k, 2, :m, :m] = np.outer(b[0], b[1])
         hyp = np.stack([s.hyp for s in sups]) if K else np.zeros((0, 2, 4))
-        return cls(X, beta, M, valid, hyp, tuple(sups))
+        return cls(X, beta, M, valid, hyp, tuple(sups),
+                   np.array([s.self_scale for s in sups], float))
 
     def matches(self, sups: list[PatternSupport] | tuple[PatternSupport, ...]) -> bool:
         """True if built from exactly these support objects (identity, in order)."""
@@ -343,7 +361,8 @@ def propagate_stacked(mu0: np.ndarray, S0: np.ndarray, st: StackedSupports, dts:
     X_all = np.swapaxes(st.X, 1, 2)                               # (K, 2, n)
     beta_all, M_all, valid = st.beta, st.M, st.valid
     Dc = np.zeros((K, 2, 2))
-    Dc[:, 0, 0], Dc[:, 1, 1] = sf2[:, 0] + sn2[:, 0], sf2[:, 1] + sn2[:, 1]
+    vf2 = sf2 * (st.self_scale[:, None] if st.self_scale is not None else 1.0)
+    Dc[:, 0, 0], Dc[:, 1, 1] = vf2[:, 0] + sn2[:, 0], vf2[:, 1] + sn2[:, 1]
     vsel = np.array([[0, 2], [2, 1]])
     mu = np.tile(np.asarray(mu0, float).reshape(1, 2), (K, 1))
     S = np.tile(np.asarray(S0, float).reshape(1, 2, 2), (K, 1, 1))

@@ -36,6 +36,7 @@ averaging). Because the retained states are already posterior (Gibbs) samples,
 from __future__ import annotations
 
 import copy
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -191,7 +192,16 @@ def _support_for(model: DPGP, i: int) -> PatternSupport:
     others = [k for k in p.members if k != i] or [i]
     near = model._nearest(model._desc[i], others)
     X, Y, g = model._gather_groups(near, model.max_cond_points)
-    return PatternSupport.build(X, Y, np.exp(p.log_hyp), g, float(model.track_effect))
+    return _population(PatternSupport.build(X, Y, np.exp(p.log_hyp), g,
+                                            float(model.track_effect)))
+
+
+def _population(sup: PatternSupport) -> PatternSupport:
+    """The support of the pattern's population flow for gap filling: :func:`complete`
+    draws the derivative independently per step, which is right for σ_n but not for the
+    trajectory's own smooth deviation g (``DPGP.track_effect``), so its variance ρσ² is
+    left out (drawn per step it would add a random walk to the completion)."""
+    return dataclasses.replace(sup, self_scale=1.0)
 
 
 def _observed_loglik(model: DPGP, partials: Sequence[PartialTrajectory]) -> float:
@@ -281,7 +291,7 @@ def add_partial(model: DPGP, pt: PartialTrajectory, max_tries: int = 50,
         post = model.pattern_posterior(pt.trajectory.observed_part())
         j = int(np.argmax(post))
         if j < model.n_patterns_:
-            sup = model._supports()[j]
+            sup = _population(model._supports()[j])
             xy, nf = complete(pt, sup, rng, max_tries, model.include_noise)
             model.n_fallback_ = getattr(model, "n_fallback_", 0) + nf
     model.completion_models_ = []
