@@ -217,19 +217,21 @@ class DPGP:
         pattern's other trajectories *and* the query's own earlier points, i.e. the joint GP
         predictive. ``"marginal"``: the product of pointwise predictive densities given the
         other trajectories only (ignores within-trajectory correlation; merges more). On
-        BLOCKS (100 tracks, resampled to dt = 30 s) joint gave 8 patterns with co-clustering
-        errors 0.32 / 0.02, marginal 4 patterns with 0.00 / 0.22 (thesis: 0.26 / 0.16).
+        BLOCKS (100 tracks, resampled to dt = 30 s, ``track_effect=0``) joint gave 8
+        patterns with co-clustering errors 0.32 / 0.02, marginal 4 patterns with
+        0.00 / 0.22 (thesis: 0.26 / 0.16).
     n_split_merge : int
         Split–merge Metropolis–Hastings moves (Jain & Neal 2004) per sweep, after the Gibbs
         scan of the assignments (see :meth:`_split_merge`); 0 (default) is the thesis's
         plain Gibbs sampler. Single-trajectory Gibbs moves rarely undo a pattern that mixes
         two flows (moving one trajectory out at a time is improbable); a split–merge move
         proposes the whole reassignment at once. Off by default because on BLOCKS (100
-        tracks, ``ground clusters`` protocol) it moved the chain to *more* patterns (10 vs 8,
-        same-pattern split 0.58 vs 0.46, merged 0.03 vs 0.11): the extra patterns are speed
-        bands (the generator draws a per-target speed in 4–6 m/s; the derivative flow field
-        with white noise σ_n scores a persistent speed offset as a different flow). With all
-        targets at one speed (diagnostic) plain Gibbs gave split error 0.00.
+        tracks, ``ground clusters`` protocol, ``track_effect=0``) it moved the chain to
+        *more* patterns (10 vs 8, same-pattern split 0.58 vs 0.46, merged 0.03 vs 0.11):
+        the extra patterns are speed bands (the generator draws a per-target speed in
+        4–6 m/s; the derivative flow field with white noise σ_n scores a persistent speed
+        offset as a different flow; ``track_effect`` models it). With all targets at one
+        speed (diagnostic) plain Gibbs gave split error 0.00.
     track_effect : float
         ρ ≥ 0, a per-trajectory flow deviation (kestrel deviation from eq. 3.4: a
         hierarchical GP). Trajectory i of a pattern follows ``f_i = f + g_i`` with
