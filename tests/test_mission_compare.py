@@ -96,3 +96,14 @@ def test_episodes_to_the_best_plateau() -> None:
     assert rows["markov"]["episodes_to_best_plateau"] == 7
     assert rows["coarse"]["episodes_to_plateau"] == 1
     assert rows["coarse"]["episodes_to_best_plateau"] is None
+
+
+def test_results_of_one_planner_are_pooled_as_runs() -> None:
+    a0 = _doc("dpgp", [[1.0, 2.0]])
+    a1 = _doc("dpgp", [[3.0, 4.0]])
+    m = _doc("markov", [[0.0, 0.0], [1.0, 1.0]])
+    doc = compare([m, a0, a1], window=1)
+    rows = {r["planner"]: r for r in doc["planners"]}
+    assert len(doc["planners"]) == 2 and rows["dpgp"]["runs"] == 2
+    assert rows["dpgp"]["run_means"] == pytest.approx([1.5, 3.5])
+    assert rows["dpgp"]["minus_reference"]["per_run"] == pytest.approx([1.5, 2.5])

@@ -76,7 +76,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "differences against the first planner given, and "
                                    "episodes to plateau (ground.missions.compare).")
     p.add_argument("--json", nargs="+", required=True, type=Path,
-                   help="ground mission JSON files (same scenario); the first is the reference")
+                   help="ground mission JSON files (same scenario); the first is the "
+                        "reference; files of the same planner are pooled as runs")
     p.add_argument("--plot", type=Path, default=None, help="PNG with all planners' curves")
     p.add_argument("--window", type=int, default=10, help="sliding window of the plot")
     p.add_argument("--plateau-window", type=int, default=5,
@@ -200,13 +201,13 @@ def _planner_options(planner: str, kw: dict) -> dict:
 
 
 def _mission_compare(args: argparse.Namespace) -> int:
-    from ground.missions.compare import compare, format_table, load_summary
+    from ground.missions.compare import compare, format_table, load_summary, pool_runs
     from ground.missions.results import plot_sliding, write_json_atomic
 
     for name in ("window", "plateau_window", "first"):
         if getattr(args, name) < 1:
             raise InputError(f"--{name.replace('_', '-')} must be >= 1")
-    docs = [load_summary(p) for p in args.json]
+    docs = pool_runs([load_summary(p) for p in args.json])
     doc = compare(docs, window=args.plateau_window, first=args.first)
     print(format_table(doc))
     if args.out:

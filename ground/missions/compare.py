@@ -86,11 +86,28 @@ def label(doc: dict[str, Any]) -> str:
     return f"{doc['planner']} ({shown})" if shown else str(doc["planner"])
 
 
+def pool_runs(docs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Documents of the same planner (same :func:`label`) and scenario pooled into one,
+    their runs concatenated in the order given — e.g. one ``ground mission --runs 1 --seed
+    r`` process per run (run r of ``--runs R --seed 0`` uses seed r for the world and the
+    planner, so the pooled runs are those of one ``--runs R`` call)."""
+    out: dict[tuple[str, str], dict[str, Any]] = {}
+    for d in docs:
+        key = (label(d), str(d["scenario"]))
+        if key in out:
+            out[key]["runs"] = out[key]["runs"] + list(d["runs"])
+        else:
+            out[key] = {**d, "runs": list(d["runs"])}
+    return list(out.values())
+
+
 def compare(docs: Sequence[dict[str, Any]], window: int = 5, first: int = 5,
             tol_frac: float = 0.05) -> dict[str, Any]:
-    """The comparison document (module docstring); ``docs[0]`` is the reference."""
+    """The comparison document (module docstring); ``docs[0]`` is the reference. Documents
+    of the same planner are pooled first (:func:`pool_runs`)."""
     if not docs:
         raise InputError("give at least one results JSON")
+    docs = pool_runs(docs)
     scen = {d["scenario"] for d in docs}
     if len(scen) > 1:
         raise InputError(f"results are from different scenarios: {', '.join(sorted(scen))}")
