@@ -242,9 +242,12 @@ class DPGP:
         0.04) belong to it; with ρ = 0 (the thesis's kernel) and a small σ_n a steady speed
         offset costs hundreds of nats over a trajectory, so every speed band becomes a
         pattern of its own. ρ enters every likelihood (eqs. 3.3, 3.9), the leave-one-out
-        cache, the hyperparameter fits and split–merge; prediction uses the pattern's
-        population flow ``f``. Measurements with and without it are in the README
-        (BLOCKS clustering, CORRIDOR learning speed, NY Harbor prediction).
+        cache, the hyperparameter fits and split–merge. Prediction propagates the new
+        target's own flow ``f + g_*``: prior variance (1 + ρ) σ², and covariance (1 + ρ) k
+        with its own history points (:class:`~ground.motion.moment_matching.PatternSupport`);
+        Algorithm-2 gap filling uses the population flow ``f``. Measurements with and
+        without it are in the README (BLOCKS clustering, CORRIDOR learning speed, NY Harbor
+        prediction).
 
     Attributes
     ----------
