@@ -389,3 +389,59 @@ def test_split_merge_separates_two_flows_started_merged() -> None:
             m._sweep()                                          # Gibbs + split–merge + refits
     assert len(m._patterns) == 2
     assert len(set(zip(m._z, labels, strict=True))) == 2
+
+
+def _same_route_two_speeds(n_each: int = 6, seed: int = 0):
+    """One L-shaped route (east, then north), driven at 3 m/s by half the targets and at
+    6 m/s by the others."""
+    rng = np.random.default_rng(seed)
+    way = np.array([[-300.0, 0.0], [0.0, 0.0], [0.0, 300.0]])
+    seg = np.linalg.norm(np.diff(way, axis=0), axis=1)
+    trajs = []
+    for k in range(2 * n_each):
+        v = 3.0 if k % 2 == 0 else 6.0
+        t = np.arange(0.0, seg.sum() / v, 10.0)
+        s = v * t
+        xy = np.stack([np.interp(s, np.r_[0, np.cumsum(seg)], way[:, d]) for d in range(2)], 1)
+        trajs.append(Trajectory(f"r{k}", t, xy + rng.normal(0, 1.0, xy.shape)))
+    return trajs
+
+
+def test_speed_normalised_patterns_are_speed_invariant() -> None:
+    trajs = _same_route_two_speeds()
+    m = DPGP(n_sweeps=2, random_state=0, track_effect=0.0, normalise_speed=True).fit(trajs)
+    # both speed bands follow one relative flow field
+    assert m.n_patterns_ == 1
+    speeds = np.array(m._speeds)
+    np.testing.assert_allclose(speeds[0::2], 3.0, rtol=0.1)
+    np.testing.assert_allclose(speeds[1::2], 6.0, rtol=0.1)
+    assert 3.0 < m.speed_ref_ < 6.0
+    # a time-rescaled history has the same scaled tuples, hence the same likelihoods
+    q = trajs[0].until(trajs[0].t[3])     # 90 m along the 300 m eastbound leg
+    fast = Trajectory("f", q.t / 2.0, q.xy)
+    np.testing.assert_allclose(m.log_likelihoods(fast), m.log_likelihoods(q), rtol=1e-10)
+    assert m.history_speed(fast) == pytest.approx(2 * m.history_speed(q))
+    # ... and prediction walks the route at the target's own speed
+    for tr, v in ((q, 3.0), (fast, 6.0)):
+        pred = m.predict(tr, np.array([30.0]))
+        step = np.linalg.norm(pred.mean[0] - tr.xy[-1])
+        assert step == pytest.approx(30.0 * v, rel=0.15)
+    # the planner interface and the flow scale the relative field by the given speed
+    x0 = q.xy[-1]
+    m1, _ = m.propagate(x0, np.eye(2), None, 10.0, 3, speed=3.0)
+    m2, _ = m.propagate(x0, np.eye(2), None, 5.0, 3, speed=6.0)   # the same 30 m steps
+    assert np.linalg.norm(m2[-1] - m1[-1]) < 0.05 * np.linalg.norm(m1[-1] - x0)
+    f3, _ = m.flow(x0[None], speed=3.0)
+    f6, v6 = m.flow(x0[None], speed=6.0)
+    np.testing.assert_allclose(f6, 2 * f3)
+    with pytest.raises(ValueError, match="speed"):
+        m.propagate(x0, np.eye(2), None, 10.0, 3, speed=-1.0)
+
+
+def test_without_normalisation_speed_bands_split() -> None:
+    """The contrast of the test above: the thesis's kernel on raw derivatives scores the
+    second speed band as a different flow."""
+    trajs = _same_route_two_speeds()
+    m = DPGP(n_sweeps=2, random_state=0, track_effect=0.0).fit(trajs)
+    assert m.n_patterns_ >= 2
+    assert m.speed_ref_ == 1.0 and set(m._speeds) == {1.0}

@@ -141,3 +141,27 @@ def test_load_rejects_bad_files(tmp_path) -> None:
     np.savez(tmp_path / "short.npz", **data)
     with pytest.raises(InputError, match="short.npz"):
         load_model(tmp_path / "short.npz")
+
+
+def test_speed_normalised_model_round_trip_and_partial(tmp_path) -> None:
+    trajs, labels = crossing_flows(5, seed=3)
+    partials = [_partial(tr, slice(4, 8)) if k % 2 == 0 else
+                PartialTrajectory(tr, tr.xy + 100.0, 10.0) for k, tr in enumerate(trajs)]
+    m = DPGP(n_sweeps=2, random_state=0, track_effect=0.0,
+             normalise_speed=True).fit_partial(partials, n_completions=2)
+    assert m.n_patterns_ == 2
+    assert len(set(zip(m.assignments_, labels, strict=True))) == 2
+    # completions walked at the track's own speed still join the observed points and
+    # stay outside the observer's radius
+    for k, pt in enumerate(partials):
+        idx = np.flatnonzero(~pt.trajectory.observed)
+        for xy in m.completions_[k]:
+            assert np.all(np.linalg.norm(xy[idx] - pt.observer_xy[idx], axis=1) >= pt.r_obs)
+    plain = DPGP(n_sweeps=1, random_state=4, normalise_speed=True).fit(trajs)
+    m2 = load_model(save_model(plain, tmp_path / "m.npz"))
+    assert m2.normalise_speed and m2._speeds == plain._speeds
+    assert m2.speed_ref_ == plain.speed_ref_
+    q = trajs[0].until(trajs[0].t[6])
+    p1, p2 = plain.predict(q, np.array([5.0, 20.0])), m2.predict(q, np.array([5.0, 20.0]))
+    np.testing.assert_allclose(p1.mean, p2.mean)
+    np.testing.assert_allclose(p1.cov, p2.cov)

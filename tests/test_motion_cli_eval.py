@@ -107,6 +107,23 @@ def test_train_then_eval_with_model(blocks_files, tmp_path: Path) -> None:
     assert json.loads(out.read_text())["methods"]["dpgp"]["fit_s"] == 0.0
 
 
+def test_dpgp_options_reach_the_model(blocks_files, tmp_path: Path) -> None:
+    from ground.motion.dpgp_options import parse_dpgp_options
+    from ground.motion.model_io import load_model
+
+    assert parse_dpgp_options(["normalise_speed=yes,track_effect=0", "n_split_merge=3",
+                               "dt=none"]) == {"normalise_speed": True, "track_effect": 0.0,
+                                               "n_split_merge": 3, "dt": None}
+    train, _, _ = blocks_files
+    model = tmp_path / "m.npz"
+    assert main(["train", "--tracks", str(train), "--out", str(model), "--sweeps", "1",
+                 "--dpgp", "normalise_speed=1,track_effect=0", "--dpgp", "min_speed=0.5",
+                 "--quiet"]) == 0
+    m = load_model(model)
+    assert m.normalise_speed and m.track_effect == 0.0 and m.min_speed == 0.5
+    assert m.n_sweeps == 1 and m.speed_ref_ > 1.0   # BLOCKS targets drive at 4–6 m/s
+
+
 def test_co_clustering_rates() -> None:
     r = co_clustering_errors([0, 0, 1, 1], ["a", "a", "a", "b"])
     # same-true pairs: (0,1) together, (0,2) split, (1,2) split → 2/3
@@ -166,6 +183,15 @@ def test_run_clusters_with_factory_and_missing_label() -> None:
     (["tracks-from-ais", "--traj", "{bad}", "--out", "{o}"], "bad.csv:1: expected a traj"),
     (["predict-eval", "--train", "{good}", "--test", "{good}", "--json", "{o}",
       "--dpgp-model", "{bad}"], "bad.csv"),
+    (["train", "--tracks", "{good}", "--out", "{o}", "--dpgp", "warp=1"],
+     "unknown DPGP parameter 'warp'"),
+    (["train", "--tracks", "{good}", "--out", "{o}", "--dpgp", "n_max=two"],
+     "--dpgp n_max: expected an integer"),
+    (["clusters", "--tracks", "{good}", "--json", "{o}", "--dpgp", "normalise_speed=maybe"],
+     "expected a boolean"),
+    (["clusters", "--tracks", "{good}", "--json", "{o}", "--dpgp", "min_speed=0"],
+     "min_speed must be"),
+    (["train", "--tracks", "{good}", "--out", "{o}", "--dpgp", "n_max"], "expected KEY=VALUE"),
 ])
 def test_bad_input_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str], argv, needle
                           ) -> None:

@@ -2,7 +2,7 @@
 
 ``ground mission --scenario corridor|blocks|city|tracks:FILE --planner dpgp|markov|pursuit|naive
 --episodes N [--runs R] [--seed S] [--depth D] [--budget-ms B] [--branches K] [--info I]
-[--markov-cell M] [--markov-bins B] [--track-effect RHO]
+[--markov-cell M] [--markov-bins B] [--track-effect RHO] [--dpgp KEY=VALUE …]
 [--json OUT] [--plots DIR] [--window W] [--rrd-dir DIR] [--mavlink URL]
 [--signing-key-file F] [--timeout S] [--state DIR]``: lockstep in-process by default; with
 ``--mavlink`` the same planner loop flies a running ``firmware-sim heli`` in real time
@@ -22,6 +22,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from ground.motion.dpgp_options import add_dpgp_argument, parse_dpgp_options
 from onboard.cli_support import InputError, common_options
 from onboard.progress import progress
 
@@ -54,6 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--track-effect", type=float, default=None, metavar="RHO",
                    help="DPGP planner: per-trajectory flow deviation (default: model's; "
                         "0 = thesis kernel)")
+    add_dpgp_argument(p)
     p.add_argument("--info", choices=("full", "partial"), default=None,
                    help="override the scenario's observability")
     p.add_argument("--json", type=Path, default=None, help="results JSON")
@@ -184,10 +186,13 @@ def _planner_kwargs(args: argparse.Namespace) -> dict:
     if args.markov_bins < 1:
         raise InputError("--markov-bins must be >= 1")
     kw["markov_velocity_bins"] = int(args.markov_bins)
+    params = parse_dpgp_options(args.dpgp)
     if args.track_effect is not None:
         if not args.track_effect >= 0:
             raise InputError("--track-effect must be >= 0")
-        kw["dpgp_params"] = {"track_effect": float(args.track_effect)}
+        params["track_effect"] = float(args.track_effect)
+    if params:
+        kw["dpgp_params"] = params
     return kw
 
 

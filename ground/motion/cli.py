@@ -21,6 +21,7 @@ import sys
 
 import numpy as np
 
+from ground.motion.dpgp_options import add_dpgp_argument, parse_dpgp_options
 from onboard.cli_support import InputError, common_options
 
 log = logging.getLogger(__name__)
@@ -38,6 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--track-effect", type=float, default=None, metavar="RHO",
                    help="DPGP per-trajectory flow deviation, variance as a fraction of the "
                         "pattern's signal variance (default: model's; 0 = thesis kernel)")
+    add_dpgp_argument(p)
     p.set_defaults(func=_train)
 
     p = sub.add_parser("predict-eval", parents=[co],
@@ -63,6 +65,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--track-effect", type=float, default=None, metavar="RHO",
                    help="DPGP per-trajectory flow deviation, variance as a fraction of the "
                         "pattern's signal variance (default: model's; 0 = thesis kernel)")
+    add_dpgp_argument(p)
     p.set_defaults(func=_predict_eval)
 
     p = sub.add_parser("clusters", parents=[co],
@@ -80,6 +83,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--refit-every", type=int, default=None,
                    help="full sweeps after every this many trajectories (default: model's, "
                         "thesis 10)")
+    add_dpgp_argument(p)
     p.set_defaults(func=_clusters)
 
     p = sub.add_parser("tracks-from-ais", parents=[co],
@@ -114,9 +118,11 @@ def _write_json(path: str, doc: dict) -> None:
     write_atomic(path, json.dumps(doc, indent=2, allow_nan=True) + "\n", gzip_by_suffix=False)
 
 
-def _dpgp_kwargs(sweeps: int | None, track_effect: float | None = None) -> dict:
-    """DPGP constructor arguments of ``--sweeps`` and ``--track-effect``."""
-    kw: dict = {}
+def _dpgp_kwargs(sweeps: int | None, track_effect: float | None = None,
+                 options: list[str] | None = None) -> dict:
+    """DPGP constructor arguments of ``--dpgp``, ``--sweeps`` and ``--track-effect`` (the
+    named flags win over the same key in ``--dpgp``)."""
+    kw: dict = parse_dpgp_options(options)
     if track_effect is not None:
         if not (np.isfinite(track_effect) and track_effect >= 0):
             raise InputError("--track-effect must be a finite number >= 0")
@@ -161,7 +167,7 @@ def _train(args: argparse.Namespace) -> int:
 
     tracks = read_tracks(args.tracks)
     model = DPGP(random_state=args.seed,
-                 **_dpgp_kwargs(args.sweeps, args.track_effect)).fit(tracks)
+                 **_dpgp_kwargs(args.sweeps, args.track_effect, args.dpgp)).fit(tracks)
     save_model(model, args.out)
     if not args.quiet:
         sys.stderr.write(f"trained DPGP on {len(tracks)} tracks: {model.n_patterns_} "
@@ -203,7 +209,8 @@ def _predict_eval(args: argparse.Namespace) -> int:
             models["dpgp"] = load_model(args.dpgp_model)
     train = _subset(read_tracks(args.train), args.max_train, args.seed, "train")
     test = _subset(read_tracks(args.test), args.max_test, args.seed + 1, "test")
-    kw = _dpgp_kwargs(args.sweeps, args.track_effect) if "dpgp" in methods else {}
+    kw = (_dpgp_kwargs(args.sweeps, args.track_effect, args.dpgp) if "dpgp" in methods
+          else {})
     doc = run_predict_eval(train, test, horizons, methods=methods, seed=args.seed,
                            n_cuts=args.cuts, ade_step_s=args.ade_step_s, models=models,
                            quiet=args.quiet, dpgp_kwargs=kw)
@@ -234,7 +241,7 @@ def _clusters(args: argparse.Namespace) -> int:
     labels = read_labels(args.labels) if args.labels else None
     from ground.motion.dpgp import DPGP
 
-    kw = _dpgp_kwargs(args.sweeps, args.track_effect)
+    kw = _dpgp_kwargs(args.sweeps, args.track_effect, args.dpgp)
     if args.refit_every is not None:
         if args.refit_every < 0:
             raise InputError("--refit-every must be >= 0")

@@ -112,6 +112,14 @@ def prepare(traj: Trajectory, dt: float | None) -> tuple[np.ndarray, np.ndarray]
     return tr.derivatives()
 
 
+def track_speed(Y: np.ndarray, floor: float) -> float | None:
+    """A track's speed scale ``s = max(mean_k |y_k|, floor)`` from its derivative tuples
+    ``Y (m, 2)`` (m/s), or None when it has none (:attr:`DPGP.normalise_speed`)."""
+    if len(Y) == 0:
+        return None
+    return max(float(np.mean(np.sqrt((Y * Y).sum(axis=1)))), float(floor))
+
+
 def descriptor(X: np.ndarray) -> np.ndarray:
     """``N_DESC`` points (N_DESC, 2) spread along a trajectory's positions (index order)."""
     if len(X) == 0:
@@ -248,6 +256,23 @@ class DPGP:
         Algorithm-2 gap filling uses the population flow ``f``. Measurements with and
         without it are in the README (BLOCKS clustering, CORRIDOR learning speed, NY Harbor
         prediction).
+    normalise_speed : bool
+        Speed-invariant patterns (kestrel deviation from §3.1.1, a change of variables, not
+        of the kernel): trajectory i's derivatives are divided by its own speed scale
+        ``s_i = max(mean_k |y_ik|, min_speed)`` (:func:`track_speed`), so a pattern is a
+        field of *relative* velocity (direction and the route's speed profile) shared by
+        targets that drive the route at different speeds. Every likelihood (eqs. 3.3,
+        3.9) of trajectory i sees the same scaled data under every pattern, so the Gibbs
+        conditionals compare patterns on a common footing (the Jacobian ``Π s_i⁻²`` is
+        the same for all of them). Prediction and classification scale the history with
+        its own ``s_*`` and integrate ``x ← x + s_* f(x) Δt``; :meth:`propagate` and
+        :meth:`flow` use ``speed`` (default :attr:`speed_ref_`, the median training
+        ``s_i``). Algorithm-2 gap filling walks the pattern at the track's own ``s_i``.
+        With it the thesis's kernel (``track_effect=0``) no longer turns speed bands into
+        patterns (README: BLOCKS clustering).
+    min_speed : float
+        Floor of the speed scale (m/s), so that a (nearly) stationary track does not blow
+        up its scaled derivatives.
 
     Attributes
     ----------
@@ -258,6 +283,8 @@ class DPGP:
     history_n_patterns_ : list[int], pattern count after each added trajectory
     dt_ : float, integration step
     scale_ : DataScale
+    speed_ref_ : float, median speed scale of the training tracks (1 without
+        ``normalise_speed``)
     """
 
     def __init__(self, alpha_prior: tuple[float, float] = (1.0, 1.0), n_sweeps: int = 5,
@@ -269,7 +296,8 @@ class DPGP:
                  min_noise_rel: float = 0.01, include_noise: bool = True,
                  likelihood: str = "joint", shared_noise: bool = True,
                  noise_model: str = "persistent", history_points: int = 5,
-                 n_split_merge: int = 0, track_effect: float = 0.04) -> None:
+                 n_split_merge: int = 0, track_effect: float = 0.04,
+                 normalise_speed: bool = False, min_speed: float = 0.1) -> None:
         self.alpha_prior = alpha_prior
         self.n_sweeps = n_sweeps
         self.n_mc = n_mc
@@ -290,6 +318,8 @@ class DPGP:
         self.history_points = history_points
         self.n_split_merge = n_split_merge
         self.track_effect = track_effect
+        self.normalise_speed = normalise_speed
+        self.min_speed = min_speed
         self._validate()
 
     # ------------------------------------------------------------------ configuration
@@ -309,6 +339,8 @@ class DPGP:
             raise ValueError("n_split_merge must be >= 0")
         if not (np.isfinite(self.track_effect) and self.track_effect >= 0):
             raise ValueError("track_effect must be a finite number >= 0")
+        if not (np.isfinite(self.min_speed) and self.min_speed > 0):
+            raise ValueError("min_speed must be a finite number > 0")
         if not self.support_spacing >= 0:
             raise ValueError("support_spacing must be >= 0")
         if self.dt is not None and not self.dt > 0:
@@ -329,6 +361,8 @@ class DPGP:
         self._rng = np.random.default_rng(self.random_state)
         self._X: list[np.ndarray] = []
         self._Y: list[np.ndarray] = []
+        self._speeds: list[float] = []   # speed scale s_i per trajectory (1: not scaled)
+        self.speed_ref_ = 1.0
         self._desc = np.zeros((0, N_DESC, 2))
         self._ids: list[str] = []
         self._dts: list[np.ndarray] = []
@@ -381,11 +415,33 @@ class DPGP:
             out[s] = sum(self._lp(X, None, self._mc_hyp[s, d], X, Y[:, d]) for d in range(2))
         return out
 
-    def _ingest(self, traj: Trajectory) -> int:
+    def _tuples(self, traj: Trajectory) -> tuple[np.ndarray, np.ndarray, float]:
+        """Flow tuples of a track as the model sees them: positions, derivatives divided by
+        the track's speed scale, and that scale (1 without ``normalise_speed``; the
+        reference speed for a track with no tuples)."""
         X, Y = prepare(traj, self.dt)
+        if not self.normalise_speed:
+            return X, Y, 1.0
+        s = track_speed(Y, self.min_speed)
+        s = float(self.speed_ref_) if s is None else s
+        return X, Y / s, s
+
+    def history_speed(self, history: Trajectory) -> float:
+        """Speed scale ``s_*`` that :meth:`predict` applies to ``history`` (observed part);
+        1 without ``normalise_speed``."""
+        obs = history.observed_part() if not history.observed.all() else history
+        return self._tuples(obs)[2]
+
+    def _update_speed_ref(self) -> None:
+        s = [sp for sp, x in zip(self._speeds, self._X, strict=True) if len(x)]
+        self.speed_ref_ = float(np.median(s)) if (self.normalise_speed and s) else 1.0
+
+    def _ingest(self, traj: Trajectory) -> int:
+        X, Y, sp = self._tuples(traj)
         i = len(self._X)
         self._X.append(X)
         self._Y.append(Y)
+        self._speeds.append(sp)
         self._ids.append(str(traj.track_id))
         self._desc = np.concatenate([self._desc, descriptor(X)[None]], axis=0)
         tt = traj.observed_part().t if not traj.observed.all() else traj.t
@@ -398,8 +454,9 @@ class DPGP:
         return i
 
     def _set_track_data(self, i: int, X: np.ndarray, Y: np.ndarray) -> None:
-        """Replace trajectory i's flow tuples (used by partial-trajectory completion)."""
-        self._X[i], self._Y[i] = X, Y
+        """Replace trajectory i's flow tuples (used by partial-trajectory completion); ``Y``
+        in m/s, divided here by the trajectory's speed scale (kept from its ingestion)."""
+        self._X[i], self._Y[i] = X, Y / self._speeds[i]
         self._desc[i] = descriptor(X)
         ls = self._new_loglik_samples(X, Y)
         self._lnew_s[i] = ls
@@ -839,6 +896,7 @@ class DPGP:
         return self
 
     def _finish_ingest(self) -> None:
+        self._update_speed_ref()
         Xa = np.concatenate(self._X) if self._X else np.zeros((0, 2))
         Ya = np.concatenate(self._Y) if self._Y else np.zeros((0, 2))
         self._set_scale(Xa, Ya)
@@ -895,6 +953,7 @@ class DPGP:
                           for lab in labs]
         self.n_patterns_ = len(labs)
         self.track_ids_ = list(self._ids)
+        self._update_speed_ref()
 
     # ------------------------------------------------------------------ public: queries
     def _check_fitted(self) -> None:
@@ -906,7 +965,7 @@ class DPGP:
         """log l(b_j; history) of eq. 3.3 for each pattern (K,) and the new-pattern integral
         of eq. 3.9 (last entry): (K+1,)."""
         self._check_fitted()
-        X, Y = prepare(history, self.dt)
+        X, Y, _ = self._tuples(history)
         desc = descriptor(X)
         out = [self._loglik(X, Y, desc, self._patterns[lab], None) for lab in self._order]
         ls = self._new_loglik_samples(X, Y)
@@ -962,11 +1021,13 @@ class DPGP:
 
     @single_threaded
     def flow(self, points: np.ndarray, weights: np.ndarray | None = None,
-             include_noise: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
+             include_noise: bool | None = None, speed: float | None = None
+             ) -> tuple[np.ndarray, np.ndarray]:
         """Expected trajectory derivative at ``points (N, 2)`` weighted over patterns
         (§3.2.2): mean (N, 2) = Σ_j w_j μ_j and the mixture variance (N, 2) =
         Σ_j w_j (σ_j² + μ_j²) − mean². ``weights`` (K,) or (K+1,) (last: new pattern, zero
-        flow with the prior variance); default the DP prior weights."""
+        flow with the prior variance); default the DP prior weights. With
+        ``normalise_speed`` the field is scaled by ``speed`` (default :attr:`speed_ref_`)."""
         self._check_fitted()
         noise = self.include_noise if include_noise is None else include_noise
         pts = np.asarray(points, float).reshape(-1, 2)
@@ -976,7 +1037,8 @@ class DPGP:
             m, v = s.predict(pts, noise)
             mean += w * m
             second += w * (v + m * m)
-        return mean, np.maximum(second - mean * mean, 0.0)
+        s = self._speed_arg(speed)
+        return s * mean, s * s * np.maximum(second - mean * mean, 0.0)
 
     def _grid(self, horizons_s: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         h = np.asarray(horizons_s, float).reshape(-1)
@@ -1008,17 +1070,20 @@ class DPGP:
             raise ValueError("history has no observed point")
         x0 = obs.xy[-1]
         grid, h = self._grid(horizons_s, self.dt_)
-        mean, cov = self._propagate_grid(x0, np.zeros((2, 2)), w, np.diff(grid, prepend=0.0),
-                                         self._history_tuples(obs))
+        hx, hy, s = self._history_tuples(obs)
+        # x ← x + s_* f(x) Δt: the scaled flow integrated with steps s_* Δt
+        mean, cov = self._propagate_grid(x0, np.zeros((2, 2)), w,
+                                         s * np.diff(grid, prepend=0.0), (hx, hy))
         return self._at_horizons(x0, grid, h, mean, cov)
 
-    def _history_tuples(self, obs: Trajectory) -> tuple[np.ndarray, np.ndarray]:
+    def _history_tuples(self, obs: Trajectory) -> tuple[np.ndarray, np.ndarray, float]:
         """The last ``history_points`` flow tuples of the history (eq. 3.3 conditions each
-        derivative on the trajectory's own earlier points ``x_{1:t}`` as well)."""
+        derivative on the trajectory's own earlier points ``x_{1:t}`` as well), scaled, and
+        the history's speed scale ``s_*``."""
+        X, Y, s = self._tuples(obs)
         if self.history_points <= 0:
-            return np.zeros((0, 2)), np.zeros((0, 2))
-        X, Y = prepare(obs, self.dt)
-        return X[-self.history_points:], Y[-self.history_points:]
+            return np.zeros((0, 2)), np.zeros((0, 2)), s
+        return X[-self.history_points:], Y[-self.history_points:], s
 
     def _mode_weights(self, history: Trajectory, mode: str, weights: np.ndarray | None,
                       include_new: bool = True) -> np.ndarray:
@@ -1084,10 +1149,13 @@ class DPGP:
 
     @single_threaded
     def propagate(self, mean: np.ndarray, cov: np.ndarray, weights: np.ndarray | None,
-                  dt: float, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
+                  dt: float, n_steps: int, speed: float | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
         """Planner interface: push ``N(mean (2,), cov (2, 2))`` through ``n_steps`` moment-
         matched steps of ``dt`` seconds per pattern, mixed with ``weights`` (K,) or (K+1,)
         (default DP prior weights). Returns means (n_steps, 2), covs (n_steps, 2, 2).
+        ``speed``: the target's speed scale (:meth:`history_speed`; default
+        :attr:`speed_ref_`), used only with ``normalise_speed``.
 
         Cost: components below ``WEIGHT_FLOOR`` are dropped (renormalised); the remaining
         components are propagated together in one batched pass per step
@@ -1096,9 +1164,19 @@ class DPGP:
         self._check_fitted()
         if not dt > 0 or n_steps < 0:
             raise ValueError("dt must be > 0 and n_steps >= 0")
+        s = self._speed_arg(speed)
         return self._propagate_grid(np.asarray(mean, float).reshape(2),
                                     np.asarray(cov, float).reshape(2, 2), weights,
-                                    np.full(int(n_steps), float(dt)))
+                                    np.full(int(n_steps), float(dt) * s))
+
+    def _speed_arg(self, speed: float | None) -> float:
+        if not self.normalise_speed:
+            return 1.0
+        if speed is None:
+            return float(self.speed_ref_)
+        if not (np.isfinite(speed) and speed > 0):
+            raise ValueError("speed must be a finite number > 0")
+        return float(speed)
 
     @single_threaded
     def predict_samples(self, history: Trajectory, horizons_s: np.ndarray,
@@ -1117,10 +1195,10 @@ class DPGP:
         obs = history.observed_part() if not history.observed.all() else history
         x0 = obs.xy[-1]
         grid, h = self._grid(horizons_s, self.dt_)
-        dts = np.diff(grid, prepend=0.0)
-        hx = self._history_tuples(obs)
-        if len(hx[0]):
-            comps = [(wj, s.with_points(*hx)) for wj, s in comps]
+        hx, hy, speed = self._history_tuples(obs)
+        dts = speed * np.diff(grid, prepend=0.0)      # x ← x + s_* f Δt
+        if len(hx):
+            comps = [(wj, s.with_points(hx, hy)) for wj, s in comps]
         cw = np.array([c[0] for c in comps])
         which = rng.choice(len(comps), size=n_samples, p=cw / cw.sum())
         x = np.tile(np.asarray(x0, float), (n_samples, 1))

@@ -33,11 +33,15 @@ from onboard.atomic import write_npz_atomic
 from onboard.cli_support import InputError
 
 FORMAT = "kestrel-dpgp"
+OPTIONAL_ARRAYS = {"speeds"}
 VERSION = 1
 
 ARRAY_DOC = {
     "X": "(P, 2) float: positions of all flow tuples, trajectories concatenated",
-    "Y": "(P, 2) float: trajectory derivatives (Δx/Δt, Δy/Δt) at X",
+    "Y": "(P, 2) float: trajectory derivatives (Δx/Δt, Δy/Δt) at X, divided by the "
+         "trajectory's speed scale",
+    "speeds": "(N,) float: speed scale s_i of each trajectory (1 unless normalise_speed; "
+              "optional, files before it have none)",
     "lengths": "(N,) int: number of flow tuples of each trajectory",
     "z": "(N,) int: internal pattern label of each trajectory (-1: unusable)",
     "dts": "(Q,) float: sampling intervals of all trajectories, concatenated",
@@ -63,6 +67,7 @@ def _params(model: DPGP) -> dict:
         "shared_noise": model.shared_noise, "noise_model": model.noise_model,
         "history_points": model.history_points, "n_split_merge": model.n_split_merge,
         "track_effect": model.track_effect,
+        "normalise_speed": model.normalise_speed, "min_speed": model.min_speed,
     }
 
 
@@ -88,6 +93,7 @@ def save_model(model: DPGP, path: str | os.PathLike) -> Path:
         "X": np.concatenate(model._X) if N else np.zeros((0, 2)),
         "Y": np.concatenate(model._Y) if N else np.zeros((0, 2)),
         "lengths": np.array([len(x) for x in model._X], dtype=np.int64),
+        "speeds": np.asarray(model._speeds, float).reshape(N),
         "z": np.array(model._z, dtype=np.int64),
         "dts": np.concatenate(model._dts) if N else np.zeros(0),
         "dt_lengths": np.array([len(d) for d in model._dts], dtype=np.int64),
@@ -127,6 +133,8 @@ def load_model(path: str | os.PathLike) -> DPGP:
     _need(header.get("version") == VERSION, path,
           f"unsupported version {header.get('version')!r} (this kestrel reads {VERSION})")
     for k in ARRAY_DOC:
+        if k in OPTIONAL_ARRAYS:
+            continue
         _need(k in data, path, f"missing array {k!r}")
     try:
         params = dict(header["params"])
@@ -158,6 +166,9 @@ def load_model(path: str | os.PathLike) -> DPGP:
         _need(mc.shape == (model.n_mc, 2, 4) and np.all(mc > 0), path, "bad mc_hyp")
         lnew_s = data["lnew_s"]
         _need(lnew_s.shape == (N, model.n_mc), path, "bad lnew_s")
+        speeds = data["speeds"] if "speeds" in data else np.ones(N)
+        _need(speeds.shape == (N,) and bool(np.all(speeds > 0)), path, "bad speeds")
+        model._speeds = [float(v) for v in speeds]
         o = 0
         od = 0
         for i in range(N):

@@ -124,10 +124,12 @@ def initial_completion(pt: PartialTrajectory) -> np.ndarray:
 
 
 def complete(pt: PartialTrajectory, support: PatternSupport, rng: np.random.Generator,
-             max_tries: int = 50, include_noise: bool = True) -> tuple[np.ndarray, int]:
+             max_tries: int = 50, include_noise: bool = True, speed: float = 1.0
+             ) -> tuple[np.ndarray, int]:
     """One Algorithm-2 draw of the unobserved positions from the flow field ``support``
     (see module docstring); returns (completed xy (L, 2), number of gaps that needed the
-    fallback)."""
+    fallback). ``speed``: the track's speed scale when the model's flow is speed-normalised
+    (:attr:`DPGP.normalise_speed`): the walk is ``x ← x + speed · f(x) Δt``."""
     tr = pt.trajectory
     t, obs_mask = tr.t, tr.observed
     xy = tr.xy.copy()
@@ -137,7 +139,8 @@ def complete(pt: PartialTrajectory, support: PatternSupport, rng: np.random.Gene
         forward = s > 0
         best, best_bad = None, None
         for _ in range(max_tries):
-            seg = _draw_gap(xy, t, s, e, forward, support, rng, include_noise)
+            # scaling time by `speed` scales every step (the bridge uses time ratios only)
+            seg = _draw_gap(xy, t * speed, s, e, forward, support, rng, include_noise)
             n_bad = int(np.sum(np.linalg.norm(seg - pt.observer_xy[idx], axis=1) < pt.r_obs))
             if best_bad is None or n_bad < best_bad:
                 best, best_bad = seg, n_bad
@@ -212,6 +215,7 @@ def _observed_loglik(model: DPGP, partials: Sequence[PartialTrajectory]) -> floa
         if z < 0:
             continue
         X, Y = prepare(pt.trajectory.observed_part(), model.dt)
+        Y = Y / model._speeds[i]
         tot += model._loglik(X, Y, descriptor(X), model._patterns[z], i)
     return tot
 
@@ -223,6 +227,7 @@ def _snapshot(model: DPGP) -> DPGP:
     for p in snap._patterns.values():
         p.members = list(p.members)
     snap._X, snap._Y = list(model._X), list(model._Y)
+    snap._speeds = list(model._speeds)
     snap._desc = model._desc.copy()
     snap._z = list(model._z)
     snap._lnew, snap._lnew_s = model._lnew.copy(), model._lnew_s.copy()
@@ -260,7 +265,7 @@ def fit_partial(model: DPGP, partials: Sequence[PartialTrajectory], n_completion
             if model._z[i] < 0:
                 continue
             xy, nf = complete(partials[i], _support_for(model, i), rng, max_tries,
-                              model.include_noise)
+                              model.include_noise, model._speeds[i])
             model.n_fallback_ += nf
             tr = Trajectory(partials[i].trajectory.track_id, partials[i].trajectory.t, xy)
             model._set_track_data(i, *prepare(tr, model.dt))
@@ -292,7 +297,8 @@ def add_partial(model: DPGP, pt: PartialTrajectory, max_tries: int = 50,
         j = int(np.argmax(post))
         if j < model.n_patterns_:
             sup = _population(model._supports()[j])
-            xy, nf = complete(pt, sup, rng, max_tries, model.include_noise)
+            xy, nf = complete(pt, sup, rng, max_tries, model.include_noise,
+                              model.history_speed(pt.trajectory.observed_part()))
             model.n_fallback_ = getattr(model, "n_fallback_", 0) + nf
     model.completion_models_ = []
     return model.add_trajectory(Trajectory(pt.trajectory.track_id, pt.trajectory.t, xy))
