@@ -445,3 +445,27 @@ def test_without_normalisation_speed_bands_split() -> None:
     m = DPGP(n_sweeps=2, random_state=0, track_effect=0.0).fit(trajs)
     assert m.n_patterns_ >= 2
     assert m.speed_ref_ == 1.0 and set(m._speeds) == {1.0}
+
+
+def test_nearest_prediction_support_equals_the_full_pattern_when_nothing_is_dropped() -> None:
+    """With N_max above every pattern's size and no thinning, the per-history support of
+    ``prediction_support="nearest"`` conditions on the same points as an uncapped pattern
+    support, so the two predictions agree to rounding."""
+    trajs, _ = crossing_flows(4, seed=5, n=8)
+    kw = dict(n_sweeps=1, random_state=0, n_max=50, max_support=10 ** 6,
+              support_spacing=0.0, max_cond_points=10 ** 6)
+    a = DPGP(**kw).fit(trajs)
+    b = DPGP(**kw, prediction_support="nearest").fit(trajs)
+    q = trajs[0].until(trajs[0].t[4])
+    h = np.array([10.0, 30.0, 60.0])
+    pa, pb = a.predict(q, h), b.predict(q, h)
+    np.testing.assert_allclose(pb.mean, pa.mean, rtol=1e-7, atol=1e-6)
+    np.testing.assert_allclose(pb.cov, pa.cov, rtol=1e-6, atol=1e-6)
+    sa = a.predict_samples(q, h, n_samples=50, random_state=3)
+    sb = b.predict_samples(q, h, n_samples=50, random_state=3)
+    np.testing.assert_allclose(sb.mean, sa.mean, rtol=1e-7, atol=1e-6)
+
+
+def test_prediction_support_is_validated() -> None:
+    with pytest.raises(ValueError, match="prediction_support"):
+        DPGP(prediction_support="local")

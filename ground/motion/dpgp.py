@@ -273,6 +273,16 @@ class DPGP:
     min_speed : float
         Floor of the speed scale (m/s), so that a (nearly) stationary track does not blow
         up its scaled derivatives.
+    prediction_support : "pattern" or "nearest"
+        What :meth:`predict` conditions each pattern's flow on. ``"pattern"`` (default): the
+        pattern's cached support (``max_support`` farthest points of all its members).
+        ``"nearest"``: the ``n_nearest`` (default ``n_max``) members nearest to the history
+        (the N_max approximation of §3.2.2 that the likelihoods use, applied to
+        prediction), reduced to at most ``max_support`` points as the cached support is,
+        and factorised per call; a large pattern that spans a whole
+        harbour then predicts from the tracks along the target's own route rather than from
+        a coarse subset of all of them. :meth:`propagate` (no history) keeps the cached
+        supports.
 
     Attributes
     ----------
@@ -297,7 +307,8 @@ class DPGP:
                  likelihood: str = "joint", shared_noise: bool = True,
                  noise_model: str = "persistent", history_points: int = 5,
                  n_split_merge: int = 0, track_effect: float = 0.04,
-                 normalise_speed: bool = False, min_speed: float = 0.1) -> None:
+                 normalise_speed: bool = False, min_speed: float = 0.1,
+                 prediction_support: str = "pattern", n_nearest: int | None = None) -> None:
         self.alpha_prior = alpha_prior
         self.n_sweeps = n_sweeps
         self.n_mc = n_mc
@@ -320,6 +331,8 @@ class DPGP:
         self.track_effect = track_effect
         self.normalise_speed = normalise_speed
         self.min_speed = min_speed
+        self.prediction_support = prediction_support
+        self.n_nearest = n_nearest
         self._validate()
 
     # ------------------------------------------------------------------ configuration
@@ -345,6 +358,10 @@ class DPGP:
             raise ValueError("support_spacing must be >= 0")
         if self.dt is not None and not self.dt > 0:
             raise ValueError("dt must be > 0 or None")
+        if self.n_nearest is not None and int(self.n_nearest) < 1:
+            raise ValueError("n_nearest must be >= 1 or None")
+        if self.prediction_support not in ("pattern", "nearest"):
+            raise ValueError("prediction_support must be 'pattern' or 'nearest'")
         if self.noise_model not in ("white", "persistent"):
             raise ValueError("noise_model must be 'white' or 'persistent'")
         if self.likelihood not in ("marginal", "joint"):
@@ -520,11 +537,13 @@ class DPGP:
         return bool(lo[0] > p.bbox[2] + wx or hi[0] < p.bbox[0] - wx
                     or lo[1] > p.bbox[3] + wy or hi[1] < p.bbox[1] - wy)
 
-    def _nearest(self, desc: np.ndarray, members: list[int]) -> list[int]:
-        if len(members) <= self.n_max:
+    def _nearest(self, desc: np.ndarray, members: list[int], n: int | None = None
+                 ) -> list[int]:
+        n = self.n_max if n is None else int(n)
+        if len(members) <= n:
             return members
         d = traj_distance(desc, self._desc[members])
-        order = np.argsort(d, kind="stable")[: self.n_max]
+        order = np.argsort(d, kind="stable")[:n]
         return [members[j] for j in order]
 
     def _loglik(self, X: np.ndarray, Y: np.ndarray, desc: np.ndarray, p: _Pattern,
@@ -987,22 +1006,28 @@ class DPGP:
         for lab in self._order:
             p = self._patterns[lab]
             if p.support is None:
-                X, Y, g = self._gather_groups(p.members, 10 ** 9)
-                w_min = float(np.exp(p.log_hyp[:, 2:]).min())
-                if len(X) > 16:
-                    sel = farthest_point_subset(X, self.max_support,
-                                                self.support_spacing * w_min)
-                    X, Y, g = X[sel], Y[sel], g[sel]
-                p.support = PatternSupport.build(X, Y, self._hyp(p), g,
-                                                 float(self.track_effect))
+                p.support = self._support_of(p, p.members)
             out.append(p.support)
         return out
+
+    def _support_of(self, p: _Pattern, members: Sequence[int]) -> PatternSupport:
+        """Prediction support of pattern ``p`` from the points of ``members``: a greedy
+        farthest-point subset of at most ``max_support`` points, stopping once every point
+        is within ``support_spacing × min(w)`` of one."""
+        X, Y, g = self._gather_groups(list(members), 10 ** 9)
+        w_min = float(np.exp(p.log_hyp[:, 2:]).min())
+        if len(X) > 16:
+            sel = farthest_point_subset(X, self.max_support, self.support_spacing * w_min)
+            X, Y, g = X[sel], Y[sel], g[sel]
+        return PatternSupport.build(X, Y, self._hyp(p), g, float(self.track_effect))
 
     def _new_support(self) -> PatternSupport:
         return PatternSupport.build(np.zeros((0, 2)), np.zeros((0, 2)), self._prior_median)
 
-    def _components(self, weights: np.ndarray | None) -> list[tuple[float, PatternSupport]]:
-        sups = self._supports()
+    def _components(self, weights: np.ndarray | None,
+                    sups: list[PatternSupport] | None = None
+                    ) -> list[tuple[float, PatternSupport]]:
+        sups = self._supports() if sups is None else sups
         K = len(sups)
         if weights is None:
             n = np.array([len(self._patterns[lab].members) for lab in self._order], float)
@@ -1013,7 +1038,7 @@ class DPGP:
         if np.any(w < 0) or w.sum() <= 0:
             raise ValueError("weights must be non-negative and not all zero")
         w = w / w.sum()
-        allsup = sups + ([self._new_support()] if len(w) == K + 1 else [])
+        allsup = list(sups) + ([self._new_support()] if len(w) == K + 1 else [])
         floor = min(WEIGHT_FLOOR, float(w.max()))
         comps = [(float(wj), s) for wj, s in zip(w, allsup, strict=True) if wj >= floor]
         tot = sum(c[0] for c in comps)
@@ -1073,8 +1098,34 @@ class DPGP:
         hx, hy, s = self._history_tuples(obs)
         # x ← x + s_* f(x) Δt: the scaled flow integrated with steps s_* Δt
         mean, cov = self._propagate_grid(x0, np.zeros((2, 2)), w,
-                                         s * np.diff(grid, prepend=0.0), (hx, hy))
+                                         s * np.diff(grid, prepend=0.0), (hx, hy),
+                                         self._prediction_supports(obs, w))
         return self._at_horizons(x0, grid, h, mean, cov)
+
+    def _prediction_supports(self, obs: Trajectory, w: np.ndarray
+                             ) -> list[PatternSupport] | None:
+        """Supports for :meth:`predict`: None (the cached ones) unless
+        ``prediction_support="nearest"``; then local ones for patterns of non-negligible
+        weight (others keep their cached support, they are dropped by the weight floor)."""
+        if self.prediction_support == "pattern":
+            return None
+        X = self._tuples(obs)[0]
+        if len(X) == 0:
+            return None
+        cached = self._supports()
+        K = len(cached)
+        ww = np.asarray(w, float)[:K]
+        tot = float(np.sum(w))
+        desc = descriptor(X)
+        out = []
+        for j, lab in enumerate(self._order):
+            if tot > 0 and ww[j] / tot >= min(WEIGHT_FLOOR, float(np.max(w)) / tot):
+                p = self._patterns[lab]
+                near = self._nearest(desc, p.members, self.n_nearest)
+                out.append(self._support_of(p, near))
+            else:
+                out.append(cached[j])
+        return out
 
     def _history_tuples(self, obs: Trajectory) -> tuple[np.ndarray, np.ndarray, float]:
         """The last ``history_points`` flow tuples of the history (eq. 3.3 conditions each
@@ -1111,9 +1162,10 @@ class DPGP:
         return Prediction(out_m, out_c)
 
     def _propagate_grid(self, mu0: np.ndarray, S0: np.ndarray, weights: np.ndarray | None,
-                        dts: np.ndarray, extra: tuple[np.ndarray, np.ndarray] | None = None
+                        dts: np.ndarray, extra: tuple[np.ndarray, np.ndarray] | None = None,
+                        sups: list[PatternSupport] | None = None
                         ) -> tuple[np.ndarray, np.ndarray]:
-        comps = self._components(weights)
+        comps = self._components(weights, sups)
         if extra is not None and len(extra[0]):
             comps = [(w, s.with_points(*extra)) for w, s in comps]
         if len(dts) == 0:
@@ -1191,8 +1243,8 @@ class DPGP:
         self._check_fitted()
         rng = np.random.default_rng(random_state)
         w = self._mode_weights(history, mode, weights, include_new)
-        comps = self._components(w)
         obs = history.observed_part() if not history.observed.all() else history
+        comps = self._components(w, self._prediction_supports(obs, w))
         x0 = obs.xy[-1]
         grid, h = self._grid(horizons_s, self.dt_)
         hx, hy, speed = self._history_tuples(obs)

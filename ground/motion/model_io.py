@@ -68,6 +68,7 @@ def _params(model: DPGP) -> dict:
         "history_points": model.history_points, "n_split_merge": model.n_split_merge,
         "track_effect": model.track_effect,
         "normalise_speed": model.normalise_speed, "min_speed": model.min_speed,
+        "prediction_support": model.prediction_support, "n_nearest": model.n_nearest,
     }
 
 
