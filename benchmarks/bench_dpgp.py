@@ -155,14 +155,14 @@ def main() -> None:
             timeit(lambda w=w: m.propagate(x0, np.eye(2), w, m.dt_, 20), 20, "new")
             print(f"  {name:20s}  {nc:5d}   {CPU['base'] * 1e3:8.2f} ms  {CPU['new'] * 1e3:7.2f} ms"
                   f"  {CPU['base'] / CPU['new']:5.1f}x")
-        timeit(lambda: m.predict(hist, hz), 5, "pred")
-        m.prediction_support = "nearest"
         timeit(lambda: m.predict(hist, hz), 5, "pred_near")
         m.prediction_support = "pattern"
+        timeit(lambda: m.predict(hist, hz), 5, "pred")
         timeit(lambda: m.predict_samples(hist, hz, n_samples=200, random_state=0), 3, "samp")
-    print(f"  predict() incl. classification: {CPU['pred'] * 1e3:6.2f} ms (cached pattern "
-          f"supports); {CPU['pred_near'] * 1e3:6.2f} ms with prediction_support='nearest' "
-          f"(supports of the N_max nearest members built per call)")
+        m.prediction_support = "nearest"
+    print(f"  predict() incl. classification: {CPU['pred_near'] * 1e3:6.2f} ms (default "
+          f"prediction_support='nearest': supports of the N_max nearest members built per "
+          f"call); {CPU['pred'] * 1e3:6.2f} ms with the cached pattern supports")
     print(f"  sampling reference, 200 paths : {CPU['samp'] * 1e3:6.2f} ms")
 
     print("\n[5] cost growth of one sweep (N_max = 10 vs exact, no N_max / no thinning)")

@@ -454,7 +454,7 @@ def test_nearest_prediction_support_equals_the_full_pattern_when_nothing_is_drop
     trajs, _ = crossing_flows(4, seed=5, n=8)
     kw = dict(n_sweeps=1, random_state=0, n_max=50, max_support=10 ** 6,
               support_spacing=0.0, max_cond_points=10 ** 6)
-    a = DPGP(**kw).fit(trajs)
+    a = DPGP(**kw, prediction_support="pattern").fit(trajs)
     b = DPGP(**kw, prediction_support="nearest").fit(trajs)
     q = trajs[0].until(trajs[0].t[4])
     h = np.array([10.0, 30.0, 60.0])

@@ -273,16 +273,21 @@ class DPGP:
     min_speed : float
         Floor of the speed scale (m/s), so that a (nearly) stationary track does not blow
         up its scaled derivatives.
-    prediction_support : "pattern" or "nearest"
-        What :meth:`predict` conditions each pattern's flow on. ``"pattern"`` (default): the
-        pattern's cached support (``max_support`` farthest points of all its members).
-        ``"nearest"``: the ``n_nearest`` (default ``n_max``) members nearest to the history
-        (the N_max approximation of §3.2.2 that the likelihoods use, applied to
-        prediction), reduced to at most ``max_support`` points as the cached support is,
-        and factorised per call; a large pattern that spans a whole
-        harbour then predicts from the tracks along the target's own route rather than from
-        a coarse subset of all of them. :meth:`propagate` (no history) keeps the cached
-        supports.
+    prediction_support : "nearest" or "pattern"
+        What :meth:`predict` conditions each pattern's flow on. ``"nearest"`` (default):
+        the ``n_nearest`` members nearest to the history (the N_max approximation of
+        §3.2.2 that the likelihoods use, applied to prediction), reduced to at most
+        ``max_support`` points as the cached support is, and factorised per call (patterns
+        whose weight is below the mixture floor are skipped). ``"pattern"``: the pattern's
+        cached support, ``max_support`` farthest points of *all* its members. A pattern
+        that spans a whole harbour then predicts from a coarse subset in which the
+        target's own route is a few points, and the zero-mean flow between them shrinks;
+        on NY Harbor AIS (1000 training trips, 135 cuts) "nearest" cut the 5/10-min ADE
+        from 525/958 m to 476/901 m, on BLOCKS it changed 17.3/28.5/59.7/73.4 m to
+        18.0/29.5/60.9/77.9 m at 30–240 s. :meth:`propagate` (the planner, no history)
+        always uses the cached supports.
+    n_nearest : int or None
+        Members per pattern for ``prediction_support="nearest"`` (None: ``n_max``).
 
     Attributes
     ----------
@@ -308,7 +313,7 @@ class DPGP:
                  noise_model: str = "persistent", history_points: int = 5,
                  n_split_merge: int = 0, track_effect: float = 0.04,
                  normalise_speed: bool = False, min_speed: float = 0.1,
-                 prediction_support: str = "pattern", n_nearest: int | None = None) -> None:
+                 prediction_support: str = "nearest", n_nearest: int | None = None) -> None:
         self.alpha_prior = alpha_prior
         self.n_sweeps = n_sweeps
         self.n_mc = n_mc
