@@ -325,9 +325,8 @@ def propagate_stacked(mu0: np.ndarray, S0: np.ndarray, st: StackedSupports, dts:
     ``K`` on arrays of size ``K × 3 × n_kept²`` (``n_kept`` = most support points any
     component keeps after pruning; the kept points are gathered when at most
     ``COMPACT_FRACTION`` of the support survives). Pruned and padded points get log-weight
-    −10²⁰⁰ (finite, so no ∞ − ∞ arises): their pair terms ``exp(E_ij)`` underflow to
-    exactly 0, and the single-point exponents of ``q`` are floored at ``_EXP_FLOOR``
-    (weight ≤ e^−700; ``keep`` zeroes them). Equal to the per-pattern path to
+    −10²⁰⁰ (finite, so no ∞ − ∞ arises; exponents are floored at ``_EXP_FLOOR``, so their
+    weight is ≤ e^−700 instead of exactly 0). Equal to the per-pattern path to
     rounding (tested). The deterministic input Σ = 0 needs no special branch: the general
     formulas then reduce to eq. 3.5 (R = I, T = 0, q = k, C = 0)."""
     K, n = st.valid.shape
@@ -424,7 +423,9 @@ def propagate_stacked(mu0: np.ndarray, S0: np.ndarray, st: StackedSupports, dts:
         Lf = np.stack([LN[:, 0:3], LN[:, 3:6], ea, ones], axis=3)   # (K, 3, n, 4)
         Rt = np.stack([LN[:, 6:9], LN[:, 9:12], ones, eb], axis=2)  # (K, 3, 4, n)
         E = np.matmul(Lf, Rt)
-        Q = np.exp(E, out=E)       # Q_ab · |R|^(½); masked pairs (E ≈ −10²⁰⁰) underflow to 0
+        # (the floor also keeps exp out of the subnormal range, which is many times slower
+        # in exp and in the contraction below)
+        Q = np.exp(np.maximum(E, _EXP_FLOOR, out=E), out=E)       # Q_ab · |R|^(½)
         # β_aᵀ Q_ab β_b − δ_ab tr(K_a⁻¹ Q_aa) = Σ_ij M_ab,ij Q_ab,ij
         nn = nk_a * nk_a
         bqb = (np.matmul(M.reshape(K, 3, 1, nn), Q.reshape(K, 3, nn, 1))[:, :, 0, 0]
