@@ -131,8 +131,17 @@ def test_markov_resolution_and_track_effect_options_reach_the_planner(tmp_path, 
                         "--json", str(out), "--quiet"]) == 0
     assert json.loads(out.read_text())["planner"] == "markov"
     capsys.readouterr()
-    for bad in (["--markov-cell", "0"], ["--markov-bins", "0"], ["--track-effect", "-1"]):
+    for bad in (["--markov-cell", "0"], ["--markov-bins", "0"], ["--track-effect", "-1"],
+                ["--dpgp", "warp=1"], ["--dpgp", "min_speed=-2"]):
         rc = ground_main(["mission", "--scenario", "corridor", "--planner", "markov",
                           "--episodes", "1", "--quiet", *bad])
         err = capsys.readouterr().err.strip()
         assert rc == 2 and bad[0] in err and "Traceback" not in err
+        assert len(err.splitlines()) == 1
+    # --dpgp reaches the DPGP planner's model and is recorded with the results
+    out = tmp_path / "d.json"
+    assert ground_main(["mission", "--scenario", "corridor", "--planner", "dpgp",
+                        "--episodes", "1", "--dpgp", "normalise_speed=1,track_effect=0",
+                        "--json", str(out), "--quiet"]) == 0
+    assert json.loads(out.read_text())["planner_options"] == {"normalise_speed": True,
+                                                              "track_effect": 0.0}
