@@ -44,9 +44,15 @@ Prediction (§3.2.2 "Classification and Prediction"). :meth:`DPGP.pattern_poster
 eqs. 3.8–3.9 to a partial trajectory; :meth:`DPGP.predict` integrates the flow forward from
 the history's last point with moment matching (:mod:`ground.motion.moment_matching`), one
 Gaussian per pattern mixed with the posterior weights (``mode="average"``) or only the most
-likely pattern (``mode="map"``, footnote 8). Prediction uses, per pattern, a fixed subset of
-at most ``max_support`` support points (greedy farthest-point subset, "subset of data",
-R&W §8.3.1) so that one propagation step is cheap.
+likely pattern (``mode="map"``, footnote 8). Prediction uses, per pattern, at most
+``max_support`` support points (greedy farthest-point subset, "subset of data", R&W §8.3.1)
+so that one propagation step is cheap: by default (``prediction_support="nearest"``) taken
+from the pattern's N_max members nearest to the history, as the likelihoods condition on
+them; the planner's :meth:`DPGP.propagate` (no history) uses a cached subset of all members.
+
+Speed (kestrel option, ``normalise_speed``). Derivatives may be divided by each track's own
+speed scale before anything else sees them, so that patterns are speed-invariant paths;
+prediction then multiplies the flow by the target's speed scale (see the class docstring).
 
 Units: positions in metres, time in seconds (any consistent units work: every default is
 scaled to the data, see :mod:`ground.motion.dpgp_prior`).
