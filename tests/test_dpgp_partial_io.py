@@ -11,7 +11,12 @@ from test_dpgp_model import crossing_flows  # noqa: I001  (sibling test module)
 
 from ground.motion.dpgp import DPGP
 from ground.motion.model_io import load_model, save_model
-from ground.motion.partial import PartialTrajectory, complete, initial_completion
+from ground.motion.partial import (
+    PartialTrajectory,
+    complete,
+    initial_completion,
+    observed_span,
+)
 from ground.motion.trajectory import Trajectory
 from onboard.cli_support import InputError
 
@@ -165,3 +170,35 @@ def test_speed_normalised_model_round_trip_and_partial(tmp_path) -> None:
     p1, p2 = plain.predict(q, np.array([5.0, 20.0])), m2.predict(q, np.array([5.0, 20.0]))
     np.testing.assert_allclose(p1.mean, p2.mean)
     np.testing.assert_allclose(p1.cov, p2.cov)
+
+
+def test_observed_span_and_learning_without_tails() -> None:
+    trajs, labels = crossing_flows(5, seed=3)
+    tr = trajs[0]
+    lead_tail = _partial(tr, slice(0, 2))
+    obs = lead_tail.trajectory.observed.copy()
+    obs[-3:] = False
+    pt = PartialTrajectory(Trajectory(tr.track_id, tr.t, lead_tail.trajectory.xy, obs),
+                           lead_tail.observer_xy, lead_tail.r_obs)
+    span = observed_span(pt)
+    n = len(tr)
+    assert len(span.trajectory) == n - 5
+    np.testing.assert_array_equal(span.trajectory.t, tr.t[2:n - 3])
+    assert span.trajectory.observed.all() and len(span.observer_xy) == n - 5
+    inner = _partial(tr, slice(4, 7))
+    assert observed_span(inner) is inner                     # interior gaps stay
+    # learning: tails dropped, interior gaps still completed (and kept out of the radius)
+    partials = [pt if k == 0 else _partial(t, slice(4, 7)) for k, t in enumerate(trajs)]
+    m = DPGP(n_sweeps=2, random_state=0, complete_tails=False).fit_partial(partials, 2)
+    assert m.completions_[0] == []                           # no gap left to complete
+    assert len(m._X[0]) == n - 6                             # flow tuples of the span
+    xy = m.completions_[1][0]
+    gap = partials[1]
+    assert np.all(np.linalg.norm(xy[4:7] - gap.observer_xy[4:7], axis=1) >= gap.r_obs)
+    assert len(set(zip(m.assignments_, labels, strict=True))) == 2
+    full = DPGP(n_sweeps=2, random_state=0).fit_partial(partials, 2)
+    assert len(full.completions_[0][0]) == n
+    # online
+    before = len(m._X)
+    m.add_partial(pt)
+    assert len(m._X) == before + 1 and len(m._X[-1]) == n - 6

@@ -294,6 +294,10 @@ class DPGP:
         always uses the cached supports.
     n_nearest : int or None
         Members per pattern for ``prediction_support="nearest"`` (None: ``n_max``).
+    complete_tails : bool
+        Algorithm 2 (:mod:`ground.motion.partial`) completes the unobserved fixes before the
+        first and after the last observation too (True, the thesis), or learns a partial
+        track over its observed span only, interior gaps completed (False).
 
     Attributes
     ----------
@@ -319,7 +323,8 @@ class DPGP:
                  noise_model: str = "persistent", history_points: int = 5,
                  n_split_merge: int = 0, track_effect: float = 0.04,
                  normalise_speed: bool = False, min_speed: float = 0.1,
-                 prediction_support: str = "nearest", n_nearest: int | None = None) -> None:
+                 prediction_support: str = "nearest", n_nearest: int | None = None,
+                 complete_tails: bool = True) -> None:
         self.alpha_prior = alpha_prior
         self.n_sweeps = n_sweeps
         self.n_mc = n_mc
@@ -344,6 +349,7 @@ class DPGP:
         self.min_speed = min_speed
         self.prediction_support = prediction_support
         self.n_nearest = n_nearest
+        self.complete_tails = complete_tails
         self._validate()
 
     # ------------------------------------------------------------------ configuration

@@ -69,6 +69,7 @@ def _params(model: DPGP) -> dict:
         "track_effect": model.track_effect,
         "normalise_speed": model.normalise_speed, "min_speed": model.min_speed,
         "prediction_support": model.prediction_support, "n_nearest": model.n_nearest,
+        "complete_tails": model.complete_tails,
     }
 
 

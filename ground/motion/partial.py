@@ -18,7 +18,11 @@ Gap filling (step 1), for a gap between observed indices a and b:
 the *bridge correction* ``x̃_k = x_k + τ_k (x_b − x_b^sim)``, ``τ_k = (t_k − t_a)/(t_b − t_a)``,
 which joins the completion to the next observed point exactly (for a random walk with drift
 this is the exact Brownian bridge; here it is the standard approximation). Leading gaps are
-integrated backward from the first observed point, trailing gaps forward only. A draw is
+integrated backward from the first observed point, trailing gaps forward only; with
+``DPGP(complete_tails=False)`` (kestrel option) they are not completed at all and the track
+is learned over its observed span only (:func:`observed_span`): an unconstrained tail walks
+out of the pattern's data, where eq. 3.5's variance is the prior's and the drawn derivatives
+are noise. A draw is
 rejected if any gap position lies within ``r_obs`` of the observer at that time; after
 ``max_tries`` rejections the draw with the fewest violations is kept and its violating points
 are moved radially onto the circle of radius ``r_obs`` (documented fallback; it keeps the
@@ -73,6 +77,18 @@ class PartialTrajectory:
         if not self.trajectory.observed.any():
             raise ValueError(f"track {self.trajectory.track_id}: no observed fix")
         object.__setattr__(self, "observer_xy", obs)
+
+
+def observed_span(pt: PartialTrajectory) -> PartialTrajectory:
+    """``pt`` cut to its first … last observed fix: interior gaps stay, leading and trailing
+    unobserved fixes are dropped (``DPGP(complete_tails=False)``)."""
+    idx = np.flatnonzero(pt.trajectory.observed)
+    a, b = int(idx[0]), int(idx[-1]) + 1
+    if a == 0 and b == len(pt.trajectory):
+        return pt
+    tr = pt.trajectory
+    return PartialTrajectory(Trajectory(tr.track_id, tr.t[a:b], tr.xy[a:b], tr.observed[a:b]),
+                             pt.observer_xy[a:b], pt.r_obs)
 
 
 def _gaps(observed: np.ndarray) -> list[tuple[int, int]]:
@@ -246,6 +262,8 @@ def fit_partial(model: DPGP, partials: Sequence[PartialTrajectory], n_completion
     if n_completions < 1:
         raise ValueError("n_completions must be >= 1")
     partials = list(partials)
+    if not model.complete_tails:
+        partials = [observed_span(p) for p in partials]
     init = [Trajectory(p.trajectory.track_id, p.trajectory.t, initial_completion(p))
             for p in partials]
     sweeps = model.n_sweeps
@@ -290,6 +308,8 @@ def add_partial(model: DPGP, pt: PartialTrajectory, max_tries: int = 50,
     """Online (§3.3.3): complete a new partial track with the flow field of its most likely
     pattern (classified from its observed part), then :meth:`DPGP.add_trajectory`."""
     rng = np.random.default_rng(random_state) if random_state is not None else model._rng
+    if not model.complete_tails:
+        pt = observed_span(pt)
     xy = initial_completion(pt)
     if hasattr(model, "patterns_") and model.n_patterns_ > 0 and len(
             pt.trajectory.observed_part()) >= 2:
