@@ -1112,22 +1112,20 @@ class DPGP:
             raise ValueError("history has no observed point")
         x0 = obs.xy[-1]
         grid, h = self._grid(horizons_s, self.dt_)
-        hx, hy, s = self._history_tuples(obs)
+        X, hx, hy, s = self._history_tuples(obs)
         # x ← x + s_* f(x) Δt: the scaled flow integrated with steps s_* Δt
         mean, cov = self._propagate_grid(x0, np.zeros((2, 2)), w,
                                          s * np.diff(grid, prepend=0.0), (hx, hy),
-                                         self._prediction_supports(obs, w))
+                                         self._prediction_supports(X, w))
         return self._at_horizons(x0, grid, h, mean, cov)
 
-    def _prediction_supports(self, obs: Trajectory, w: np.ndarray
+    def _prediction_supports(self, X: np.ndarray, w: np.ndarray
                              ) -> list[PatternSupport] | None:
-        """Supports for :meth:`predict`: None (the cached ones) unless
-        ``prediction_support="nearest"``; then local ones for patterns of non-negligible
-        weight (others keep their cached support, they are dropped by the weight floor)."""
-        if self.prediction_support == "pattern":
-            return None
-        X = self._tuples(obs)[0]
-        if len(X) == 0:
+        """Supports for :meth:`predict` given the history's flow-tuple positions ``X``:
+        None (the cached ones) unless ``prediction_support="nearest"``; then local ones for
+        the patterns :meth:`_components` keeps (weight at or above its floor; the others
+        keep their cached support as a placeholder, they are dropped there)."""
+        if self.prediction_support == "pattern" or len(X) == 0:
             return None
         cached = self._supports()
         K = len(cached)
@@ -1144,14 +1142,15 @@ class DPGP:
                 out.append(cached[j])
         return out
 
-    def _history_tuples(self, obs: Trajectory) -> tuple[np.ndarray, np.ndarray, float]:
-        """The last ``history_points`` flow tuples of the history (eq. 3.3 conditions each
-        derivative on the trajectory's own earlier points ``x_{1:t}`` as well), scaled, and
-        the history's speed scale ``s_*``."""
+    def _history_tuples(self, obs: Trajectory
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """The history's flow-tuple positions (all), its last ``history_points`` scaled
+        tuples (eq. 3.3 conditions each derivative on the trajectory's own earlier points
+        ``x_{1:t}`` as well) and its speed scale ``s_*``."""
         X, Y, s = self._tuples(obs)
         if self.history_points <= 0:
-            return np.zeros((0, 2)), np.zeros((0, 2)), s
-        return X[-self.history_points:], Y[-self.history_points:], s
+            return X, np.zeros((0, 2)), np.zeros((0, 2)), s
+        return X, X[-self.history_points:], Y[-self.history_points:], s
 
     def _mode_weights(self, history: Trajectory, mode: str, weights: np.ndarray | None,
                       include_new: bool = True) -> np.ndarray:
@@ -1261,10 +1260,10 @@ class DPGP:
         rng = np.random.default_rng(random_state)
         w = self._mode_weights(history, mode, weights, include_new)
         obs = history.observed_part() if not history.observed.all() else history
-        comps = self._components(w, self._prediction_supports(obs, w))
+        X, hx, hy, speed = self._history_tuples(obs)
+        comps = self._components(w, self._prediction_supports(X, w))
         x0 = obs.xy[-1]
         grid, h = self._grid(horizons_s, self.dt_)
-        hx, hy, speed = self._history_tuples(obs)
         dts = speed * np.diff(grid, prepend=0.0)      # x ← x + s_* f Δt
         if len(hx):
             comps = [(wj, s.with_points(hx, hy)) for wj, s in comps]
