@@ -196,7 +196,7 @@ def test_observed_span_and_learning_without_tails() -> None:
     gap = partials[1]
     assert np.all(np.linalg.norm(xy[4:7] - gap.observer_xy[4:7], axis=1) >= gap.r_obs)
     assert len(set(zip(m.assignments_, labels, strict=True))) == 2
-    full = DPGP(n_sweeps=2, random_state=0).fit_partial(partials, 2)
+    full = DPGP(n_sweeps=2, random_state=0, complete_tails=True).fit_partial(partials, 2)
     assert len(full.completions_[0][0]) == n
     # online
     before = len(m._X)

@@ -295,9 +295,15 @@ class DPGP:
     n_nearest : int or None
         Members per pattern for ``prediction_support="nearest"`` (None: ``n_max``).
     complete_tails : bool
-        Algorithm 2 (:mod:`ground.motion.partial`) completes the unobserved fixes before the
-        first and after the last observation too (True, the thesis), or learns a partial
-        track over its observed span only, interior gaps completed (False).
+        Algorithm 2 (:mod:`ground.motion.partial`) also completes the unobserved fixes
+        before the first and after the last observation (True, the thesis's Algorithm 2 as
+        written), or learns a partial track over its observed span only, interior gaps
+        completed (False, default; kestrel deviation). A tail has no observation to bridge
+        to, so its draw walks out of the pattern's data, where eq. 3.5's variance is the
+        prior's; such a completion fits no pattern and opens its own. BLOCKS missions
+        (5 × 100 episodes): 13–31 patterns at the end (mean 20) instead of 35–72 (mean 60),
+        mean reward 335.5 ± 2.9 against 334.4 ± 3.3 (paired +1.1 ± 1.4), decisions about
+        1.5× faster.
 
     Attributes
     ----------
@@ -324,7 +330,7 @@ class DPGP:
                  n_split_merge: int = 0, track_effect: float = 0.04,
                  normalise_speed: bool = False, min_speed: float = 0.1,
                  prediction_support: str = "nearest", n_nearest: int | None = None,
-                 complete_tails: bool = True) -> None:
+                 complete_tails: bool = False) -> None:
         self.alpha_prior = alpha_prior
         self.n_sweeps = n_sweeps
         self.n_mc = n_mc

@@ -18,11 +18,12 @@ Gap filling (step 1), for a gap between observed indices a and b:
 the *bridge correction* ``x̃_k = x_k + τ_k (x_b − x_b^sim)``, ``τ_k = (t_k − t_a)/(t_b − t_a)``,
 which joins the completion to the next observed point exactly (for a random walk with drift
 this is the exact Brownian bridge; here it is the standard approximation). Leading gaps are
-integrated backward from the first observed point, trailing gaps forward only; with
-``DPGP(complete_tails=False)`` (kestrel option) they are not completed at all and the track
-is learned over its observed span only (:func:`observed_span`): an unconstrained tail walks
-out of the pattern's data, where eq. 3.5's variance is the prior's and the drawn derivatives
-are noise. A draw is
+integrated backward from the first observed point, trailing gaps forward only, when
+``DPGP(complete_tails=True)`` (the thesis's Algorithm 2 as written). By default
+(``complete_tails=False``, kestrel deviation) they are not completed at all and the track is
+learned over its observed span only (:func:`observed_span`): an unconstrained tail walks out
+of the pattern's data, where eq. 3.5's variance is the prior's and the drawn derivatives are
+noise (measurements in :class:`~ground.motion.dpgp.DPGP`). A draw is
 rejected if any gap position lies within ``r_obs`` of the observer at that time; after
 ``max_tries`` rejections the draw with the fewest violations is kept and its violating points
 are moved radially onto the circle of radius ``r_obs`` (documented fallback; it keeps the
