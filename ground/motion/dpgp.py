@@ -938,7 +938,6 @@ class DPGP:
         return self
 
     def _finish_ingest(self) -> None:
-        self._update_speed_ref()
         Xa = np.concatenate(self._X) if self._X else np.zeros((0, 2))
         Ya = np.concatenate(self._Y) if self._Y else np.zeros((0, 2))
         self._set_scale(Xa, Ya)
