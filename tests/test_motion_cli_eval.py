@@ -89,6 +89,7 @@ def test_predict_eval_cli_schema_and_plots(blocks_files, tmp_path: Path) -> None
     for name in ("dpgp", "markov", "gp"):
         assert set(doc["methods"][name]["nll"]) == {"30", "60", "120"}
         assert all(0 <= v <= 1 for v in doc["methods"][name]["inside95"].values())
+    assert doc["methods"]["dpgp"]["options"] == {"n_sweeps": 1}   # the config is recorded
     # learning from the other tracks beats standing still on this data
     assert doc["methods"]["dpgp"]["ade"]["120"] < doc["methods"]["pursuit"]["ade"]["120"]
     assert (plots / "ade_vs_horizon.png").stat().st_size > 1000

@@ -215,6 +215,9 @@ def _predict_eval(args: argparse.Namespace) -> int:
                            n_cuts=args.cuts, ade_step_s=args.ade_step_s, models=models,
                            quiet=args.quiet, dpgp_kwargs=kw)
     doc["train_file"], doc["test_file"] = args.train, args.test
+    if "dpgp" in methods and not args.dpgp_model:
+        # the DPGP configuration that produced the numbers (constructor overrides)
+        doc["methods"]["dpgp"]["options"] = dict(kw)
     _write_json(args.json, doc)
     if args.plots:
         plot_results(doc, args.plots)
