@@ -126,6 +126,12 @@ def track_speed(Y: np.ndarray, floor: float) -> float | None:
     return max(float(np.mean(np.sqrt((Y * Y).sum(axis=1)))), float(floor))
 
 
+def _above_floor(w: np.ndarray) -> np.ndarray:
+    """Mixture components kept for prediction, for normalised weights ``w``: those at or
+    above ``WEIGHT_FLOOR`` (the most likely one always)."""
+    return w >= min(WEIGHT_FLOOR, float(w.max()))
+
+
 def descriptor(X: np.ndarray) -> np.ndarray:
     """``N_DESC`` points (N_DESC, 2) spread along a trajectory's positions (index order)."""
     if len(X) == 0:
@@ -1061,8 +1067,8 @@ class DPGP:
             raise ValueError("weights must be non-negative and not all zero")
         w = w / w.sum()
         allsup = list(sups) + ([self._new_support()] if len(w) == K + 1 else [])
-        floor = min(WEIGHT_FLOOR, float(w.max()))
-        comps = [(float(wj), s) for wj, s in zip(w, allsup, strict=True) if wj >= floor]
+        keep = _above_floor(w)
+        comps = [(float(wj), s) for wj, s, k in zip(w, allsup, keep, strict=True) if k]
         tot = sum(c[0] for c in comps)
         return [(wj / tot, s) for wj, s in comps]
 
@@ -1133,13 +1139,12 @@ class DPGP:
         if self.prediction_support == "pattern" or len(X) == 0:
             return None
         cached = self._supports()
-        K = len(cached)
-        ww = np.asarray(w, float)[:K]
-        tot = float(np.sum(w))
+        w = np.asarray(w, float)
+        keep = _above_floor(w / w.sum()) if w.sum() > 0 else np.zeros(len(w), bool)
         desc = descriptor(X)
         out = []
         for j, lab in enumerate(self._order):
-            if tot > 0 and ww[j] / tot >= min(WEIGHT_FLOOR, float(np.max(w)) / tot):
+            if keep[j]:
                 p = self._patterns[lab]
                 near = self._nearest(desc, p.members, self.n_nearest)
                 out.append(self._support_of(p, near))
