@@ -227,7 +227,8 @@ def test_multistep_moment_matching_agrees_with_sampling() -> None:
 def test_batched_propagation_equals_per_pattern_path(S0: np.ndarray) -> None:
     """The stacked path (all components in one pass) reproduces the per-pattern loop: supports
     of different sizes (padding), an empty one (new pattern), a far-away one (every point
-    pruned), and a wide domain where most points are pruned (compaction)."""
+    pruned), and a wide domain where most points are pruned (the compiled kernels gather the
+    kept points of each component)."""
     rng = np.random.default_rng(5)
     sups = []
     for k, n in enumerate((60, 17, 33)):

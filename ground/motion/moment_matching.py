@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ground.motion import moment_matching_kernels as kernels
 from ground.motion.gp import OutputFactor, se_kernel, track_effect_factor
 
 # Support points whose squared Mahalanobis distance to the input (under Σ + Λ/2) exceeds
@@ -298,37 +299,29 @@ class StackedSupports:
             a is b for a, b in zip(sups, self.sups, strict=True))
 
 
-COMPACT_FRACTION = 0.75   # gather the kept support points when at most this fraction is kept
-_MASKED = -1e200          # log-weight of pruned / padded support points (exp → 0)
 # Exponents are floored at −700 before exp (e^−700 ≈ 1e-304): results below the normal
 # double range (e^−708) take a slow path in exp — 100× slower measured here — and are zero
-# for every purpose (a pruned point's term is then ≤ 1e-304 |M_ij|, padded points have M = 0).
+# for every purpose (a term is then ≤ 1e-304 |M_ij|).
 _EXP_FLOOR = -700.0
 
 
 def propagate_stacked(mu0: np.ndarray, S0: np.ndarray, st: StackedSupports, dts: np.ndarray,
                       include_noise: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """:func:`propagate_pattern` for all ``K`` stacked components at once: the same
-    formulas (module docstring) and the same support-point pruning (``PRUNE_D2``), each
-    array carrying a leading component axis. Every component starts from ``N(mu0 (2,),
-    S0 (2, 2))``; returns means (K, L, 2) and covs (K, L, 2, 2) after each step.
+    formulas (module docstring) and the same support-point pruning (``PRUNE_D2``). Every
+    component starts from ``N(mu0 (2,), S0 (2, 2))``; returns means (K, L, 2) and covs
+    (K, L, 2, 2) after each step.
 
-    Organisation (speed; same maths). Every per-point exponent of the module docstring is
-    a quadratic form in ``ν_i = x_i − μ``: ``νᵀ(Σ + Λ_a/2)⁻¹ν`` (pruning), ``νᵀ(Σ + Λ_a)⁻¹ν``
-    (q), ``νᵀΛ_a⁻¹ν`` (log k) and ``½ aᵀTa``, ``½ bᵀTb`` with ``a = Λ_a⁻¹ν``, ``b = Λ_b⁻¹ν``,
-    ``T = R⁻¹Σ``; so all twelve are one product ``(K, 12, 3) @ (ν_x², ν_xν_y, ν_y²)``
-    ``(K, 3, n)``, and the linear terms ``Ta``, ``b`` one ``(K, 12, 2) @ (ν_x, ν_y)``. The
-    pair exponent ``E_ij = log k_a,i + log k_b,j + ½ z_ijᵀ T z_ij`` is one batched
-    ``(n × 4)(4 × n)`` product ``[Ta, e_a, 1]·[b; 1; e_b]``, and both n × n contractions
-    collapse into ``Σ_ij M_ab,ij Q_ab,ij`` with the precomputed ``M`` of
-    :class:`StackedSupports`. Per step that is a fixed number of numpy calls independent of
-    ``K`` on arrays of size ``K × 3 × n_kept²`` (``n_kept`` = most support points any
-    component keeps after pruning; the kept points are gathered when at most
-    ``COMPACT_FRACTION`` of the support survives). Pruned and padded points get log-weight
-    −10²⁰⁰ (finite, so no ∞ − ∞ arises; exponents are floored at ``_EXP_FLOOR``, so their
-    weight is ≤ e^−700 instead of exactly 0). Equal to the per-pattern path to
-    rounding (tested). The deterministic input Σ = 0 needs no special branch: the general
-    formulas then reduce to eq. 3.5 (R = I, T = 0, q = k, C = 0)."""
+    Organisation (speed; same maths): each step is two compiled calls
+    (:mod:`ground.motion.moment_matching_kernels`) around one vectorised ``numpy.exp`` of
+    the pair exponents ``E_ij`` of the points each component keeps. The first call does all
+    O(K n) work and writes ``E`` (only ``i ≤ j`` for the symmetric same-output pairs); the
+    second contracts ``Σ_ij M_ab,ij Q_ab,ij`` with the precomputed ``M`` of
+    :class:`StackedSupports` and updates ``μ, Σ``. Cost per step: ``K × 2 n_kept²``
+    exponentials and multiply-adds, ``n_kept`` = points within ``PRUNE_D2`` of the input.
+    Equal to the per-pattern path to rounding (tested). The deterministic input Σ = 0 needs
+    no special branch: the general formulas then reduce to eq. 3.5 (R = I, T = 0, q = k,
+    C = 0)."""
     K, n = st.valid.shape
     L = len(dts)
     means = np.empty((K, L, 2))
@@ -336,108 +329,29 @@ def propagate_stacked(mu0: np.ndarray, S0: np.ndarray, st: StackedSupports, dts:
     if K == 0:
         return means, covs
     hyp = st.hyp
-    sf2 = hyp[:, :, 0] ** 2                                       # (K, 2)
+    sf2 = np.ascontiguousarray(hyp[:, :, 0] ** 2)                 # (K, 2)
     sn2 = hyp[:, :, 1] ** 2 if include_noise else np.zeros((K, 2))
-    lam = hyp[:, :, 2:] ** 2                                      # (K, a, axis)
-    iL = 1.0 / lam
-    logsf2 = np.log(sf2)[:, :, None]                              # (K, 2, 1)
-    sqlam = sf2 * np.sqrt(lam[:, :, 0] * lam[:, :, 1])            # σ_a² |Λ_a|^½
-    # Σ + c Λ_a for (a, c) = (0, ½), (1, ½), (0, 1), (1, 1): the added diagonals (K, 4)
-    cl0 = np.concatenate([0.5 * lam[:, :, 0], lam[:, :, 0]], axis=1)
-    cl1 = np.concatenate([0.5 * lam[:, :, 1], lam[:, :, 1]], axis=1)
-    ia, ib = iL[:, _PAIRS_A], iL[:, _PAIRS_B]                     # (K, 3, 2)
-    d0, d1 = ia[:, :, 0] + ib[:, :, 0], ia[:, :, 1] + ib[:, :, 1]  # Λ_a⁻¹ + Λ_b⁻¹, (K, 3)
-    w6 = np.concatenate([ia, ib], axis=1)                         # (K, 6, 2): a then b
-    w0, w1 = w6[:, :, 0], w6[:, :, 1]
-    sq6 = np.stack([w0 * w0, 2.0 * w0 * w1, w1 * w1], axis=2)     # (K, 6, 3)
-    # quadratic-form coefficients on (ν_x², ν_xν_y, ν_y²); rows 4-5 (log k) are constant
-    Cf = np.zeros((K, 12, 3))
-    Cf[:, 4:6, 0], Cf[:, 4:6, 2] = iL[:, :, 0], iL[:, :, 1]
-    # linear coefficients on (ν_x, ν_y): rows 0-2 (Ta)_x, 3-5 (Ta)_y, 6-8 b_x, 9-11 b_y
-    Lin = np.zeros((K, 12, 2))
-    Lin[:, 6:9, 0], Lin[:, 9:12, 1] = ib[:, :, 0], ib[:, :, 1]
-    kk = np.arange(K)[:, None, None, None]
-    pp = np.arange(3)[None, :, None, None]
-    X_all = np.swapaxes(st.X, 1, 2)                               # (K, 2, n)
-    beta_all, M_all, valid = st.beta, st.M, st.valid
-    Dc = np.zeros((K, 2, 2))
+    lam = np.ascontiguousarray(hyp[:, :, 2:] ** 2)                # (K, a, axis)
     vf2 = sf2 * (st.self_scale[:, None] if st.self_scale is not None else 1.0)
+    Dc = np.zeros((K, 2, 2))
     Dc[:, 0, 0], Dc[:, 1, 1] = vf2[:, 0] + sn2[:, 0], vf2[:, 1] + sn2[:, 1]
-    vsel = np.array([[0, 2], [2, 1]])
+    nvalid = st.valid.sum(axis=1).astype(np.int64)
+    X = np.ascontiguousarray(st.X, dtype=float)
+    beta = np.ascontiguousarray(st.beta, dtype=float)
+    M = np.ascontiguousarray(st.M, dtype=float)
+    E = np.empty(kernels.pair_buffer_size(nvalid))
+    idx = np.zeros((K, n), np.int64)
+    counts = np.zeros(K, np.int64)
+    m = np.empty((K, 2))
+    C = np.empty((K, 2, 2))
+    rdet = np.empty((K, 3))
     mu = np.tile(np.asarray(mu0, float).reshape(1, 2), (K, 1))
     S = np.tile(np.asarray(S0, float).reshape(1, 2, 2), (K, 1, 1))
     for step_k in range(L):
-        dt = float(dts[step_k])
-        s00, s11 = S[:, 0:1, 0], S[:, 1:2, 1]                     # (K, 1)
-        s01 = 0.5 * (S[:, 0:1, 1] + S[:, 1:2, 0])
-        # (Σ + cΛ_a)⁻¹ in closed form → quadratic-form rows 0-3
-        g00, g11 = s00 + cl0, s11 + cl1                           # (K, 4)
-        detG = g00 * g11 - s01 * s01
-        Cf[:, 0:4, 0], Cf[:, 0:4, 1], Cf[:, 0:4, 2] = (g11 / detG, -2.0 * s01 / detG,
-                                                       g00 / detG)
-        # R = Σ diag(Λ_a⁻¹ + Λ_b⁻¹) + I ;  T = R⁻¹ Σ (symmetric)          (K, 3)
-        r00, r01, r10, r11 = s00 * d0 + 1.0, s01 * d1, s01 * d0, s11 * d1 + 1.0
-        detR = r00 * r11 - r01 * r10
-        t00 = (r11 * s00 - r01 * s01) / detR
-        t01 = 0.5 * ((r11 * s01 - r01 * s11) + (r00 * s01 - r10 * s00)) / detR
-        t11 = (r00 * s11 - r10 * s01) / detR
-        # ½ aᵀTa, ½ bᵀTb rows 6-11 (½ applied below);  Ta rows of Lin
-        t6 = np.stack([t00, t01, t11], axis=2)                    # (K, 3, 3)
-        Cf[:, 6:12] = sq6 * np.concatenate([t6, t6], axis=1)
-        Lin[:, 0:3, 0], Lin[:, 0:3, 1] = t00 * ia[:, :, 0], t01 * ia[:, :, 1]
-        Lin[:, 3:6, 0], Lin[:, 3:6, 1] = t01 * ia[:, :, 0], t11 * ia[:, :, 1]
-        N2 = X_all - mu[:, :, None]                               # ν, (K, 2, n)
-        N3 = np.stack([N2[:, 0] * N2[:, 0], N2[:, 0] * N2[:, 1], N2[:, 1] * N2[:, 1]], axis=1)
-        QF = np.matmul(Cf, N3)                                    # (K, 12, n)
-        # prune support points that cannot contribute (under Σ + Λ_a/2, either output)
-        keep = (QF[:, 0:2] < PRUNE_D2).any(axis=1) & valid        # (K, n)
-        nk = int(keep.sum(axis=1).max())
-        beta, M, nk_a = beta_all, M_all, n
-        if 0 < nk <= COMPACT_FRACTION * n:
-            # compact: each component's kept points first, padded with masked ones
-            idx = np.argsort(~keep, axis=1, kind="stable")[:, :nk]   # (K, nk)
-            keep = np.take_along_axis(keep, idx, axis=1)
-            N2 = np.take_along_axis(N2, idx[:, None, :], axis=2)
-            QF = np.take_along_axis(QF, idx[:, None, :], axis=2)
-            beta = np.take_along_axis(beta_all, idx[:, None, :], axis=2)
-            M = M_all[kk, pp, idx[:, None, :, None], idx[:, None, None, :]]
-            nk_a = nk
-        # log k_a(x_i, μ) = log σ_a² − ½ νᵀ Λ_a⁻¹ ν, −10²⁰⁰ at pruned points   (K, 2, n)
-        logk = logsf2 - 0.5 * QF[:, 4:6] + np.where(keep, 0.0, _MASKED)[:, None]
-        # q_a,i = σ_a² |ΣΛ_a⁻¹ + I|^(−½) exp(−½ νᵀ(Σ + Λ_a)⁻¹ν),  |ΣΛ⁻¹ + I| = |Σ + Λ|/|Λ|
-        q = ((sqlam / np.sqrt(detG[:, 2:4]))[:, :, None]
-             * np.exp(np.maximum(-0.5 * QF[:, 2:4], _EXP_FLOOR)) * keep[:, None])
-        bq = beta * q                                             # (K, 2, n)
-        m = bq.sum(axis=2)                                        # m_a = β_aᵀ q_a, (K, 2)
-        # C_a = Σ (Σ + Λ_a)⁻¹ Σ_i β_a,i q_a,i ν_i
-        v = np.matmul(bq, np.swapaxes(N2, 1, 2))                  # (K, a, xy)
-        vx, vy = v[:, :, 0], v[:, :, 1]
-        P00, P01, P11 = Cf[:, 2:4, 0], 0.5 * Cf[:, 2:4, 1], Cf[:, 2:4, 2]
-        W = np.stack([P00 * vx + P01 * vy, P01 * vx + P11 * vy], axis=2)   # (K, a, xy)
-        C = np.matmul(S, np.swapaxes(W, 1, 2))                    # (K, x, a)
-        # pair exponents E_ij = [Ta, e_a, 1]_i · [b, 1, e_b]_j
-        LN = np.matmul(Lin, N2)                                   # (K, 12, n)
-        ea = logk[:, _PAIRS_A] + 0.5 * QF[:, 6:9]
-        eb = logk[:, _PAIRS_B] + 0.5 * QF[:, 9:12]
-        ones = np.ones((K, 3, nk_a))
-        Lf = np.stack([LN[:, 0:3], LN[:, 3:6], ea, ones], axis=3)   # (K, 3, n, 4)
-        Rt = np.stack([LN[:, 6:9], LN[:, 9:12], ones, eb], axis=2)  # (K, 3, 4, n)
-        E = np.matmul(Lf, Rt)
-        # (the floor also keeps exp out of the subnormal range, which is many times slower
-        # in exp and in the contraction below)
-        Q = np.exp(np.maximum(E, _EXP_FLOOR, out=E), out=E)       # Q_ab · |R|^(½)
-        # β_aᵀ Q_ab β_b − δ_ab tr(K_a⁻¹ Q_aa) = Σ_ij M_ab,ij Q_ab,ij
-        nn = nk_a * nk_a
-        bqb = (np.matmul(M.reshape(K, 3, 1, nn), Q.reshape(K, 3, nn, 1))[:, :, 0, 0]
-               / np.sqrt(detR))                                   # (K, 3)
-        # S_ab = Σ M Q − m_a m_b + δ_ab (σ_a² [+ σ_n,a²])
-        V = bqb[:, vsel] - m[:, :, None] * m[:, None, :] + Dc
-        V[:, 0, 0] = np.maximum(V[:, 0, 0], 0.0)
-        V[:, 1, 1] = np.maximum(V[:, 1, 1], 0.0)
-        # μ' = μ + Δt m ;  Σ' = Σ + Δt² V + Δt (C + Cᵀ)
-        mu = mu + dt * m
-        S = S + (dt * dt) * V + dt * (C + np.swapaxes(C, 1, 2))
-        S = 0.5 * (S + np.swapaxes(S, 1, 2))
+        used = kernels.fill_step(mu, S, X, beta, nvalid, lam, sf2, PRUNE_D2, _EXP_FLOOR,
+                                 idx, counts, E, m, C, rdet)
+        Q = np.exp(E[:used], out=E[:used])
+        kernels.finish_step(Q, M, idx, counts, m, C, rdet, Dc, float(dts[step_k]), mu, S)
         means[:, step_k] = mu
         covs[:, step_k] = S
     return means, covs
