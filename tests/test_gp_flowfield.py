@@ -283,3 +283,28 @@ def test_dpgp_propagate_equals_per_pattern_mixture() -> None:
     rm, rc = mix_gaussians(np.array([c[0] for c in comps]), np.stack(ref_m), np.stack(ref_c))
     np.testing.assert_allclose(means, rm, rtol=1e-9, atol=1e-6)
     np.testing.assert_allclose(covs, rc, rtol=1e-8, atol=1e-6)
+
+
+@pytest.mark.parametrize("joint", [True, False])
+@pytest.mark.parametrize("scale", [1.0, 1.3])
+def test_batched_prior_predictive_equals_per_draw(joint: bool, scale: float,
+                                                  monkeypatch) -> None:
+    """Eq. 3.9's Monte Carlo terms, all draws at once, = the per-draw prior predictive
+    (joint and pointwise), also through the per-draw fallback when the batch fails."""
+    from ground.motion import gp as gpmod
+
+    rng = np.random.default_rng(11)
+    X = rng.normal(size=(9, 2)) * 30.0
+    y = rng.normal(size=9)
+    H = np.exp(rng.normal(size=(20, 4))) * np.array([1.0, 0.3, 40.0, 40.0])
+    want = np.array([(gpmod.joint_log_predictive if joint else gpmod.marginal_log_predictive)(
+        X, None, h, X, y, scale) for h in H])
+    got = gpmod.prior_log_predictive_batch(X, y, H, scale, joint)
+    np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-9)
+    assert gpmod.prior_log_predictive_batch(X[:0], y[:0], H, scale, joint).shape == (20,)
+    if joint:
+        def fail(_):
+            raise np.linalg.LinAlgError("forced")
+        monkeypatch.setattr(gpmod.np.linalg, "cholesky", fail)
+        np.testing.assert_allclose(gpmod.prior_log_predictive_batch(X, y, H, scale, joint),
+                                   want, rtol=1e-10, atol=1e-9)

@@ -79,6 +79,7 @@ from ground.motion.gp import (
     log_predictive_from_kernels,
     marginal_log_predictive,
     optimize_output,
+    prior_log_predictive_batch,
     se_from_d2,
     sq_diffs,
     track_effect_factor,
@@ -457,8 +458,10 @@ class DPGP:
         out = np.zeros(self.n_mc)
         if len(X) == 0:
             return out
-        for s in range(self.n_mc):
-            out[s] = sum(self._lp(X, None, self._mc_hyp[s, d], X, Y[:, d]) for d in range(2))
+        s = 1.0 + float(self.track_effect)
+        for d in range(2):
+            out += prior_log_predictive_batch(X, Y[:, d], self._mc_hyp[:, d], s,
+                                              self.likelihood == "joint")
         return out
 
     def _tuples(self, traj: Trajectory) -> tuple[np.ndarray, np.ndarray, float]:

@@ -328,6 +328,44 @@ def joint_log_predictive(
     return float(-0.5 * z @ z - np.log(np.diag(Ls)).sum() - 0.5 * m * LOG_2PI)
 
 
+def prior_log_predictive_batch(Xq: np.ndarray, yq: np.ndarray, hyps: np.ndarray,
+                               self_scale: float = 1.0, joint: bool = True) -> np.ndarray:
+    """The GP *prior* predictive log density of one output ``yq (m,)`` at ``Xq (m, 2)`` under
+    each of ``S`` hyperparameter vectors ``hyps (S, 4)`` at once (the Monte Carlo terms of
+    eq. 3.9): ``(S,)``. Equal to :func:`joint_log_predictive` (``joint``) or
+    :func:`marginal_log_predictive` with ``fac=None``, draw by draw:
+
+        joint:     log N(yq; 0, s K_h + (σ_n,h² + jitter) I),  K_h of eq. 3.4 (m, m)
+        marginal:  Σ_t log N(yq_t; 0, s σ_x,h² + σ_n,h²)
+
+    with ``s = self_scale``. One batched Cholesky of the (S, m, m) stack replaces S calls
+    (the per-draw path is kept for a stack that fails to factorise)."""
+    hyps = np.asarray(hyps, float).reshape(-1, 4)
+    S, m = len(hyps), len(yq)
+    if m == 0:
+        return np.zeros(S)
+    sf2, sn2 = hyps[:, 0] ** 2, hyps[:, 1] ** 2
+    if not joint:
+        var = self_scale * sf2 + sn2
+        return -0.5 * (float(yq @ yq) / var + m * np.log(var)) - 0.5 * m * LOG_2PI
+    dx2, dy2 = sq_diffs(Xq, Xq)
+    iw = 1.0 / hyps[:, 2:] ** 2                                     # (S, 2)
+    # K_h = s σ_x² exp(−Δx²/(2w_x²) − Δy²/(2w_y²)) + (σ_n² + jitter) I       (S, m, m)
+    K = np.exp(-0.5 * (dx2[None] * iw[:, 0, None, None] + dy2[None] * iw[:, 1, None, None]))
+    K *= (self_scale * sf2)[:, None, None]
+    ii = np.arange(m)
+    K[:, ii, ii] += (sn2 + JITTER)[:, None]
+    try:
+        L = np.linalg.cholesky(K)
+    except np.linalg.LinAlgError:
+        return np.array([joint_log_predictive(Xq, None, h, Xq, yq, self_scale)
+                         for h in hyps])
+    # log N = −½ |L⁻¹ y|² − Σ log diag L − (m/2) log 2π
+    z = np.linalg.solve(L, np.broadcast_to(yq, (S, m))[..., None])[..., 0]
+    return (-0.5 * np.einsum("sm,sm->s", z, z)
+            - np.log(np.diagonal(L, axis1=1, axis2=2)).sum(axis=1) - 0.5 * m * LOG_2PI)
+
+
 # --------------------------------------------------------------------------------------------
 # the estimator
 # --------------------------------------------------------------------------------------------
