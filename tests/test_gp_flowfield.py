@@ -308,3 +308,16 @@ def test_batched_prior_predictive_equals_per_draw(joint: bool, scale: float,
         monkeypatch.setattr(gpmod.np.linalg, "cholesky", fail)
         np.testing.assert_allclose(gpmod.prior_log_predictive_batch(X, y, H, scale, joint),
                                    want, rtol=1e-10, atol=1e-9)
+
+
+def test_kernel_warm_up_matches_the_real_call_types() -> None:
+    """``warm_up`` compiles the same specialisation the propagation uses, so a mission's
+    first timed decision does not compile another one."""
+    from ground.motion import moment_matching_kernels as kernels
+
+    kernels.warm_up()
+    X, Y = _data(25, seed=3)
+    st = StackedSupports.build([PatternSupport.build(X, Y, HYP)] * 2)
+    propagate_stacked(X[0], np.eye(2), st, np.full(3, 2.0))
+    assert len(kernels.fill_step.signatures) == 1
+    assert len(kernels.finish_step.signatures) == 1

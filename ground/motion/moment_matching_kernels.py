@@ -202,3 +202,29 @@ def finish_step(Q: np.ndarray, M: np.ndarray, idx: np.ndarray, counts: np.ndarra
         S[k, 1, 1] = s11
         S[k, 0, 1] = s01
         S[k, 1, 0] = s01
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel now, on a two-point problem, so
+    that the first real call does not pay for it. A mission calls this before its first
+    timed decision (the anytime planner's budget would otherwise absorb a cold compile,
+    about 2 s)."""
+    K, n = 1, 2
+    X = np.array([[[0.0, 0.0], [1.0, 0.0]]])
+    beta = np.ones((K, 2, n))
+    nvalid = np.full(K, n, np.int64)
+    lam = np.ones((K, 2, 2))
+    sf2 = np.ones((K, 2))
+    idx = np.zeros((K, n), np.int64)
+    counts = np.zeros(K, np.int64)
+    E = np.empty(pair_buffer_size(nvalid))
+    m = np.empty((K, 2))
+    C = np.empty((K, 2, 2))
+    rdet = np.empty((K, 3))
+    mu = np.zeros((K, 2))
+    S = np.tile(np.eye(2), (K, 1, 1))
+    used = fill_step(mu, S, X, beta, nvalid, lam, sf2, 40.0, -700.0, idx, counts, E, m, C,
+                     rdet)
+    Q = np.exp(E[:used])
+    finish_step(Q, np.zeros((K, 3, n, n)), idx, counts, m, C, rdet, np.zeros((K, 2, 2)),
+                1.0, mu, S)

@@ -257,7 +257,9 @@ def make_planner(name: str, geometry: MissionGeometry, *, depth: int = 3,
     q_proc = 0.5 * (geometry.reward.r_int if np.isfinite(geometry.reward.r_int) else 10.0)
     if name == "dpgp":
         from ground.motion.dpgp import DPGP
+        from ground.motion.moment_matching_kernels import warm_up
 
+        warm_up()   # compile the propagation kernels before the first timed decision
         model = DPGP(random_state=seed, **(dpgp_params or {}))
         pred: BeliefPredictor = DPGPPredictor(model, process_var=q_proc / geometry.dt_s)
         return SearchPlanner(name, pred, search, geometry, True, seed)
