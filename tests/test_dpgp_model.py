@@ -469,3 +469,48 @@ def test_nearest_prediction_support_equals_the_full_pattern_when_nothing_is_drop
 def test_prediction_support_is_validated() -> None:
     with pytest.raises(ValueError, match="prediction_support"):
         DPGP(prediction_support="local")
+
+
+def _offset_tracks(offset_sd: float, seed: int = 0, n_tracks: int = 6):
+    """Eastbound tracks whose speeds differ by a per-track offset (sd ``offset_sd`` m/s)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(n_tracks):
+        v = 5.0 + offset_sd * rng.standard_normal()
+        out.append(_line(f"o{k}", (-100.0, rng.normal(0, 5)), (v, 0.0), 14, rng, noise=0.2))
+    return out
+
+
+def test_learned_track_effect_is_the_marginal_likelihood_argmax() -> None:
+    """``learn_track_effect``: each pattern's ρ maximises the marginal likelihood of its
+    tracks (kernel k (1 + ρ δ_ij), dense brute force over a grid of ρ with the fitted
+    θ), tracks with per-track speed offsets get a larger ρ than tracks without, and the
+    default keeps the fixed value."""
+    from ground.motion.gp import kernel_matrix, track_effect_factor
+
+    fitted = {}
+    for sd in (0.0, 0.8):
+        m = DPGP(n_sweeps=1, random_state=0, learn_track_effect=True).fit(_offset_tracks(sd))
+        assert m.n_patterns_ == 1
+        p = next(iter(m._patterns.values()))
+        X, Y, g = m._gather_groups(p.members, m.max_fit_points)
+        grid = np.exp(np.linspace(np.log(m.RHO_MIN), np.log(m.RHO_MAX), 161))
+
+        def lml(rho, p=p, X=X, Y=Y, g=g):
+            tot = 0.0
+            for d in range(2):
+                K = kernel_matrix(X, np.exp(p.log_hyp[d]), track_effect_factor(g, g, rho))
+                tot += -0.5 * Y[:, d] @ np.linalg.solve(K, Y[:, d]) \
+                    - 0.5 * np.linalg.slogdet(2 * np.pi * K)[1]
+            return tot
+
+        # ρ is re-fitted before the last θ refit, so compare ρ's conditional optimum
+        rho_fit = m._fit_rho(X, Y, g, p.log_hyp)
+        best = grid[int(np.argmax([lml(r) for r in grid]))]
+        assert abs(np.log(rho_fit) - np.log(best)) < 0.15
+        assert lml(rho_fit) >= max(lml(r) for r in grid) - 0.1   # Brent tolerance 0.05 in log ρ
+        fitted[sd] = m.patterns_[0]["track_effect"]
+    assert fitted[0.8] > 5 * fitted[0.0]
+    fixed = DPGP(n_sweeps=1, random_state=0).fit(_offset_tracks(0.8))
+    assert fixed.patterns_[0]["track_effect"] == fixed.track_effect
+    assert all(q.rho is None for q in fixed._patterns.values())
