@@ -118,19 +118,6 @@ def test_save_load_round_trip(tmp_path) -> None:
         assert not any(n.endswith(".pkl") for n in z.namelist())
 
 
-def test_learned_track_effects_round_trip(tmp_path) -> None:
-    trajs, _ = crossing_flows(5, seed=2)
-    m = DPGP(n_sweeps=1, random_state=4, learn_track_effect=True).fit(trajs)
-    rhos = [p["track_effect"] for p in m.patterns_]
-    assert all(r != m.track_effect for r in rhos)
-    m2 = load_model(save_model(m, tmp_path / "model.npz"))
-    assert m2.learn_track_effect and [p["track_effect"] for p in m2.patterns_] == rhos
-    q = trajs[0].until(trajs[0].t[6])
-    np.testing.assert_allclose(m.pattern_posterior(q), m2.pattern_posterior(q))
-    np.testing.assert_allclose(m.predict(q, np.array([5.0, 20.0])).cov,
-                               m2.predict(q, np.array([5.0, 20.0])).cov)
-
-
 def test_load_rejects_bad_files(tmp_path) -> None:
     bad = tmp_path / "junk.npz"
     bad.write_bytes(b"not a zip")

@@ -66,7 +66,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import cholesky, solve_triangular
-from scipy.optimize import minimize_scalar
 from scipy.special import gammaln, logsumexp
 
 from ground.motion.base import Prediction
@@ -168,7 +167,6 @@ class _Pattern:
     support: PatternSupport | None = None
     fitted_size: int = 0                # size at the last hyperparameter fit
     bbox: np.ndarray | None = None      # (4,) x0, y0, x1, y1 of all member points
-    rho: float | None = None            # learned track effect (learn_track_effect)
 
     def invalidate(self) -> None:
         self.cache = None
@@ -271,15 +269,6 @@ class DPGP:
         Algorithm-2 gap filling uses the population flow ``f``. Measurements with and
         without it are in the README (BLOCKS clustering, CORRIDOR learning speed, NY Harbor
         prediction).
-    learn_track_effect : bool
-        Fit each pattern's ρ by maximum likelihood with its other hyperparameters (§3.2.2's
-        ML-II extended to the track-effect kernel): after the four are fitted at the
-        current ρ, ρ ∈ [RHO_MIN, RHO_MAX] maximises the summed log marginal likelihood of
-        both outputs (bounded Brent search on log ρ), and the four are refitted once at
-        it. ``track_effect`` is then the starting value and the ρ of a new pattern and of
-        eq. 3.9's prior draws. Off by default. Motivation: the ρ that maximises the
-        marginal likelihood of the tracks of one true BLOCKS pattern is 0.01–0.02, that of
-        the largest NY Harbor patterns 0 to 0.16 or more (README).
     normalise_speed : bool
         Speed-invariant patterns (kestrel deviation from §3.1.1, a change of variables, not
         of the kernel): trajectory i's derivatives are divided by its own speed scale
@@ -325,8 +314,7 @@ class DPGP:
 
     Attributes
     ----------
-    patterns_ : list of dict ``{"members": int array, "hyperparameters": (2, 4),
-        "track_effect": ρ}`` (ρ learned with ``learn_track_effect``, else ``track_effect``)
+    patterns_ : list of dict ``{"members": int array, "hyperparameters": (2, 4)}``
     assignments_ : (N,) pattern index of each training trajectory (−1: too short to use)
     alpha_ : float
     n_patterns_ : int
@@ -349,7 +337,7 @@ class DPGP:
                  n_split_merge: int = 0, track_effect: float = 0.04,
                  normalise_speed: bool = False, min_speed: float = 0.1,
                  prediction_support: str = "nearest", n_nearest: int | None = None,
-                 complete_tails: bool = False, learn_track_effect: bool = False) -> None:
+                 complete_tails: bool = False) -> None:
         self.alpha_prior = alpha_prior
         self.n_sweeps = n_sweeps
         self.n_mc = n_mc
@@ -375,7 +363,6 @@ class DPGP:
         self.prediction_support = prediction_support
         self.n_nearest = n_nearest
         self.complete_tails = complete_tails
-        self.learn_track_effect = learn_track_effect
         self._validate()
 
     # ------------------------------------------------------------------ configuration
@@ -544,22 +531,12 @@ class DPGP:
         g = np.concatenate([np.full(len(self._X[k][::stride]), k) for k in idx])
         return X, Y, g
 
-    RHO_MIN, RHO_MAX = 1e-4, 1.0   # search interval of a learned ρ (learn_track_effect)
-
-    def _rho(self, p: _Pattern | None) -> float:
-        """The track effect ρ of pattern ``p``: its learned value with
-        ``learn_track_effect``, else ``track_effect``."""
-        if self.learn_track_effect and p is not None and p.rho is not None:
-            return float(p.rho)
-        return float(self.track_effect)
-
-    def _mult(self, groups: np.ndarray, rho: float | None = None) -> np.ndarray | None:
+    def _mult(self, groups: np.ndarray) -> np.ndarray | None:
         """Signal-kernel multiplier of the per-trajectory flow deviation (``track_effect``
         ρ): ``1 + ρ [same trajectory]``; None when ρ = 0 (the thesis's kernel)."""
-        rho = float(self.track_effect) if rho is None else rho
-        if rho == 0:
+        if self.track_effect == 0:
             return None
-        return track_effect_factor(groups, groups, rho)
+        return track_effect_factor(groups, groups, float(self.track_effect))
 
     def _hyp(self, p: _Pattern) -> np.ndarray:
         return np.exp(p.log_hyp)
@@ -570,7 +547,7 @@ class DPGP:
             return None
         X, Y, g = self._gather_groups(p.members, 10 ** 9)
         hyp = self._hyp(p)
-        mult = self._mult(g, self._rho(p))
+        mult = self._mult(g)
         facs = [OutputFactor.build(X, Y[:, d], hyp[d], mult) for d in range(2)]
         offsets, o = {}, 0
         for k in p.members:
@@ -608,11 +585,10 @@ class DPGP:
         if len(X) == 0:
             return 0.0
         hyp = self._hyp(p)
-        rho = self._rho(p)
         others = [k for k in p.members if k != exclude]
         if not others or self._far(X, p, hyp):
             # no conditioning point within ~7 length scales: the GP prior predictive
-            return sum(self._lp(X, None, hyp[d], X, Y[:, d], rho) for d in range(2))
+            return sum(self._lp(X, None, hyp[d], X, Y[:, d]) for d in range(2))
         small = len(p.members) <= self.n_max + (1 if exclude in p.members else 0)
         if small:
             if p.cache is None:
@@ -620,12 +596,11 @@ class DPGP:
             c = p.cache
             if c is not None:
                 if exclude is not None and exclude in c.offsets:
-                    return self._loo(c, exclude, hyp, rho)
-                return sum(self._lp(c.X, c.facs[d], hyp[d], X, Y[:, d], rho)
-                           for d in range(2))
+                    return self._loo(c, exclude, hyp)
+                return sum(self._lp(c.X, c.facs[d], hyp[d], X, Y[:, d]) for d in range(2))
         near = self._nearest(desc, others)
         Xc, Yc, gc = self._gather_groups(near, self.max_cond_points)
-        mult = self._mult(gc, rho)
+        mult = self._mult(gc)
         # squared differences shared by both outputs
         dcc, dcq, dqq = sq_diffs(Xc, Xc), sq_diffs(Xc, X), sq_diffs(X, X)
         joint = self.likelihood == "joint"
@@ -637,21 +612,20 @@ class DPGP:
             Kcc[np.diag_indices_from(Kcc)] += hyp[d, 1] ** 2 + JITTER
             fac = OutputFactor.from_kernel(Kcc, Yc[:, d], hyp[d])
             tot += log_predictive_from_kernels(fac, se_from_d2(dcq, hyp[d]),
-                                               se_from_d2(dqq, self._self_hyp(hyp[d], rho),
+                                               se_from_d2(dqq, self._self_hyp(hyp[d]),
                                                           noise=True), Y[:, d], joint)
         return tot
 
-    def _self_hyp(self, hyp: np.ndarray, rho: float | None = None) -> np.ndarray:
+    def _self_hyp(self, hyp: np.ndarray) -> np.ndarray:
         """Hyperparameters (4,) of the kernel *within* one query trajectory: σ_x scaled by
         √(1 + ρ) (its own flow deviation, ``track_effect``)."""
-        rho = float(self.track_effect) if rho is None else rho
-        if rho == 0:
+        if self.track_effect == 0:
             return hyp
         h = np.array(hyp, float)
-        h[0] *= np.sqrt(1.0 + rho)
+        h[0] *= np.sqrt(1.0 + self.track_effect)
         return h
 
-    def _loo(self, c: _Cache, i: int, hyp: np.ndarray, rho: float | None = None) -> float:
+    def _loo(self, c: _Cache, i: int, hyp: np.ndarray) -> float:
         """Block leave-one-out log p(y_i | y_−i) from the cached inverse (module docstring)."""
         a, b = c.offsets[i]
         m = b - a
@@ -664,8 +638,8 @@ class DPGP:
             except np.linalg.LinAlgError:
                 others = [k for k in c.offsets if k != i]
                 Xc, Yc, gc = self._gather_groups(others, 10 ** 9)
-                fac = OutputFactor.build(Xc, Yc[:, d], hyp[d], self._mult(gc, rho))
-                tot += self._lp(Xc, fac, hyp[d], self._X[i], self._Y[i][:, d], rho)
+                fac = OutputFactor.build(Xc, Yc[:, d], hyp[d], self._mult(gc))
+                tot += self._lp(Xc, fac, hyp[d], self._X[i], self._Y[i][:, d])
                 continue
             if self.likelihood == "joint":
                 # α_iᵀ P_ii⁻¹ α_i = |L_p⁻¹ α_i|²,  log|P_ii| = 2 Σ log diag L_p
@@ -681,10 +655,10 @@ class DPGP:
         return tot
 
     def _lp(self, X: np.ndarray, fac: OutputFactor | None, hyp: np.ndarray, Xq: np.ndarray,
-            yq: np.ndarray, rho: float | None = None) -> float:
+            yq: np.ndarray) -> float:
         """log predictive of one query trajectory's output ``yq`` given conditioning data
         that does not include it (its within-trajectory kernel carries ``1 + ρ``)."""
-        s = 1.0 + (float(self.track_effect) if rho is None else rho)
+        s = 1.0 + float(self.track_effect)
         if self.likelihood == "joint":
             return joint_log_predictive(X, fac, hyp, Xq, yq, s)
         return marginal_log_predictive(X, fac, hyp, Xq, yq, s)
@@ -770,8 +744,8 @@ class DPGP:
     SM_CAP = 600      # points per marginal likelihood in a split–merge move (thinning above)
     SM_EPS = 0.02     # anchor-proposal probabilities are kept in [ε, 1 − ε]
 
-    def _cluster_logml(self, members: Sequence[int], log_hyp: np.ndarray, stride: int,
-                       rho: float | None = None) -> float:
+    def _cluster_logml(self, members: Sequence[int], log_hyp: np.ndarray, stride: int
+                       ) -> float:
         """log p(Y_c | θ) of a set of trajectories as one pattern: the joint GP marginal
         likelihood of all their flow tuples (both outputs), eq. 3.3's product over the
         trajectories by the chain rule. With ``stride`` > 1 every ``stride``-th point of each
@@ -780,7 +754,7 @@ class DPGP:
         X = np.concatenate([self._X[k][::stride] for k in members])
         Y = np.concatenate([self._Y[k][::stride] for k in members])
         g = np.concatenate([np.full(len(self._X[k][::stride]), k) for k in members])
-        mult = self._mult(g, rho)
+        mult = self._mult(g)
         return stride * sum(float(log_marginal_likelihood(log_hyp[d], X, Y[:, d], mult=mult))
                             for d in range(2))
 
@@ -826,22 +800,20 @@ class DPGP:
         split = ci == cj
         if split:
             S = [k for k in self._patterns[ci].members if k != i and k != j]
-            theta = self._patterns[ci]
+            log_hyp = self._patterns[ci].log_hyp
         else:
             S = [k for k in self._patterns[ci].members + self._patterns[cj].members
                  if k != i and k != j]
             pts = [sum(len(self._X[k]) for k in self._patterns[c].members) for c in (ci, cj)]
-            theta = self._patterns[ci if pts[0] > pts[1] else cj]
-        log_hyp, rho = theta.log_hyp, self._rho(theta)   # ρ is part of θ
+            log_hyp = self._patterns[ci if pts[0] > pts[1] else cj].log_hyp
         hyp = np.exp(log_hyp)
         # anchor proposal probabilities p_k = P(k follows i's flow | anchors i, j)
         facs = {a_: [OutputFactor.build(self._X[a_], self._Y[a_][:, d],
-                                        self._self_hyp(hyp[d], rho)) for d in range(2)]
+                                        self._self_hyp(hyp[d])) for d in range(2)]
                 for a_ in (i, j)}
         p = np.empty(len(S))
         for n_, k in enumerate(S):
-            ll = [sum(self._lp(self._X[a_], facs[a_][d], hyp[d], self._X[k], self._Y[k][:, d],
-                               rho)
+            ll = [sum(self._lp(self._X[a_], facs[a_][d], hyp[d], self._X[k], self._Y[k][:, d])
                       for d in range(2)) for a_ in (i, j)]
             p[n_] = 1.0 / (1.0 + np.exp(np.clip(ll[1] - ll[0], -700.0, 700.0)))
         p = np.clip(p, self.SM_EPS, 1.0 - self.SM_EPS)
@@ -858,21 +830,20 @@ class DPGP:
         # log [π(split) / π(merge)] (DP prior × marginal likelihoods)
         log_ratio = (np.log(self.alpha_) + gammaln(len(side_i)) + gammaln(len(side_j))
                      - gammaln(len(merged))
-                     + self._cluster_logml(side_i, log_hyp, stride, rho)
-                     + self._cluster_logml(side_j, log_hyp, stride, rho)
-                     - self._cluster_logml(merged, log_hyp, stride, rho))
+                     + self._cluster_logml(side_i, log_hyp, stride)
+                     + self._cluster_logml(side_j, log_hyp, stride)
+                     - self._cluster_logml(merged, log_hyp, stride))
         log_r = log_ratio - log_q if split else log_q - log_ratio
         if not np.log(self._rng.random()) < log_r:
             return False
         if split:
             lab = self._next_label
             self._next_label += 1
-            self._patterns[lab] = _Pattern([], log_hyp.copy(), rho=theta.rho)
+            self._patterns[lab] = _Pattern([], log_hyp.copy())
             for k in side_i:
                 self._move(k, lab)
         else:
             self._patterns[cj].log_hyp = log_hyp.copy()
-            self._patterns[cj].rho = theta.rho
             for k in list(self._patterns[ci].members):
                 self._move(k, cj)
         return True
@@ -908,16 +879,13 @@ class DPGP:
         X, Y, g = self._gather_groups(members, self.max_fit_points)
         if len(X) < 2:
             return
-        rho = self._rho(p)
-        mult = self._mult(g, rho)
+        mult = self._mult(g)
         new_lh = np.empty((2, 4))
-        bounds = []
         assert self.scale_ is not None
         for d in range(2):
             b = self._bounds(d)
             if self.shared_noise and self._log_sn is not None:
                 b[1] = self._log_sn[d]
-            bounds.append(b)
             starts = [p.log_hyp[d]]
             if p.fitted_size == 0:
                 s = self.scale_
@@ -925,34 +893,9 @@ class DPGP:
                                       0.1 * s.extent]))
             new_lh[d], _ = optimize_output(X, Y[:, d], np.array(starts), b, maxiter=100,
                                            mult=mult)
-        if self.learn_track_effect and len(np.unique(g)) > 1:
-            # ML-II on ρ with the four fixed, then the four once more at that ρ
-            p.rho = self._fit_rho(X, Y, g, new_lh)
-            mult = self._mult(g, p.rho)
-            for d in range(2):
-                new_lh[d], _ = optimize_output(X, Y[:, d], new_lh[d][None], bounds[d],
-                                               maxiter=100, mult=mult)
         p.log_hyp = new_lh
         p.fitted_size = len(p.members)
         p.invalidate()
-
-    def _fit_rho(self, X: np.ndarray, Y: np.ndarray, g: np.ndarray, log_hyp: np.ndarray
-                 ) -> float:
-        """argmax over ρ ∈ [RHO_MIN, RHO_MAX] of Σ_d log p(Y_d | X, θ_d, ρ) (the marginal
-        likelihood of the pattern's tracks with kernel k (1 + ρ δ_ij)), by bounded Brent
-        search on log ρ; ``log_hyp (2, 4)`` fixed."""
-        d2 = sq_diffs(X, X)
-        same = g[:, None] == g[None, :]
-
-        def neg(u: float) -> float:
-            mult = 1.0 + np.exp(u) * same
-            tot = sum(float(log_marginal_likelihood(log_hyp[d], X, Y[:, d], False, d2, mult))
-                      for d in range(2))
-            return -tot if np.isfinite(tot) else 1e25
-
-        res = minimize_scalar(neg, bounds=(np.log(self.RHO_MIN), np.log(self.RHO_MAX)),
-                              method="bounded", options={"xatol": 0.05})
-        return float(np.exp(res.x))
 
     def _resample_alpha(self) -> None:
         """Escobar & West (1995) auxiliary-variable update of α under Gamma(a, b)::
@@ -1056,8 +999,7 @@ class DPGP:
         pos = {lab: j for j, lab in enumerate(labs)}
         self.assignments_ = np.array([pos.get(z, -1) for z in self._z], dtype=int)
         self.patterns_ = [{"members": np.array(sorted(self._patterns[lab].members), dtype=int),
-                           "hyperparameters": np.exp(self._patterns[lab].log_hyp),
-                           "track_effect": self._rho(self._patterns[lab])}
+                           "hyperparameters": np.exp(self._patterns[lab].log_hyp)}
                           for lab in labs]
         self.n_patterns_ = len(labs)
         self.track_ids_ = list(self._ids)
@@ -1108,7 +1050,7 @@ class DPGP:
         if len(X) > 16:
             sel = farthest_point_subset(X, self.max_support, self.support_spacing * w_min)
             X, Y, g = X[sel], Y[sel], g[sel]
-        return PatternSupport.build(X, Y, self._hyp(p), g, self._rho(p))
+        return PatternSupport.build(X, Y, self._hyp(p), g, float(self.track_effect))
 
     def _new_support(self) -> PatternSupport:
         return PatternSupport.build(np.zeros((0, 2)), np.zeros((0, 2)), self._prior_median)

@@ -33,7 +33,7 @@ from onboard.atomic import write_npz_atomic
 from onboard.cli_support import InputError
 
 FORMAT = "kestrel-dpgp"
-OPTIONAL_ARRAYS = {"speeds", "pattern_rho"}
+OPTIONAL_ARRAYS = {"speeds"}
 VERSION = 1
 
 ARRAY_DOC = {
@@ -49,8 +49,6 @@ ARRAY_DOC = {
     "pattern_labels": "(K,) int: internal labels of the patterns",
     "pattern_log_hyp": "(K, 2, 4) float: log (sigma_x, sigma_n, w_x, w_y) per output",
     "pattern_fitted_size": "(K,) int: pattern size at its last hyperparameter fit",
-    "pattern_rho": "(K,) float: learned track effect of each pattern (NaN: none learned; "
-                   "optional, files before learn_track_effect have none)",
     "mc_hyp": "(n_mc, 2, 4) float: eq. 3.9 Monte Carlo hyperparameter draws",
     "lnew_s": "(N, n_mc) float: log-likelihood of each trajectory under each draw",
 }
@@ -72,7 +70,6 @@ def _params(model: DPGP) -> dict:
         "normalise_speed": model.normalise_speed, "min_speed": model.min_speed,
         "prediction_support": model.prediction_support, "n_nearest": model.n_nearest,
         "complete_tails": model.complete_tails,
-        "learn_track_effect": model.learn_track_effect,
     }
 
 
@@ -107,8 +104,6 @@ def save_model(model: DPGP, path: str | os.PathLike) -> Path:
                             if labels else np.zeros((0, 2, 4))),
         "pattern_fitted_size": np.array([model._patterns[k].fitted_size for k in labels],
                                         dtype=np.int64),
-        "pattern_rho": np.array([np.nan if model._patterns[k].rho is None
-                                 else model._patterns[k].rho for k in labels], float),
         "mc_hyp": model._mc_hyp,
         "lnew_s": model._lnew_s,
     }
@@ -164,10 +159,6 @@ def load_model(path: str | os.PathLike) -> DPGP:
         labels = data["pattern_labels"].astype(int)
         lh = data["pattern_log_hyp"]
         fs = data["pattern_fitted_size"].astype(int)
-        rh = (np.asarray(data["pattern_rho"], float) if "pattern_rho" in data
-              else np.full(len(labels), np.nan))
-        _need(rh.shape == (len(labels),) and bool(np.all(np.isnan(rh) | (rh >= 0))), path,
-              "bad pattern_rho")
         _need(lh.shape == (len(labels), 2, 4) and len(fs) == len(labels), path,
               "bad pattern arrays")
         _need(bool(np.all(np.isfinite(lh))), path, "non-finite hyperparameters")
@@ -192,11 +183,10 @@ def load_model(path: str | os.PathLike) -> DPGP:
         model._desc = (np.stack([descriptor(x) for x in model._X]) if N
                        else np.zeros((0, N_DESC, 2)))
         model._z = [int(v) for v in z]
-        for lab, lhk, fk, rk in zip(labels, lh, fs, rh, strict=True):
+        for lab, lhk, fk in zip(labels, lh, fs, strict=True):
             members = [i for i in range(N) if z[i] == lab]
             _need(len(members) > 0, path, f"pattern {lab} has no members")
-            model._patterns[int(lab)] = _Pattern(members, lhk.copy(), fitted_size=int(fk),
-                                                 rho=None if np.isnan(rk) else float(rk))
+            model._patterns[int(lab)] = _Pattern(members, lhk.copy(), fitted_size=int(fk))
         model._next_label = int(header["next_label"])
         model.alpha_ = float(header["alpha"])
         model.dt_ = float(header["dt"])

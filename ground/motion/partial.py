@@ -212,7 +212,8 @@ def _support_for(model: DPGP, i: int) -> PatternSupport:
     others = [k for k in p.members if k != i] or [i]
     near = model._nearest(model._desc[i], others)
     X, Y, g = model._gather_groups(near, model.max_cond_points)
-    return _population(PatternSupport.build(X, Y, np.exp(p.log_hyp), g, model._rho(p)))
+    return _population(PatternSupport.build(X, Y, np.exp(p.log_hyp), g,
+                                            float(model.track_effect)))
 
 
 def _population(sup: PatternSupport) -> PatternSupport:
