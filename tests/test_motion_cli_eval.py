@@ -125,6 +125,17 @@ def test_dpgp_options_reach_the_model(blocks_files, tmp_path: Path) -> None:
     assert m.n_sweeps == 1 and m.speed_ref_ > 1.0   # BLOCKS targets drive at 4–6 m/s
 
 
+def test_chains_are_averaged_and_recorded(blocks_files, tmp_path: Path) -> None:
+    train, test, _ = blocks_files
+    out = tmp_path / "c.json"
+    assert main(["predict-eval", "--train", str(train), "--test", str(test), "--horizons",
+                 "30,60", "--methods", "dpgp", "--sweeps", "1", "--chains", "2", "--jobs", "2",
+                 "--json", str(out), "--quiet"]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["methods"]["dpgp"]["chains"] == 2
+    assert doc["methods"]["dpgp"]["options"] == {"n_sweeps": 1}
+
+
 def test_co_clustering_rates() -> None:
     r = co_clustering_errors([0, 0, 1, 1], ["a", "a", "a", "b"])
     # same-true pairs: (0,1) together, (0,2) split, (1,2) split → 2/3
@@ -193,6 +204,10 @@ def test_run_clusters_with_factory_and_missing_label() -> None:
     (["clusters", "--tracks", "{good}", "--json", "{o}", "--dpgp", "min_speed=0"],
      "min_speed must be"),
     (["train", "--tracks", "{good}", "--out", "{o}", "--dpgp", "n_max"], "expected KEY=VALUE"),
+    (["predict-eval", "--train", "{good}", "--test", "{good}", "--json", "{o}",
+      "--chains", "0"], "--chains and --jobs must be >= 1"),
+    (["predict-eval", "--train", "{good}", "--test", "{good}", "--json", "{o}",
+      "--chains", "2", "--dpgp-model", "{bad}"], "cannot be used with --dpgp-model"),
 ])
 def test_bad_input_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str], argv, needle
                           ) -> None:

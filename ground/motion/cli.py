@@ -4,7 +4,8 @@
   (thesis §3.2.2, Algorithm 1) and save the versioned model file.
 - ``ground predict-eval --train FILE --test FILE --horizons 60,300,600,1200
   [--methods dpgp,markov,knn,knnv,gp,pursuit,cv] [--seed S] --json OUT [--plots DIR]
-  [--cuts N]`` — the prediction benchmark of :mod:`ground.motion.evaluate`.
+  [--cuts N] [--chains C --jobs J]`` — the prediction benchmark of
+  :mod:`ground.motion.evaluate` (``--chains``: :mod:`ground.motion.chains`).
 - ``ground clusters --tracks FILE [--labels FILE] [--seed S] --json OUT [--plots DIR]`` —
   online pattern counts and co-clustering rates (:mod:`ground.motion.clusters`).
 - ``ground tracks-from-ais --traj FILE --out CSV [...]`` — AIS ``.traj`` → trip CSV
@@ -61,6 +62,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-test", type=int, default=None,
                    help="use a random subset (seeded) of at most this many test tracks")
     p.add_argument("--dpgp-model", help="use this trained DPGP model file instead of fitting")
+    p.add_argument("--chains", type=int, default=1,
+                   help="DPGP: average this many independent Gibbs chains (seeds S, S+1, …)")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="processes for fitting the chains")
     p.add_argument("--sweeps", type=int, default=None, help="DPGP Gibbs sweeps when fitting")
     p.add_argument("--track-effect", type=float, default=None, metavar="RHO",
                    help="DPGP per-trajectory flow deviation, variance as a fraction of the "
@@ -197,6 +202,10 @@ def _predict_eval(args: argparse.Namespace) -> int:
         raise InputError("--ade-step-s must be > 0")
     from ground.motion.evaluate import make_method
 
+    if args.chains < 1 or args.jobs < 1:
+        raise InputError("--chains and --jobs must be >= 1")
+    if args.chains > 1 and args.dpgp_model:
+        raise InputError("--chains fits its own chains; it cannot be used with --dpgp-model")
     for m in methods:  # validate names before any expensive work
         if m != "dpgp":
             make_method(m)
@@ -213,11 +222,13 @@ def _predict_eval(args: argparse.Namespace) -> int:
           else {})
     doc = run_predict_eval(train, test, horizons, methods=methods, seed=args.seed,
                            n_cuts=args.cuts, ade_step_s=args.ade_step_s, models=models,
-                           quiet=args.quiet, dpgp_kwargs=kw)
+                           quiet=args.quiet, dpgp_kwargs=kw, dpgp_chains=args.chains,
+                           n_jobs=args.jobs)
     doc["train_file"], doc["test_file"] = args.train, args.test
     if "dpgp" in methods and not args.dpgp_model:
         # the DPGP configuration that produced the numbers (constructor overrides)
         doc["methods"]["dpgp"]["options"] = dict(kw)
+        doc["methods"]["dpgp"]["chains"] = args.chains
     _write_json(args.json, doc)
     if args.plots:
         plot_results(doc, args.plots)

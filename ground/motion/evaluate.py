@@ -207,12 +207,16 @@ def run_predict_eval(
     models: dict[str, object] | None = None,
     quiet: bool = True,
     dpgp_kwargs: dict | None = None,
+    dpgp_chains: int = 1,
+    n_jobs: int = 1,
 ) -> dict:
     """The whole benchmark; returns the JSON document of ``ground predict-eval``.
 
     ``models`` may supply already fitted models by method name (e.g. a DPGP loaded from a
     model file); those are not refitted, their ``fit_s`` is 0 and ``prefitted`` is true.
     ``dpgp_kwargs``: extra DPGP constructor arguments (e.g. ``{"n_sweeps": 2}``).
+    ``dpgp_chains`` > 1: "dpgp" is the average of that many independent chains
+    (:class:`~ground.motion.chains.DPGPChains`, fitted in ``n_jobs`` processes).
     """
     from onboard.progress import progress
 
@@ -227,7 +231,14 @@ def run_predict_eval(
                  "horizons_s": [float(x) for x in h], "ade_step_s": ade_step_s, "seed": seed}
     for name in methods:
         pre = models is not None and name in models
-        model = models[name] if pre else make_method(name, seed, dpgp_kwargs)
+        if pre:
+            model = models[name]
+        elif name == "dpgp" and dpgp_chains > 1:
+            from ground.motion.chains import DPGPChains
+
+            model = DPGPChains(dpgp_chains, seed, dpgp_kwargs, n_jobs)
+        else:
+            model = make_method(name, seed, dpgp_kwargs)
         log.info("evaluating %s", name)
         res = evaluate_method(
             model, train, test, cuts, prefitted=pre,

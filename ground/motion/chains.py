@@ -1,0 +1,110 @@
+"""Posterior averaging over independent Gibbs chains of :class:`~ground.motion.dpgp.DPGP`.
+
+One DPGP fit ends in one state of its Gibbs chain: one partition ``z`` of the training
+trajectories into patterns and one set of hyperparameters θ. The posterior predictive of
+§3.2.2 averages over that posterior, not just over the patterns of one state:
+
+    p(x* | D) = Σ_z p(z | D) p(x* | z, θ_z, D)  ≈  (1/C) Σ_c p(x* | z⁽ᶜ⁾, θ⁽ᶜ⁾, D),
+
+with ``z⁽ᶜ⁾`` the final state of chain ``c`` of ``C`` chains run from different seeds (a
+Monte Carlo estimate with equal weights; §3.3.2 averages its completions the same way).
+Each chain's prediction is its moment-matched pattern mixture (eq. 3.5 pushed through
+:meth:`DPGP.predict`); the C Gaussians are moment-matched once more into one
+(:func:`~ground.motion.moment_matching.mix_gaussians`). Independent chains, not successive
+sweeps of one chain: after its first sweeps a chain's state barely moves, while chains
+from different seeds settle in different partitions (on NY Harbor AIS trips, three seeds
+gave 10-minute errors 836–855 m, their average 807 m; README).
+
+Cost: C fits (in parallel with ``n_jobs`` > 1, one process each) and C predictions.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from ground.motion.base import Prediction
+from ground.motion.dpgp import DPGP
+from ground.motion.moment_matching import mix_gaussians
+from ground.motion.trajectory import Trajectory
+
+
+def _fit_one(params: dict, seed: int | None, trajectories: list[Trajectory]) -> DPGP:
+    return DPGP(random_state=seed, **params).fit(trajectories)
+
+
+class DPGPChains:
+    """``n_chains`` DPGP models fitted from seeds ``random_state + c`` (c = 0 … C−1; all
+    unseeded if ``random_state`` is None) and predicting as their equal-weight mixture.
+
+    Parameters
+    ----------
+    n_chains : int
+        Number of independent chains C (1 reproduces a single :class:`DPGP`).
+    random_state : int or None
+        Seed of chain 0; chain c uses ``random_state + c``.
+    dpgp_params : dict or None
+        Constructor arguments shared by every chain (not ``random_state``).
+    n_jobs : int
+        Processes used to fit the chains (1: in this process, one after another).
+
+    Attributes
+    ----------
+    chains_ : list[DPGP], the fitted chains
+    n_patterns_ : list[int], patterns of each chain
+    """
+
+    def __init__(self, n_chains: int = 3, random_state: int | None = None,
+                 dpgp_params: dict | None = None, n_jobs: int = 1) -> None:
+        self.n_chains = n_chains
+        self.random_state = random_state
+        self.dpgp_params = dpgp_params
+        self.n_jobs = n_jobs
+        self._validate()
+
+    def _validate(self) -> None:
+        if int(self.n_chains) < 1:
+            raise ValueError("n_chains must be >= 1")
+        if int(self.n_jobs) < 1:
+            raise ValueError("n_jobs must be >= 1")
+        params = dict(self.dpgp_params or {})
+        if "random_state" in params:
+            raise ValueError("set the seed with random_state, not in dpgp_params")
+        DPGP(**params)   # validates every shared constructor argument now
+
+    def _seeds(self) -> list[int | None]:
+        if self.random_state is None:
+            return [None] * int(self.n_chains)
+        return [int(self.random_state) + c for c in range(int(self.n_chains))]
+
+    def fit(self, trajectories: Sequence[Trajectory]) -> DPGPChains:
+        """Fit every chain on the same trajectories."""
+        self._validate()
+        trajs = list(trajectories)
+        params = dict(self.dpgp_params or {})
+        seeds = self._seeds()
+        if int(self.n_jobs) > 1 and len(seeds) > 1:
+            with ProcessPoolExecutor(max_workers=min(int(self.n_jobs), len(seeds))) as ex:
+                futs = [ex.submit(_fit_one, params, s, trajs) for s in seeds]
+                self.chains_ = [f.result() for f in futs]
+        else:
+            self.chains_ = [_fit_one(params, s, trajs) for s in seeds]
+        self.n_patterns_ = [m.n_patterns_ for m in self.chains_]
+        return self
+
+    def predict(self, history: Trajectory, horizons_s: np.ndarray, mode: str = "average"
+                ) -> Prediction:
+        """Positions ``horizons_s`` seconds after the last fix of ``history``: the
+        moment-matched equal-weight mixture of the chains' :meth:`DPGP.predict`
+        (``mode`` as there). Returns ``Prediction(mean (H, 2), cov (H, 2, 2))``."""
+        if not hasattr(self, "chains_"):
+            raise RuntimeError("DPGPChains is not fitted; call fit() first")
+        preds = [m.predict(history, horizons_s, mode) for m in self.chains_]
+        if len(preds) == 1:
+            return preds[0]
+        # p(x*) ≈ (1/C) Σ_c N(μ_c, Σ_c), matched to one Gaussian
+        mean, cov = mix_gaussians(np.ones(len(preds)), np.stack([p.mean for p in preds]),
+                                  np.stack([p.cov for p in preds]))
+        return Prediction(mean, cov)

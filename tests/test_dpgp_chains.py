@@ -1,0 +1,63 @@
+"""Posterior averaging over independent DPGP chains (ground.motion.chains)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from firmware_sim.world.scenarios import get_scenario
+from ground.motion.chains import DPGPChains
+from ground.motion.dpgp import DPGP
+
+
+@pytest.fixture(scope="module")
+def blocks():
+    trajs, _ = get_scenario("blocks").generate(24, seed=3)
+    return trajs[:20], trajs[20:]
+
+
+def test_chains_are_seeded_dpgps_and_predict_their_mixture(blocks) -> None:
+    train, test = blocks
+    ens = DPGPChains(3, random_state=5, dpgp_params={"n_sweeps": 1}).fit(train)
+    assert len(ens.chains_) == 3 and len(ens.n_patterns_) == 3
+    hist = test[0].until(test[0].t[6])
+    hz = np.array([10.0, 40.0, 80.0])
+    singles = []
+    for c, m in enumerate(ens.chains_):
+        alone = DPGP(random_state=5 + c, n_sweeps=1).fit(train)   # chain c = seed 5 + c
+        np.testing.assert_array_equal(m.assignments_, alone.assignments_)
+        singles.append(alone.predict(hist, hz))
+    p = ens.predict(hist, hz)
+    means = np.stack([s.mean for s in singles])
+    # μ = mean of the chains' means; Σ = E[Σ_c] + spread of the means (≥ the average Σ_c)
+    np.testing.assert_allclose(p.mean, means.mean(axis=0), rtol=1e-10, atol=1e-9)
+    dev = means - p.mean
+    want = np.mean([s.cov for s in singles], axis=0) + np.einsum("chi,chj->hij", dev,
+                                                                 dev) / 3
+    np.testing.assert_allclose(p.cov, want, rtol=1e-9, atol=1e-9)
+    assert np.all(np.linalg.eigvalsh(p.cov - np.mean([s.cov for s in singles], 0)) > -1e-9)
+
+
+def test_parallel_fit_equals_serial_and_one_chain_is_a_dpgp(blocks) -> None:
+    train, test = blocks
+    hist = test[1].until(test[1].t[5])
+    hz = np.array([20.0, 60.0])
+    serial = DPGPChains(2, random_state=0, dpgp_params={"n_sweeps": 1}).fit(train)
+    para = DPGPChains(2, random_state=0, dpgp_params={"n_sweeps": 1}, n_jobs=2).fit(train)
+    a, b = serial.predict(hist, hz), para.predict(hist, hz)
+    np.testing.assert_allclose(a.mean, b.mean)
+    np.testing.assert_allclose(a.cov, b.cov)
+    one = DPGPChains(1, random_state=0, dpgp_params={"n_sweeps": 1}).fit(train)
+    ref = DPGP(random_state=0, n_sweeps=1).fit(train).predict(hist, hz)
+    np.testing.assert_allclose(one.predict(hist, hz).mean, ref.mean)
+
+
+def test_chain_configuration_is_validated() -> None:
+    with pytest.raises(ValueError, match="n_chains"):
+        DPGPChains(0)
+    with pytest.raises(ValueError, match="random_state"):
+        DPGPChains(2, dpgp_params={"random_state": 1})
+    with pytest.raises(ValueError, match="n_max"):
+        DPGPChains(2, dpgp_params={"n_max": 0})
+    with pytest.raises(RuntimeError, match="not fitted"):
+        DPGPChains(2).predict(None, np.array([1.0]))
