@@ -235,6 +235,10 @@ def run_mavlink(settings: MissionSettings, url: str, *, signing_key: bytes | Non
     from ground.link.remote_env import make_remote_env
     from ground.missions.model_state import load_planner_model, save_planner_model
 
+    if settings.planner == "dpgp":
+        from ground.motion.moment_matching_kernels import warm_up
+
+        warm_up()   # compile before the link exists: the vehicle does not wait for it
     env = make_remote_env(url, settings.scenario, settings.seed, signing_key,
                           state_dir=None if state_dir is None else str(state_dir),
                           vehicle_timeout_s=vehicle_timeout_s, **settings.env_kwargs)
