@@ -204,11 +204,18 @@ def finish_step(Q: np.ndarray, M: np.ndarray, idx: np.ndarray, counts: np.ndarra
         S[k, 1, 0] = s01
 
 
+_warm = False
+
+
 def warm_up() -> None:
     """Compile (or load from numba's cache) every kernel now, on a two-point problem, so
     that the first real call does not pay for it. A mission calls this before its first
     timed decision (the anytime planner's budget would otherwise absorb a cold compile,
-    about 2 s)."""
+    about 2 s). Later calls in the same process return at once."""
+    global _warm
+    if _warm:
+        return
+    _warm = True
     K, n = 1, 2
     X = np.array([[[0.0, 0.0], [1.0, 0.0]]])
     beta = np.ones((K, 2, n))
