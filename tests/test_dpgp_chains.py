@@ -61,3 +61,26 @@ def test_chain_configuration_is_validated() -> None:
         DPGPChains(2, dpgp_params={"n_max": 0})
     with pytest.raises(RuntimeError, match="not fitted"):
         DPGPChains(2).predict(None, np.array([1.0]))
+
+
+def test_chains_from_saved_models_equal_fitted_chains(blocks, tmp_path) -> None:
+    """Chains fitted separately and saved (``ground train --seed S``) average exactly as
+    the chains :meth:`DPGPChains.fit` runs; models of other tracks are refused."""
+    from ground.motion.model_io import load_model, save_model
+
+    train, test = blocks
+    hist = test[2].until(test[2].t[6])
+    hz = np.array([15.0, 45.0])
+    fitted = DPGPChains(2, random_state=4, dpgp_params={"n_sweeps": 1}).fit(train)
+    paths = [save_model(DPGP(random_state=4 + c, n_sweeps=1).fit(train), tmp_path / f"{c}.npz")
+             for c in range(2)]
+    loaded = DPGPChains.from_models([load_model(p) for p in reversed(paths)])
+    assert loaded.n_chains == 2 and loaded.n_patterns_ == fitted.n_patterns_[::-1]
+    a, b = fitted.predict(hist, hz), loaded.predict(hist, hz)
+    np.testing.assert_allclose(b.mean, a.mean, rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(b.cov, a.cov, rtol=1e-9, atol=1e-9)
+    other = DPGP(random_state=0, n_sweeps=1).fit(train[:15])
+    with pytest.raises(ValueError, match="other tracks"):
+        DPGPChains.from_models([fitted.chains_[0], other])
+    with pytest.raises(ValueError, match="not a fitted DPGP"):
+        DPGPChains.from_models([fitted.chains_[0], DPGP()])

@@ -10,7 +10,7 @@ import pytest
 
 from firmware_sim.world.scenarios import get_scenario
 from ground.cli import main
-from ground.data.tracks import write_labels, write_tracks
+from ground.data.tracks import read_tracks, write_labels, write_tracks
 from ground.motion.base import Prediction
 from ground.motion.clusters import co_clustering_errors, run_clusters
 from ground.motion.evaluate import make_cuts, run_predict_eval
@@ -106,6 +106,32 @@ def test_train_then_eval_with_model(blocks_files, tmp_path: Path) -> None:
                  "60", "--methods", "dpgp", "--dpgp-model", str(model), "--json", str(out),
                  "--quiet"]) == 0
     assert json.loads(out.read_text())["methods"]["dpgp"]["fit_s"] == 0.0
+
+
+def test_eval_averages_several_model_files(blocks_files, tmp_path: Path) -> None:
+    """``--dpgp-model`` repeated: the saved chains are averaged (DPGPChains.from_models),
+    and the JSON names them; models trained on other tracks give a one-line error."""
+    from ground.motion.chains import DPGPChains
+    from ground.motion.model_io import load_model
+
+    train, test, _ = blocks_files
+    models = [tmp_path / f"m{s}.npz" for s in (0, 1)]
+    for s, m in enumerate(models):
+        assert main(["train", "--tracks", str(train), "--out", str(m), "--seed", str(s),
+                     "--sweeps", "1", "--quiet"]) == 0
+    out = tmp_path / "r.json"
+    argv = ["predict-eval", "--train", str(train), "--test", str(test), "--horizons", "60",
+            "--methods", "dpgp", "--json", str(out), "--quiet"]
+    assert main(argv + ["--dpgp-model", str(models[0]), "--dpgp-model", str(models[1])]) == 0
+    doc = json.loads(out.read_text())["methods"]["dpgp"]
+    assert doc["chains"] == 2 and doc["models"] == [str(m) for m in models]
+    ens = DPGPChains.from_models([load_model(m) for m in models])
+    want = run_predict_eval(read_tracks(train), read_tracks(test), np.array([60.0]),
+                            methods=["dpgp"], seed=0, models={"dpgp": ens}, quiet=True)
+    assert doc["ade"] == pytest.approx(want["methods"]["dpgp"]["ade"], rel=1e-12)
+    assert doc["inside95"] == pytest.approx(want["methods"]["dpgp"]["inside95"], rel=1e-12)
+    assert main(argv + ["--dpgp-model", str(models[0])]) == 0
+    assert json.loads(out.read_text())["methods"]["dpgp"]["ade"] != doc["ade"]
 
 
 def test_dpgp_options_reach_the_model(blocks_files, tmp_path: Path) -> None:
@@ -208,6 +234,8 @@ def test_run_clusters_with_factory_and_missing_label() -> None:
       "--chains", "0"], "--chains and --jobs must be >= 1"),
     (["predict-eval", "--train", "{good}", "--test", "{good}", "--json", "{o}",
       "--chains", "2", "--dpgp-model", "{bad}"], "cannot be used with --dpgp-model"),
+    (["predict-eval", "--train", "{good}", "--test", "{good}", "--json", "{o}",
+      "--dpgp-model", "{m_good}", "--dpgp-model", "{m_other}"], "trained on other tracks"),
 ])
 def test_bad_input_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str], argv, needle
                           ) -> None:
@@ -217,6 +245,13 @@ def test_bad_input_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str], ar
     write_tracks(good, get_scenario("corridor").generate(3, seed=0)[0])
     subs = {"{bad}": str(bad), "{good}": str(good), "{o}": str(tmp_path / "o.json"),
             "{missing}": str(tmp_path / "none.csv")}
+    if "{m_good}" in argv:   # two models of different tracks
+        other = tmp_path / "other.csv"
+        write_tracks(other, get_scenario("corridor").generate(4, seed=1)[0])
+        for name, src in (("m_good", good), ("m_other", other)):
+            subs["{" + name + "}"] = str(tmp_path / f"{name}.npz")
+            assert main(["train", "--tracks", str(src), "--out", subs["{" + name + "}"],
+                         "--sweeps", "1", "--quiet"]) == 0
     rc = main([subs.get(a, a) for a in argv])
     err = capsys.readouterr().err
     assert rc == 2

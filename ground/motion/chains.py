@@ -16,6 +16,8 @@ from different seeds settle in different partitions (on NY Harbor AIS trips, thr
 gave 10-minute errors 836–855 m, their average 807 m; README).
 
 Cost: C fits (in parallel with ``n_jobs`` > 1, one process each) and C predictions.
+Chains fitted elsewhere (e.g. ``ground train --seed S`` in separate processes, saved as
+model files) are averaged with :meth:`DPGPChains.from_models`.
 """
 
 from __future__ import annotations
@@ -78,6 +80,29 @@ class DPGPChains:
         if self.random_state is None:
             return [None] * int(self.n_chains)
         return [int(self.random_state) + c for c in range(int(self.n_chains))]
+
+    @classmethod
+    def from_models(cls, models: Sequence[DPGP]) -> DPGPChains:
+        """Average already fitted chains (e.g. loaded model files). They must have been
+        fitted on the same training tracks (the same ``track_ids_``, in any order);
+        ``ValueError`` otherwise, or if one is not fitted."""
+        models = list(models)
+        if not models:
+            raise ValueError("from_models needs at least one fitted DPGP")
+        for k, m in enumerate(models):
+            if not isinstance(m, DPGP) or not hasattr(m, "patterns_"):
+                raise ValueError(f"model {k} is not a fitted DPGP")
+        ids = sorted(models[0].track_ids_)
+        for k, m in enumerate(models[1:], start=1):
+            if sorted(m.track_ids_) != ids:
+                raise ValueError(f"model {k} was trained on other tracks than model 0 "
+                                 f"({len(m.track_ids_)} against {len(ids)}); chains average "
+                                 f"fits of the same data")
+        seeds = [m.random_state for m in models]
+        out = cls(len(models), seeds[0] if all(s is not None for s in seeds) else None)
+        out.chains_ = models
+        out.n_patterns_ = [m.n_patterns_ for m in models]
+        return out
 
     def fit(self, trajectories: Sequence[Trajectory]) -> DPGPChains:
         """Fit every chain on the same trajectories."""

@@ -61,7 +61,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="use a random subset (seeded) of at most this many training tracks")
     p.add_argument("--max-test", type=int, default=None,
                    help="use a random subset (seeded) of at most this many test tracks")
-    p.add_argument("--dpgp-model", help="use this trained DPGP model file instead of fitting")
+    p.add_argument("--dpgp-model", action="append", default=None, metavar="MODEL",
+                   help="use this trained DPGP model file instead of fitting; repeat it to "
+                        "average several chains (e.g. `ground train --seed S` for S = 0, 1, "
+                        "2, all on the same tracks)")
     p.add_argument("--chains", type=int, default=1,
                    help="DPGP: average this many independent Gibbs chains (seeds S, S+1, …)")
     p.add_argument("--jobs", type=int, default=1,
@@ -215,7 +218,16 @@ def _predict_eval(args: argparse.Namespace) -> int:
         if args.dpgp_model:
             from ground.motion.model_io import load_model
 
-            models["dpgp"] = load_model(args.dpgp_model)
+            loaded = [load_model(f) for f in args.dpgp_model]
+            if len(loaded) == 1:
+                models["dpgp"] = loaded[0]
+            else:
+                from ground.motion.chains import DPGPChains
+
+                try:
+                    models["dpgp"] = DPGPChains.from_models(loaded)
+                except ValueError as exc:
+                    raise InputError(f"--dpgp-model: {exc}") from None
     train = _subset(read_tracks(args.train), args.max_train, args.seed, "train")
     test = _subset(read_tracks(args.test), args.max_test, args.seed + 1, "test")
     kw = (_dpgp_kwargs(args.sweeps, args.track_effect, args.dpgp) if "dpgp" in methods
@@ -229,6 +241,9 @@ def _predict_eval(args: argparse.Namespace) -> int:
         # the DPGP configuration that produced the numbers (constructor overrides)
         doc["methods"]["dpgp"]["options"] = dict(kw)
         doc["methods"]["dpgp"]["chains"] = args.chains
+    elif "dpgp" in methods:
+        doc["methods"]["dpgp"]["models"] = [str(f) for f in args.dpgp_model]
+        doc["methods"]["dpgp"]["chains"] = len(args.dpgp_model)
     _write_json(args.json, doc)
     if args.plots:
         plot_results(doc, args.plots)
