@@ -132,6 +132,15 @@ def test_eval_averages_several_model_files(blocks_files, tmp_path: Path) -> None
     assert doc["inside95"] == pytest.approx(want["methods"]["dpgp"]["inside95"], rel=1e-12)
     assert main(argv + ["--dpgp-model", str(models[0])]) == 0
     assert json.loads(out.read_text())["methods"]["dpgp"]["ade"] != doc["ade"]
+    # --max-tracks draws the subset predict-eval's --max-train draws with the same seed
+    sub = tmp_path / "sub.npz"
+    assert main(["train", "--tracks", str(train), "--out", str(sub), "--max-tracks", "6",
+                 "--subset-seed", "3", "--sweeps", "1", "--quiet"]) == 0
+    from ground.motion.cli import _subset
+
+    want_ids = [t.track_id for t in _subset(read_tracks(train), 6, 3, "train")]
+    assert sorted(load_model(sub).track_ids_) == sorted(str(i) for i in want_ids)
+    assert len(want_ids) == 6
 
 
 def test_dpgp_options_reach_the_model(blocks_files, tmp_path: Path) -> None:
@@ -230,6 +239,8 @@ def test_run_clusters_with_factory_and_missing_label() -> None:
     (["clusters", "--tracks", "{good}", "--json", "{o}", "--dpgp", "min_speed=0"],
      "min_speed must be"),
     (["train", "--tracks", "{good}", "--out", "{o}", "--dpgp", "n_max"], "expected KEY=VALUE"),
+    (["train", "--tracks", "{good}", "--out", "{o}", "--max-tracks", "0"],
+     "--max-tracks must be >= 1"),
     (["predict-eval", "--train", "{good}", "--test", "{good}", "--json", "{o}",
       "--chains", "0"], "--chains and --jobs must be >= 1"),
     (["predict-eval", "--train", "{good}", "--test", "{good}", "--json", "{o}",

@@ -36,6 +36,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tracks", required=True, help="trajectory CSV (track_id,t_s,x_m,y_m)")
     p.add_argument("--out", required=True, help="model file to write")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-tracks", type=int, default=None, metavar="N",
+                   help="train on a seeded random subset of at most N tracks: the N that "
+                        "`predict-eval --max-train N --seed K` draws for --subset-seed K")
+    p.add_argument("--subset-seed", type=int, default=0, metavar="K",
+                   help="seed of the --max-tracks draw (default 0)")
     p.add_argument("--sweeps", type=int, default=None, help="Gibbs sweeps (default: model's)")
     p.add_argument("--track-effect", type=float, default=None, metavar="RHO",
                    help="DPGP per-trajectory flow deviation, variance as a fraction of the "
@@ -173,7 +178,7 @@ def _train(args: argparse.Namespace) -> int:
     from ground.motion.dpgp import DPGP
     from ground.motion.model_io import save_model
 
-    tracks = read_tracks(args.tracks)
+    tracks = _subset(read_tracks(args.tracks), args.max_tracks, args.subset_seed, "tracks")
     model = DPGP(random_state=args.seed,
                  **_dpgp_kwargs(args.sweeps, args.track_effect, args.dpgp)).fit(tracks)
     save_model(model, args.out)
