@@ -98,8 +98,7 @@ class DPGPChains:
                 raise ValueError(f"model {k} was trained on other tracks than model 0 "
                                  f"({len(m.track_ids_)} against {len(ids)}); chains average "
                                  f"fits of the same data")
-        seeds = [m.random_state for m in models]
-        out = cls(len(models), seeds[0] if all(s is not None for s in seeds) else None)
+        out = cls(len(models))   # random_state None: the chains' seeds are their own
         out.chains_ = models
         out.n_patterns_ = [m.n_patterns_ for m in models]
         return out
