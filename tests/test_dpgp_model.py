@@ -469,3 +469,32 @@ def test_nearest_prediction_support_equals_the_full_pattern_when_nothing_is_drop
 def test_prediction_support_is_validated() -> None:
     with pytest.raises(ValueError, match="prediction_support"):
         DPGP(prediction_support="local")
+
+
+def test_length_scale_bound_is_the_data_resolution() -> None:
+    """DataScale.resolution is the median nearest-neighbour distance between flow-tuple
+    positions (brute force), and ML-II length scales are bounded below by it."""
+    from ground.motion.dpgp_prior import DataScale
+
+    rng = np.random.default_rng(4)
+    X = rng.uniform(0, 100, (60, 2))
+    d = np.linalg.norm(X[:, None] - X[None], axis=2)
+    np.fill_diagonal(d, np.inf)
+    sc = DataScale.from_data(X, rng.normal(size=(60, 2)))
+    assert sc.resolution == pytest.approx(np.median(d.min(axis=1)), rel=1e-12)
+    trajs, _ = crossing_flows(8, seed=0)
+    m = DPGP(n_sweeps=1, random_state=0).fit(trajs)
+    lo = np.exp(m._bounds(0)[2, 0])
+    assert lo == pytest.approx(max(1e-3 * m.scale_.extent, m.scale_.resolution))
+    for p in m.patterns_:
+        assert np.all(p["hyperparameters"][:, 2:] >= lo * (1 - 1e-9))
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_crossing_flows_are_not_over_split(seed: int) -> None:
+    """Without the resolution bound, seeds 0 and 3 split a straight flow into 3–4 patterns
+    (length scales of 0.3–1.2 m used as extra noise); with it every seed finds 2."""
+    trajs, labels = crossing_flows(8, seed=0)
+    m = DPGP(n_sweeps=2, random_state=seed).fit(trajs)
+    assert m.n_patterns_ == 2
+    assert len(set(zip(m.assignments_, labels, strict=True))) == 2

@@ -247,6 +247,13 @@ def test_run_clusters_with_factory_and_missing_label() -> None:
       "--chains", "2", "--dpgp-model", "{bad}"], "cannot be used with --dpgp-model"),
     (["predict-eval", "--train", "{good}", "--test", "{good}", "--json", "{o}",
       "--dpgp-model", "{m_good}", "--dpgp-model", "{m_other}"], "trained on other tracks"),
+    (["predict-eval", "--train", "{good}", "--test", "{good}", "--json", "{o}",
+      "--methods", "cv", "--calibration", "{good}"],
+     "--calibration: 3 track(s) are also in --train"),
+    (["predict-eval", "--train", "{good}", "--test", "{good}", "--json", "{o}",
+      "--methods", "cv", "--calibration", "{bad}"], "bad.csv:2"),
+    (["predict-eval", "--train", "{good}", "--test", "{good}", "--json", "{o}",
+      "--methods", "cv", "--calibration-level", "1.5"], "--calibration-level must be in"),
 ])
 def test_bad_input_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str], argv, needle
                           ) -> None:

@@ -4,8 +4,9 @@
   (thesis §3.2.2, Algorithm 1) and save the versioned model file.
 - ``ground predict-eval --train FILE --test FILE --horizons 60,300,600,1200
   [--methods dpgp,markov,knn,knnv,gp,pursuit,cv] [--seed S] --json OUT [--plots DIR]
-  [--cuts N] [--chains C --jobs J]`` — the prediction benchmark of
-  :mod:`ground.motion.evaluate` (``--chains``: :mod:`ground.motion.chains`).
+  [--cuts N] [--chains C --jobs J] [--calibration FILE]`` — the prediction benchmark of
+  :mod:`ground.motion.evaluate` (``--chains``: :mod:`ground.motion.chains`;
+  ``--calibration``: :mod:`ground.motion.calibration`).
 - ``ground clusters --tracks FILE [--labels FILE] [--seed S] --json OUT [--plots DIR]`` —
   online pattern counts and co-clustering rates (:mod:`ground.motion.clusters`).
 - ``ground tracks-from-ais --traj FILE --out CSV [...]`` — AIS ``.traj`` → trip CSV
@@ -66,6 +67,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="use a random subset (seeded) of at most this many training tracks")
     p.add_argument("--max-test", type=int, default=None,
                    help="use a random subset (seeded) of at most this many test tracks")
+    p.add_argument("--calibration", metavar="FILE",
+                   help="held-out trajectory CSV (in neither --train nor --test): also score "
+                        "every method with a covariance after split-conformal calibration of "
+                        "its covariances on these tracks' cuts (JSON key `calibrated`)")
+    p.add_argument("--max-calibration", type=int, default=None,
+                   help="use a random subset (seeded) of at most this many calibration tracks")
+    p.add_argument("--calibration-level", type=float, default=0.95,
+                   help="coverage the calibrated ellipses aim at (default 0.95)")
     p.add_argument("--dpgp-model", action="append", default=None, metavar="MODEL",
                    help="use this trained DPGP model file instead of fitting; repeat it to "
                         "average several chains (e.g. `ground train --seed S` for S = 0, 1, "
@@ -163,6 +172,16 @@ def _subset(tracks: list, n: int | None, seed: int, what: str) -> list:
     return [tracks[i] for i in idx]
 
 
+def _require_held_out(cal: list, other: list, what: str) -> None:
+    """Calibration needs held-out tracks: refuse any track (same id and start time) that is
+    also in ``other``."""
+    seen = {(tr.track_id, float(tr.t[0])) for tr in other if len(tr)}
+    both = [tr.track_id for tr in cal if len(tr) and (tr.track_id, float(tr.t[0])) in seen]
+    if both:
+        raise InputError(f"--calibration: {len(both)} track(s) are also in {what} (e.g. "
+                         f"{both[0]!r}); calibration needs held-out tracks")
+
+
 def _require_dpgp() -> None:
     try:
         import ground.motion.dpgp  # noqa: F401
@@ -233,15 +252,26 @@ def _predict_eval(args: argparse.Namespace) -> int:
                     models["dpgp"] = DPGPChains.from_models(loaded)
                 except ValueError as exc:
                     raise InputError(f"--dpgp-model: {exc}") from None
+    if not 0.0 < args.calibration_level < 1.0:
+        raise InputError("--calibration-level must be in (0, 1)")
     train = _subset(read_tracks(args.train), args.max_train, args.seed, "train")
     test = _subset(read_tracks(args.test), args.max_test, args.seed + 1, "test")
+    cal = None
+    if args.calibration:
+        cal = _subset(read_tracks(args.calibration), args.max_calibration, args.seed + 2,
+                      "calibration")
+        _require_held_out(cal, train, "--train")
+        _require_held_out(cal, test, "--test")
     kw = (_dpgp_kwargs(args.sweeps, args.track_effect, args.dpgp) if "dpgp" in methods
           else {})
     doc = run_predict_eval(train, test, horizons, methods=methods, seed=args.seed,
                            n_cuts=args.cuts, ade_step_s=args.ade_step_s, models=models,
                            quiet=args.quiet, dpgp_kwargs=kw, dpgp_chains=args.chains,
-                           n_jobs=args.jobs)
+                           n_jobs=args.jobs, calibration=cal,
+                           calibration_level=args.calibration_level)
     doc["train_file"], doc["test_file"] = args.train, args.test
+    if args.calibration:
+        doc["calibration_file"] = args.calibration
     if "dpgp" in methods and not args.dpgp_model:
         # the DPGP configuration that produced the numbers (constructor overrides)
         doc["methods"]["dpgp"]["options"] = dict(kw)

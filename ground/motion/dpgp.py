@@ -243,32 +243,34 @@ class DPGP:
         0.00 / 0.22 (thesis: 0.26 / 0.16).
     n_split_merge : int
         Split–merge Metropolis–Hastings moves (Jain & Neal 2004) per sweep, after the Gibbs
-        scan of the assignments (see :meth:`_split_merge`); 0 (default) is the thesis's
-        plain Gibbs sampler. Single-trajectory Gibbs moves rarely undo a pattern that mixes
-        two flows (moving one trajectory out at a time is improbable); a split–merge move
-        proposes the whole reassignment at once. Off by default because on BLOCKS (100
-        tracks, ``ground clusters`` protocol, ``track_effect=0``) it moved the chain to
-        *more* patterns (10 vs 8, same-pattern split 0.58 vs 0.46, merged 0.03 vs 0.11):
-        the extra patterns are speed bands (the generator draws a per-target speed in
-        4–6 m/s; the derivative flow field with white noise σ_n scores a persistent speed
-        offset as a different flow; ``track_effect`` models it). With all targets at one
-        speed (diagnostic) plain Gibbs gave split error 0.00.
+        scan of the assignments (see :meth:`_split_merge`); 0 is the thesis's plain Gibbs
+        sampler. Single-trajectory Gibbs moves rarely undo a pattern that mixes two flows
+        (moving one trajectory out at a time is improbable); a split–merge move proposes
+        the whole reassignment at once. Default 10 (since stop 11): on BLOCKS (100 tracks,
+        ``ground clusters`` protocol, seeds 0–4) it takes the count from 3–4 to 5 on every
+        seed with ``track_effect=0.01``. With the thesis's kernel (``track_effect=0``) it
+        gave *more* patterns (10 vs 8, speed bands: the generator draws a per-target speed
+        in 4–6 m/s, and the flow field with white noise σ_n scores a persistent speed
+        offset as a different flow; ``track_effect`` models it).
     track_effect : float
         ρ ≥ 0, a per-trajectory flow deviation (kestrel deviation from eq. 3.4: a
         hierarchical GP). Trajectory i of a pattern follows ``f_i = f + g_i`` with
         ``g_i ~ GP(0, ρ k)`` independent per trajectory, so the signal kernel between
         points of trajectories i and j is ``k (1 + ρ δ_ij)``
         (:func:`ground.motion.gp.track_effect_factor`). It lets a target that drives a
-        pattern's route ~20 % faster or slower than the others (√ρ = 0.2 at the default
-        0.04) belong to it; with ρ = 0 (the thesis's kernel) and a small σ_n a steady speed
+        pattern's route ~10 % faster or slower than the others (√ρ = 0.1 at the default
+        0.01) belong to it; with ρ = 0 (the thesis's kernel) and a small σ_n a steady speed
         offset costs hundreds of nats over a trajectory, so every speed band becomes a
-        pattern of its own. ρ enters every likelihood (eqs. 3.3, 3.9), the leave-one-out
+        pattern of its own. A large ρ merges instead: at ρ = 0.04 (the default until stop
+        10) BLOCKS destinations whose routes share their first two thirds merge (3–4
+        patterns for 6). ρ enters every likelihood (eqs. 3.3, 3.9), the leave-one-out
         cache, the hyperparameter fits and split–merge. Prediction propagates the new
         target's own flow ``f + g_*``: prior variance (1 + ρ) σ², and covariance (1 + ρ) k
         with its own history points (:class:`~ground.motion.moment_matching.PatternSupport`);
-        Algorithm-2 gap filling uses the population flow ``f``. Measurements with and
-        without it are in the README (BLOCKS clustering, CORRIDOR learning speed, NY Harbor
-        prediction).
+        Algorithm-2 gap filling uses the population flow ``f``. Measurements are in the
+        README (BLOCKS clustering, CORRIDOR learning speed, NY Harbor prediction). The
+        mission planner keeps ρ = 0.04 without split–merge
+        (:data:`ground.planner.policies.MISSION_DPGP_PARAMS`).
     normalise_speed : bool
         Speed-invariant patterns (kestrel deviation from §3.1.1, a change of variables, not
         of the kernel): trajectory i's derivatives are divided by its own speed scale
@@ -311,6 +313,10 @@ class DPGP:
         (5 × 100 episodes): 13–31 patterns at the end (mean 20) instead of 35–72 (mean 60),
         mean reward 335.5 ± 2.9 against 334.4 ± 3.3 (paired +1.1 ± 1.4), decisions about
         1.5× faster.
+    min_length_resolution : float
+        Length scales are bounded below by this multiple of the data's resolution, the
+        median nearest-neighbour distance between flow-tuple positions (default 1; 0: only
+        the 10⁻³ × extent bound). Kestrel deviation, see :meth:`_bounds`.
 
     Attributes
     ----------
@@ -334,10 +340,10 @@ class DPGP:
                  min_noise_rel: float = 0.01, include_noise: bool = True,
                  likelihood: str = "joint", shared_noise: bool = True,
                  noise_model: str = "persistent", history_points: int = 5,
-                 n_split_merge: int = 0, track_effect: float = 0.04,
+                 n_split_merge: int = 10, track_effect: float = 0.01,
                  normalise_speed: bool = False, min_speed: float = 0.1,
                  prediction_support: str = "nearest", n_nearest: int | None = None,
-                 complete_tails: bool = False) -> None:
+                 complete_tails: bool = False, min_length_resolution: float = 1.0) -> None:
         self.alpha_prior = alpha_prior
         self.n_sweeps = n_sweeps
         self.n_mc = n_mc
@@ -363,6 +369,7 @@ class DPGP:
         self.prediction_support = prediction_support
         self.n_nearest = n_nearest
         self.complete_tails = complete_tails
+        self.min_length_resolution = min_length_resolution
         self._validate()
 
     # ------------------------------------------------------------------ configuration
@@ -384,6 +391,8 @@ class DPGP:
             raise ValueError("track_effect must be a finite number >= 0")
         if not (np.isfinite(self.min_speed) and self.min_speed > 0):
             raise ValueError("min_speed must be a finite number > 0")
+        if not (np.isfinite(self.min_length_resolution) and self.min_length_resolution >= 0):
+            raise ValueError("min_length_resolution must be a finite number >= 0")
         if not self.support_spacing >= 0:
             raise ValueError("support_spacing must be >= 0")
         if self.dt is not None and not self.dt > 0:
@@ -432,11 +441,22 @@ class DPGP:
             self._reset()
 
     def _bounds(self, d: int) -> np.ndarray:
+        """Log-space bounds of ``(σ_x, σ_n, w_x, w_y)`` for output ``d`` in ML-II.
+
+        Length scales are bounded below by the data's resolution (median nearest-neighbour
+        distance between flow-tuple positions, :class:`DataScale`), not only by 10⁻³ of the
+        extent: a length scale shorter than the spacing of the inputs makes ``K ≈ σ² I``,
+        a signal indistinguishable from white noise, and with σ_n shared by all patterns
+        (§3.2.3) ML-II then uses it as per-pattern extra noise. Measured: on two straight
+        crossing flows (8 tracks each, 0.5 m position noise) such fits (w_x = 0.3–1.2 m)
+        split one flow into 3–4 patterns and pooled σ_n at 0.085 m/s for a true 0.14;
+        with the bound, 2 patterns on every seed and σ_n = 0.12–0.15 m/s."""
         s = self.scale_
         assert s is not None
         r, e = float(s.rms[d]), s.extent
+        w_lo = max(1e-3 * e, self.min_length_resolution * s.resolution)
         return np.log(np.array([[1e-2 * r, 1e2 * r], [self.min_noise_rel * r, 1e1 * r],
-                                [1e-3 * e, 1e2 * e], [1e-3 * e, 1e2 * e]]))
+                                [w_lo, 1e2 * e], [w_lo, 1e2 * e]]))
 
     def _set_scale(self, X: np.ndarray, Y: np.ndarray) -> None:
         """(Re)derive data scales and the eq. 3.9 Monte Carlo draws; recompute new-pattern

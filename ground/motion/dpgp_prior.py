@@ -24,22 +24,29 @@ import numpy as np
 
 @dataclass(frozen=True)
 class DataScale:
-    """``extent`` (metres, scalar) of the positions and ``rms`` (2,) of the derivatives."""
+    """``extent`` (metres, scalar) of the positions, ``rms`` (2,) of the derivatives and
+    ``resolution`` (metres): the median distance from a flow tuple's position to the nearest
+    other one (0 when unknown, e.g. a model file written before it existed)."""
 
     extent: float
     rms: np.ndarray
+    resolution: float = 0.0
 
     @classmethod
     def from_data(cls, X: np.ndarray, Y: np.ndarray) -> DataScale:
         """Scales of positions ``X (n, 2)`` and derivatives ``Y (n, 2)``, floored so that a
-        single short track still gives finite, positive values."""
+        single short track still gives finite, positive values. ``resolution`` costs one
+        k-d tree query, O(n log n)."""
         if len(X) < 2:
             return cls(1.0, np.ones(2))
+        from scipy.spatial import cKDTree
+
         lo, hi = np.quantile(X, [0.01, 0.99], axis=0)
         extent = float(max(np.max(hi - lo), 1e-3))
         rms = np.sqrt(np.mean(Y * Y, axis=0))
         rms = np.maximum(rms, max(float(rms.max()), 1e-9) * 0.05)
-        return cls(extent, rms)
+        nn = cKDTree(X).query(X, k=2)[0][:, 1]
+        return cls(extent, rms, float(np.median(nn)))
 
 
 @dataclass(frozen=True)

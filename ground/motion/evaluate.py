@@ -140,6 +140,8 @@ class MethodResult:
     fde: dict[float, list[float]] = field(default_factory=dict)
     nll: dict[float, list[float]] = field(default_factory=dict)
     m2: dict[float, list[float]] = field(default_factory=dict)
+    disp: dict[float, list[np.ndarray]] = field(default_factory=dict)   # x̂ − x (2,)
+    cov: dict[float, list[np.ndarray]] = field(default_factory=dict)    # Σ (2, 2)
     fit_s: float = 0.0
     predict_s: list[float] = field(default_factory=list)
     has_cov: bool = False
@@ -169,10 +171,41 @@ def evaluate_method(model, train: Sequence[Trajectory], test: Sequence[Trajector
             res.ade.setdefault(h, []).append(float(err[: j + 1].mean()))
             if pred.cov is not None:
                 res.has_cov = True
-                nll, m2 = _gauss_scores(pred.mean[j] - truth[j], pred.cov[j])
+                d = pred.mean[j] - truth[j]
+                nll, m2 = _gauss_scores(d, pred.cov[j])
                 res.nll.setdefault(h, []).append(nll)
                 res.m2.setdefault(h, []).append(m2)
+                res.disp.setdefault(h, []).append(np.array(d, float))
+                res.cov.setdefault(h, []).append(np.array(pred.cov[j], float))
     return res
+
+
+def calibrated_summary(test: MethodResult, calibration: MethodResult, level: float = 0.95
+                       ) -> dict:
+    """Scores of ``test`` with covariances scaled by the split-conformal calibration
+    (:mod:`ground.motion.calibration`) fitted on the ``calibration`` cuts' Mahalanobis²
+    scores: ``{"level", "scale", "n_calibration", "inside", "nll", "nll_median"}`` by
+    horizon. ``inside`` is the fraction of test cuts inside the scaled ``level`` ellipse
+    (near ``level`` when calibration and test cuts are alike)."""
+    from ground.motion.calibration import CovarianceCalibration, chi2_2_ppf
+
+    cal = CovarianceCalibration.fit({h: np.asarray(v) for h, v in calibration.m2.items()},
+                                    level)
+    out: dict = {"level": level, "scale": {}, "n_calibration": {}, "inside": {},
+                 "nll": {}, "nll_median": {}}
+    thr = chi2_2_ppf(level)
+    for h, c, n in zip(cal.horizons_s, cal.scale, cal.n, strict=True):
+        if h not in test.disp:
+            continue
+        scored = [_gauss_scores(d, c * S) for d, S in zip(test.disp[h], test.cov[h],
+                                                           strict=True)]
+        nll = np.array([a for a, _ in scored])
+        m2 = np.array([b for _, b in scored])
+        k = _key(h)
+        out["scale"][k], out["n_calibration"][k] = float(c), int(n)
+        out["inside"][k] = float(np.mean(m2 <= thr))
+        out["nll"][k], out["nll_median"][k] = float(np.mean(nll)), float(np.median(nll))
+    return out
 
 
 def _key(h: float) -> str:
@@ -209,6 +242,8 @@ def run_predict_eval(
     dpgp_kwargs: dict | None = None,
     dpgp_chains: int = 1,
     n_jobs: int = 1,
+    calibration: Sequence[Trajectory] | None = None,
+    calibration_level: float = 0.95,
 ) -> dict:
     """The whole benchmark; returns the JSON document of ``ground predict-eval``.
 
@@ -217,6 +252,9 @@ def run_predict_eval(
     ``dpgp_kwargs``: extra DPGP constructor arguments (e.g. ``{"n_sweeps": 2}``).
     ``dpgp_chains`` > 1: "dpgp" is the average of that many independent chains
     (:class:`~ground.motion.chains.DPGPChains`, fitted in ``n_jobs`` processes).
+    ``calibration``: held-out tracks; every method with a covariance is also scored with
+    its covariances calibrated on their cuts (:func:`calibrated_summary`, key
+    ``"calibrated"``).
     """
     from onboard.progress import progress
 
@@ -226,6 +264,11 @@ def run_predict_eval(
     cuts = make_cuts(test, h, n_cuts=n_cuts, ade_step_s=ade_step_s)
     if not cuts:
         raise InputError("no test track is long enough for any horizon")
+    cal_cuts = []
+    if calibration is not None:
+        cal_cuts = make_cuts(calibration, h, n_cuts=n_cuts, ade_step_s=ade_step_s)
+        if not cal_cuts:
+            raise InputError("no calibration track is long enough for any horizon")
     out: dict = {"methods": {}, "n_tracks": len({c.track for c in cuts}),
                  "n_test_tracks": len(test), "n_train_tracks": len(train), "n_cuts": len(cuts),
                  "horizons_s": [float(x) for x in h], "ade_step_s": ade_step_s, "seed": seed}
@@ -246,6 +289,19 @@ def run_predict_eval(
                                                        quiet=quiet))
         out["methods"][name] = summarise(res)
         out["methods"][name]["prefitted"] = pre
+        if cal_cuts and res.has_cov:
+            log.info("calibrating %s", name)
+            cres = evaluate_method(
+                model, train, calibration, cal_cuts, prefitted=True,
+                progress_cb=lambda it, name=name: progress(
+                    it, total=len(cal_cuts), desc=f"{name} (calibration)", quiet=quiet))
+            try:
+                out["methods"][name]["calibrated"] = calibrated_summary(
+                    res, cres, calibration_level)
+            except ValueError as exc:
+                raise InputError(f"--calibration: {exc}") from None
+    if cal_cuts:
+        out["n_calibration_cuts"] = len(cal_cuts)
     return out
 
 

@@ -70,6 +70,7 @@ def _params(model: DPGP) -> dict:
         "normalise_speed": model.normalise_speed, "min_speed": model.min_speed,
         "prediction_support": model.prediction_support, "n_nearest": model.n_nearest,
         "complete_tails": model.complete_tails,
+        "min_length_resolution": model.min_length_resolution,
     }
 
 
@@ -83,7 +84,8 @@ def save_model(model: DPGP, path: str | os.PathLike) -> Path:
     header = {
         "format": FORMAT, "version": VERSION, "params": _params(model),
         "alpha": model.alpha_, "dt": model.dt_,
-        "scale": {"extent": model.scale_.extent, "rms": list(map(float, model.scale_.rms))},
+        "scale": {"extent": model.scale_.extent, "rms": list(map(float, model.scale_.rms)),
+                  "resolution": model.scale_.resolution},
         "track_ids": list(model._ids), "history_n_patterns": list(model.history_n_patterns_),
         "next_label": model._next_label,
         "prior_median": np.asarray(model._prior_median).tolist(),
@@ -143,6 +145,7 @@ def load_model(path: str | os.PathLike) -> DPGP:
         hp = params.pop("hyper_prior")
         params["alpha_prior"] = tuple(params["alpha_prior"])
         params.setdefault("track_effect", 0.0)   # files written before the parameter existed
+        params.setdefault("min_length_resolution", 0.0)   # likewise: no resolution bound
         model = DPGP(**params, hyper_prior=None if hp is None else HyperPrior.from_dict(hp))
         model._reset()
         X, Y, lengths = data["X"], data["Y"], data["lengths"].astype(int)
@@ -191,7 +194,8 @@ def load_model(path: str | os.PathLike) -> DPGP:
         model.alpha_ = float(header["alpha"])
         model.dt_ = float(header["dt"])
         sc = header["scale"]
-        model.scale_ = DataScale(float(sc["extent"]), np.asarray(sc["rms"], float))
+        model.scale_ = DataScale(float(sc["extent"]), np.asarray(sc["rms"], float),
+                                 float(sc.get("resolution", 0.0)))
         model._mc_hyp = mc.copy()
         model._lnew_s = lnew_s.copy()
         from scipy.special import logsumexp

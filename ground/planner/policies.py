@@ -240,6 +240,15 @@ class NaivePursuit(SearchPlanner):
         return a
 
 
+# The DPGP configuration the mission results (README, "Missions") were measured with: a
+# larger per-trajectory flow deviation and plain Gibbs sweeps. The model's own defaults
+# (ρ = 0.01 with split–merge since stop 11) were chosen for batch clustering; in the
+# CORRIDOR one-pattern world ρ = 0.04 reached the plateau by episode 2 with 1–4 patterns,
+# and online the split–merge moves are extra work in every refit. ``dpgp_params``
+# entries override these.
+MISSION_DPGP_PARAMS: dict = {"track_effect": 0.04, "n_split_merge": 0}
+
+
 def make_planner(name: str, geometry: MissionGeometry, *, depth: int = 3,
                  budget_ms: float | None = 80.0, max_branches: int = 3, seed: int = 0,
                  markov_cell_m: float | None = None, markov_velocity_bins: int = 2,
@@ -249,7 +258,8 @@ def make_planner(name: str, geometry: MissionGeometry, *, depth: int = 3,
     ``markov_cell_m`` / ``markov_velocity_bins``: the Markov model's position cell
     (default: the interception radius) and velocity bins per axis (default 2, §3.3.3; the
     §3.2.3 comparison used several resolutions). ``dpgp_params``: DPGP constructor
-    arguments (e.g. ``{"track_effect": 0.0}`` for the thesis's kernel)."""
+    arguments over :data:`MISSION_DPGP_PARAMS` (e.g. ``{"track_effect": 0.0}`` for the
+    thesis's kernel)."""
     if name not in PLANNERS:
         raise ValueError(f"unknown planner {name!r}; choose from {', '.join(PLANNERS)}")
     search = ForwardSearch(max_depth=depth, max_branches=max_branches, budget_ms=budget_ms,
@@ -260,7 +270,7 @@ def make_planner(name: str, geometry: MissionGeometry, *, depth: int = 3,
         from ground.motion.moment_matching_kernels import warm_up
 
         warm_up()   # compile the propagation kernels before the first timed decision
-        model = DPGP(random_state=seed, **(dpgp_params or {}))
+        model = DPGP(random_state=seed, **{**MISSION_DPGP_PARAMS, **(dpgp_params or {})})
         pred: BeliefPredictor = DPGPPredictor(model, process_var=q_proc / geometry.dt_s)
         return SearchPlanner(name, pred, search, geometry, True, seed)
     if name == "markov":
