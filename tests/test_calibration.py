@@ -94,9 +94,11 @@ def test_calibrated_summary_scores_the_scaled_covariances() -> None:
 
 def test_predict_eval_cli_calibration(tmp_path: Path) -> None:
     spec = get_scenario("corridor")
-    trajs, _ = spec.generate(40, seed=3)
+    trajs, _ = spec.generate(30, seed=3)
+    cal, _ = spec.generate(10, seed=4)   # ids "0"…"9" again: other tracks, so accepted
+    assert {t.track_id for t in cal} <= {t.track_id for t in trajs[:20]}
     paths = {}
-    for name, part in (("train", trajs[:20]), ("test", trajs[20:30]), ("cal", trajs[30:])):
+    for name, part in (("train", trajs[:20]), ("test", trajs[20:30]), ("cal", cal)):
         paths[name] = tmp_path / f"{name}.csv"
         write_tracks(paths[name], part)
     out = tmp_path / "r.json"

@@ -172,11 +172,17 @@ def _subset(tracks: list, n: int | None, seed: int, what: str) -> list:
     return [tracks[i] for i in idx]
 
 
+def _track_key(tr) -> tuple:
+    """What identifies a track across files: id, length, first and last fix."""
+    return (tr.track_id, len(tr), float(tr.t[0]), float(tr.t[-1]),
+            *map(float, tr.xy[0]), *map(float, tr.xy[-1]))
+
+
 def _require_held_out(cal: list, other: list, what: str) -> None:
-    """Calibration needs held-out tracks: refuse any track (same id and start time) that is
-    also in ``other``."""
-    seen = {(tr.track_id, float(tr.t[0])) for tr in other if len(tr)}
-    both = [tr.track_id for tr in cal if len(tr) and (tr.track_id, float(tr.t[0])) in seen]
+    """Calibration needs held-out tracks: refuse any track that is also in ``other`` (same
+    id, length, first and last fix)."""
+    seen = {_track_key(tr) for tr in other if len(tr)}
+    both = [tr.track_id for tr in cal if len(tr) and _track_key(tr) in seen]
     if both:
         raise InputError(f"--calibration: {len(both)} track(s) are also in {what} (e.g. "
                          f"{both[0]!r}); calibration needs held-out tracks")
@@ -294,6 +300,15 @@ def _print_table(doc: dict) -> None:
     for name, m in doc["methods"].items():
         row = "".join(f"{m['ade'].get(h, float('nan')):9.1f}" for h in hs)
         sys.stderr.write(f"{name:<14}{row}{m['fit_s']:8.2f}{m['predict_ms']:9.2f}\n")
+    rows = [(name, m["inside95"], m.get("calibrated", {}).get("inside"))
+            for name, m in doc["methods"].items() if "inside95" in m]
+    if rows:
+        sys.stderr.write("fraction inside the 95% ellipse (calibrated on --calibration)\n")
+        for name, raw, cal in rows:
+            r = "".join(f"{raw.get(h, float('nan')):9.2f}" for h in hs)
+            c = "" if cal is None else "   calibrated" + "".join(
+                f"{cal.get(h, float('nan')):6.2f}" for h in hs)
+            sys.stderr.write(f"{name:<14}{r}{c}\n")
 
 
 def _clusters(args: argparse.Namespace) -> int:
