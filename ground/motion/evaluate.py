@@ -38,12 +38,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ground.motion.calibration import CovarianceCalibration, chi2_2_ppf
 from ground.motion.trajectory import Trajectory
 from onboard.cli_support import InputError
 
 log = logging.getLogger(__name__)
 
-CHI2_2_95 = 5.991464547107979
+CHI2_2_95 = chi2_2_ppf(0.95)   # 5.991
 DEFAULT_METHODS = ("dpgp", "markov", "knn", "knnv", "gp", "pursuit", "cv")
 
 
@@ -187,8 +188,6 @@ def calibrated_summary(test: MethodResult, calibration: MethodResult, level: flo
     scores: ``{"level", "scale", "n_calibration", "inside", "nll", "nll_median"}`` by
     horizon. ``inside`` is the fraction of test cuts inside the scaled ``level`` ellipse
     (near ``level`` when calibration and test cuts are alike)."""
-    from ground.motion.calibration import CovarianceCalibration, chi2_2_ppf
-
     cal = CovarianceCalibration.fit({h: np.asarray(v) for h, v in calibration.m2.items()},
                                     level)
     out: dict = {"level": level, "scale": {}, "n_calibration": {}, "inside": {},
