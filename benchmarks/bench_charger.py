@@ -8,7 +8,7 @@ import uuid
 
 from firmware_sim.charger.stand import TestStand
 from firmware_sim.charger.stream import stream_pack
-from onboard.can import FrameCodec, open_bus
+from kestrel.can import FrameCodec, open_bus
 
 
 def main() -> None:

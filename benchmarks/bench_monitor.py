@@ -1,6 +1,6 @@
 """Benchmarks of the onboard monitor (numbers for the README; no pass/fail).
 
-1. Frame decode + validate throughput of ``onboard.can.FrameCodec.decode`` (DLC, CRC-8,
+1. Frame decode + validate throughput of ``kestrel.can.FrameCodec.decode`` (DLC, CRC-8,
    ranges, rolling counters) on the simulator's real traffic, against the named baseline
    measured in the same run: raw ``cantools`` ``Database.decode_message`` (no validation).
    Target >= 20,000 frames/s.
@@ -36,7 +36,7 @@ import numpy as np
 
 from firmware_sim.charger.stand import TestStand
 from firmware_sim.charger.stream import stream_pack
-from onboard.can import FrameCodec
+from kestrel.can import FrameCodec
 from onboard.health.data import CoolingCycle
 from onboard.health.dpmixture import CoolingBehaviourModel
 from onboard.monitor.monitor import Monitor

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 
-from onboard.cli_support import build_dispatcher, run_main
+from kestrel.cli import build_dispatcher, run_main
 
 MODULES = ("ground.motion.cli", "ground.missions.cli", "ground.link.cli")
 

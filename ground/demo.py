@@ -34,8 +34,8 @@ from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 
-from onboard.can import FrameCodec, open_bus
-from onboard.cli_support import OneLineParser
+from kestrel.can import FrameCodec, open_bus
+from kestrel.cli import OneLineParser
 
 HELI_PACK_ID = 7
 HELI_PACK_SEED = 20260

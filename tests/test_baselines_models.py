@@ -15,7 +15,7 @@ from ground.motion.baselines import (
     SingleTrajectoryGP,
 )
 from ground.motion.baselines.flow_integration import integrate_flow, last_velocity
-from ground.motion.trajectory import Trajectory
+from kestrel.tracks.trajectory import Trajectory
 
 H = np.array([0.0, 10.0, 60.0, 300.0])
 

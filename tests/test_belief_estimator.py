@@ -9,7 +9,7 @@ from ground.belief.disc import split_by_disc, standard_normal_points
 from ground.belief.estimator import BeliefConfig, BeliefTracker, TargetBelief
 from ground.belief.predictor import ModelPredictor, StationaryPredictor
 from ground.motion.baselines import ConstantVelocity, MarkovModel
-from ground.motion.trajectory import Trajectory
+from kestrel.tracks.trajectory import Trajectory
 
 
 def grid_mass(m: np.ndarray, P: np.ndarray, c: np.ndarray, r: float, n: int = 801) -> float:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ground.belief.predictor import DPGPPredictor
-from ground.motion.trajectory import Trajectory
+from kestrel.tracks.trajectory import Trajectory
 
 
 class CountingModel:

@@ -11,13 +11,13 @@ import pytest
 
 from firmware_sim.world.scenarios import get_scenario
 from ground.cli import main
-from ground.data.tracks import write_tracks
 from ground.motion.calibration import (
     CovarianceCalibration,
     chi2_2_ppf,
     conformal_quantile,
 )
 from ground.motion.evaluate import MethodResult, calibrated_summary
+from kestrel.tracks.track_csv import write_tracks
 
 
 def test_chi2_quantile_matches_scipy() -> None:

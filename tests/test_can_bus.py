@@ -1,4 +1,4 @@
-"""The one bus factory (onboard.can.bus): configuration sources and back-ends."""
+"""The one bus factory (kestrel.can.bus): configuration sources and back-ends."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import time
 import can
 import pytest
 
-from onboard.can import BusConfigError, FrameCodec, open_bus, socketcan_available
-from onboard.can.bus import resolve_config
+from kestrel.can import BusConfigError, FrameCodec, open_bus, socketcan_available
+from kestrel.can.bus import resolve_config
 
 
 def test_default_is_the_virtual_bus(monkeypatch, tmp_path):
@@ -84,7 +84,7 @@ def test_remote_bus_across_processes():
                 time.sleep(0.2)
         with rx:
             code = (
-                "from onboard.can import open_bus, FrameCodec\n"
+                "from kestrel.can import open_bus, FrameCodec\n"
                 f"b = open_bus('remote', {url!r})\n"
                 "b.send(FrameCodec().encode('PackTelemetry', {'PackId': 9, 'Phase': 1, "
                 "'Voltage': 15.0, 'Temperature': 25.0, 'Current': 2.0}))\n"

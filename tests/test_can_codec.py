@@ -1,4 +1,4 @@
-"""The DBC codec and its end-to-end protection (onboard.can.codec / e2e)."""
+"""The DBC codec and its end-to-end protection (kestrel.can.codec / e2e)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from onboard.can import DBC_PATH, FrameCodec
-from onboard.can.e2e import CounterStatus, CounterTracker, crc8_sae_j1850
+from kestrel.can import DBC_PATH, FrameCodec
+from kestrel.can.e2e import CounterStatus, CounterTracker, crc8_sae_j1850
 
 TELEMETRY = {"PackId": 3, "Phase": 2, "Voltage": 16.234, "Temperature": 31.5, "Current": -1.2}
 

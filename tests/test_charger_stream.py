@@ -13,8 +13,8 @@ from firmware_sim.charger.pack import PackDesign
 from firmware_sim.charger.stand import COOL, DEAD, TestStand
 from firmware_sim.charger.stream import stream_pack
 from firmware_sim.cli import main
-from onboard.can import FrameCodec, open_bus
-from onboard.cli_support import InputError
+from kestrel.can import FrameCodec, open_bus
+from kestrel.cli import InputError
 
 FAST = PackDesign(acceleration=25.0)
 

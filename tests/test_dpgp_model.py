@@ -9,7 +9,7 @@ from scipy.special import logsumexp
 from ground.motion.base import Prediction
 from ground.motion.dpgp import DPGP
 from ground.motion.gp_threads import blas_single_thread
-from ground.motion.trajectory import Trajectory
+from kestrel.tracks.trajectory import Trajectory
 
 
 def _line(track: str, start, velocity, n: int, rng, dt: float = 5.0, noise: float = 0.5):

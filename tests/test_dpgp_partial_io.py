@@ -17,8 +17,8 @@ from ground.motion.partial import (
     initial_completion,
     observed_span,
 )
-from ground.motion.trajectory import Trajectory
-from onboard.cli_support import InputError
+from kestrel.cli import InputError
+from kestrel.tracks.trajectory import Trajectory
 
 
 def _partial(tr: Trajectory, gap: slice, r_obs: float = 30.0) -> PartialTrajectory:

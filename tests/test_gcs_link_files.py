@@ -11,8 +11,8 @@ import pytest
 
 from ground.cli import main as ground_main
 from ground.link.progress import FILENAME, MissionProgress
-from ground.link.signing import read_key
-from onboard.cli_support import InputError
+from kestrel.cli import InputError
+from kestrel.mavlink.signing import read_signing_key as read_key
 
 KEY = bytes(range(32))
 

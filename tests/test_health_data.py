@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from onboard.cli_support import InputError
+from kestrel.cli import InputError
 from onboard.health.data import load_cycles, load_dataset, load_packs, remaining_lives
 
 HEADER = "pack_id,cycle,t_s,voltage_v,temp_c\n"

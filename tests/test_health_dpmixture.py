@@ -12,7 +12,7 @@ from scipy import integrate, optimize, stats
 from scipy.special import gammaln
 from sklearn.metrics import adjusted_rand_score
 
-from onboard.cli_support import InputError
+from kestrel.cli import InputError
 from onboard.health.curves import compute_stats, stats_from_arrays
 from onboard.health.dpmixture import CoolingBehaviourModel
 from onboard.health.synthetic import DEFAULT_BEHAVIOURS, sample_mixture

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from onboard.cli_support import InputError
+from kestrel.cli import InputError
 from onboard.health.dpmixture import CoolingBehaviourModel
 from onboard.health.life import RemainingLifeTracker, pmf_quantile
 from onboard.health.synthetic import DEFAULT_BEHAVIOURS, sample_mixture

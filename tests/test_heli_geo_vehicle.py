@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from firmware_sim.heli.geo import GeoOrigin
 from firmware_sim.heli.params import ParamStore, default_params
 from firmware_sim.heli.vehicle import (
     ACCEPTED,
@@ -17,6 +16,7 @@ from firmware_sim.heli.vehicle import (
     UNSUPPORTED,
     Vehicle,
 )
+from kestrel.geo import GeoOrigin
 
 
 def test_geo_roundtrip_and_scale():
@@ -24,8 +24,8 @@ def test_geo_roundtrip_and_scale():
     lat, lon = o.to_geo(1000.0, 2000.0)
     assert lat > o.lat_deg and lon > o.lon_deg
     assert o.to_local(lat, lon) == pytest.approx((1000.0, 2000.0), abs=1e-6)
-    # one degree of latitude is ~111 km
-    assert o.to_local(o.lat_deg + 1.0, o.lon_deg)[1] == pytest.approx(111319.5, rel=1e-3)
+    # one degree of latitude is R·π/180 on the mean-radius sphere (~111.2 km)
+    assert o.to_local(o.lat_deg + 1.0, o.lon_deg)[1] == pytest.approx(111194.9, rel=1e-5)
     assert GeoOrigin.parse("1.5,2.5").alt_m == 10.0
     with pytest.raises(ValueError):
         GeoOrigin.parse("1")

@@ -16,7 +16,7 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
 from firmware_sim.heli.sim import HeliSim, icao_for, load_signing_key  # noqa: E402
-from onboard.cli_support import InputError  # noqa: E402
+from kestrel.cli import InputError  # noqa: E402
 
 M = mavutil.mavlink
 VENV_BIN = Path(sys.executable).parent

@@ -10,7 +10,7 @@ import pytest
 from ground.cli import main as ground_main
 from ground.missions.compare import compare, episodes_to_plateau, load_summary
 from ground.missions.results import ci95_halfwidth
-from onboard.cli_support import InputError
+from kestrel.cli import InputError
 
 
 def _doc(planner: str, runs, scenario: str = "corridor") -> dict:

@@ -17,8 +17,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from onboard.can import FrameCodec
-from onboard.can.e2e import crc8_sae_j1850
+from kestrel.can import FrameCodec
+from kestrel.can.e2e import crc8_sae_j1850
 from onboard.monitor.monitor import Monitor
 from onboard.monitor.segmenter import (
     RestSegmenter,
@@ -233,7 +233,7 @@ def test_state_resume_equals_uninterrupted_run(tmp_path) -> None:
 
 
 def test_state_written_with_other_settings_is_refused(tmp_path) -> None:
-    from onboard.cli_support import InputError
+    from kestrel.cli import InputError
 
     make_monitor(state_dir=tmp_path).run(frames(cycles=2))
     with pytest.raises(InputError, match="threshold_w"):
@@ -327,7 +327,7 @@ def test_recorded_logs_in_every_format_replay_to_the_same_reports(tmp_path, suff
 
 
 def test_unreadable_log_lines_are_counted_and_skipped(tmp_path) -> None:
-    from onboard.cli_support import InputError
+    from kestrel.cli import InputError
     from onboard.monitor.intake import LogStats, log_messages
 
     msgs = frames(cycles=2)

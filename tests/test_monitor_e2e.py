@@ -26,7 +26,7 @@ from test_monitor_support import (
     trained_model_path,
 )
 
-from onboard.can import FrameCodec, open_bus, socketcan_available
+from kestrel.can import FrameCodec, open_bus, socketcan_available
 from onboard.monitor.intake import bus_messages, log_messages
 from onboard.monitor.monitor import Monitor
 from onboard.monitor.outputs import HealthReport
@@ -156,7 +156,7 @@ def _charger_cmd(port: int, cycles: int) -> list[str]:
                 str(STREAM_SEED), "--cycles", str(cycles), "--can-interface", "remote",
                 "--can-channel", chan]
     code = (f"import sys; sys.path.insert(0, {str(ROOT / 'tests')!r});"
-            "from test_monitor_support import stream; from onboard.can import open_bus\n"
+            "from test_monitor_support import stream; from kestrel.can import open_bus\n"
             f"with open_bus('remote', {chan!r}) as b: stream(b, {STREAM_SEED}, cycles={cycles})")
     return [sys.executable, "-c", code]
 
@@ -204,7 +204,7 @@ def test_socketcan_vcan0() -> None:
         bus_a = open_bus("socketcan", "vcan0")
         bus_b = open_bus("socketcan", "vcan0")
     except Exception as exc:  # noqa: BLE001
-        pytest.skip(f"vcan0 not set up ({exc}); see onboard.can.bus for the set-up commands")
+        pytest.skip(f"vcan0 not set up ({exc}); see kestrel.can.bus for the set-up commands")
     reports: list[HealthReport] = []
     with bus_a, bus_b:
         th = threading.Thread(target=stream, args=(bus_a, STREAM_SEED), kwargs={"cycles": 6})

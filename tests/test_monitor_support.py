@@ -70,7 +70,7 @@ def stream(bus: can.BusABC, seed: int = STREAM_SEED, pack_id: int = 1,
 
         return stream_pack(bus, seed, pack_id=pack_id, max_cycles=cycles)
     from firmware_sim.charger.stand import TestStand
-    from onboard.can import FrameCodec
+    from kestrel.can import FrameCodec
 
     codec = FrameCodec()
     stand = TestStand(seed, pack_id=pack_id, max_cycles=cycles)

@@ -10,11 +10,11 @@ import pytest
 
 from firmware_sim.world.scenarios import get_scenario
 from ground.cli import main
-from ground.data.tracks import read_tracks, write_labels, write_tracks
 from ground.motion.base import Prediction
 from ground.motion.clusters import co_clustering_errors, run_clusters
 from ground.motion.evaluate import make_cuts, run_predict_eval
-from ground.motion.trajectory import Trajectory
+from kestrel.tracks.track_csv import read_tracks, write_labels, write_tracks
+from kestrel.tracks.trajectory import Trajectory
 
 
 @pytest.fixture(scope="module")
@@ -210,7 +210,7 @@ def test_run_clusters_with_factory_and_missing_label() -> None:
                        model_factory=lambda s: Fake())
     assert [c["n_patterns"] for c in doc["counts"]] == [1, 2, 2, 2]
     assert doc["co_clustering"]["same_pattern_split"] == 0.0
-    from onboard.cli_support import InputError
+    from kestrel.cli import InputError
 
     with pytest.raises(InputError, match="labels lack"):
         run_clusters(trs, {"0": "a"}, model_factory=lambda s: Fake())

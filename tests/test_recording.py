@@ -9,7 +9,7 @@ from pathlib import Path
 
 import rerun as rr
 
-from onboard.recording import open_recording, rrd_path
+from kestrel.recording import open_recording, rrd_path
 
 
 def _rerun_cli() -> str:

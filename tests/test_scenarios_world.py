@@ -79,7 +79,7 @@ def test_unknown_scenario() -> None:
 
 def test_cli_tracks_writes_csv_and_labels(tmp_path: Path) -> None:
     from firmware_sim.cli import main
-    from ground.data.tracks import read_labels, read_tracks
+    from kestrel.tracks.track_csv import read_labels, read_tracks
 
     out, lab = tmp_path / "b.csv", tmp_path / "l.csv"
     rc = main(["tracks", "--scenario", "blocks", "--n", "7", "--seed", "5", "--out", str(out),

@@ -8,22 +8,22 @@ import numpy as np
 import pytest
 
 from ground.data.ais import (
-    LocalFrame,
     TripParams,
     ais_trips,
     read_traj,
     remove_spikes,
     split_trips,
 )
-from ground.data.tracks import (
+from kestrel.cli import InputError
+from kestrel.geo import GeoOrigin
+from kestrel.tracks.track_csv import (
     read_labels,
     read_track_table,
     read_tracks,
     write_labels,
     write_tracks,
 )
-from ground.motion.trajectory import Trajectory
-from onboard.cli_support import InputError
+from kestrel.tracks.trajectory import Trajectory
 
 
 def _write(p: Path, text: str) -> Path:
@@ -118,7 +118,7 @@ def test_read_traj_excerpt(tmp_path: Path) -> None:
 
 
 def test_local_frame_roundtrip_and_scale() -> None:
-    f = LocalFrame(-74.0, 40.7)
+    f = GeoOrigin(lat_deg=40.7, lon_deg=-74.0)
     xy = f.to_xy(np.array([-74.0, -73.99]), np.array([40.7, 40.71]))
     np.testing.assert_allclose(xy[0], [0, 0])
     assert 840 < xy[1, 0] < 850 and 1110 < xy[1, 1] < 1113  # 0.01° lon/lat at 40.7° N
@@ -166,7 +166,7 @@ def test_spikes_dropped_and_short_trips_removed(tmp_path: Path) -> None:
     assert not keep[7] and keep.sum() == 19
     start = np.datetime64("2020-12-07T10:00:00")
     fixes = []
-    f = LocalFrame(-74.0, 40.7)
+    f = GeoOrigin(lat_deg=40.7, lon_deg=-74.0)
     ll = f.to_lonlat(xy)
     for k in range(20):
         ts = str(start + np.timedelta64(int(t[k]), "s")).replace("T", " ")
@@ -197,7 +197,7 @@ def test_real_ny_harbor_file_smoke() -> None:
     assert len(vessels) > 10
     trips, extras, frame = ais_trips(vessels, TripParams(downsample_s=60.0))
     assert len(trips) > 20
-    assert abs(frame.lon0 + 74.0) < 0.5 and abs(frame.lat0 - 40.65) < 0.5
+    assert abs(frame.lon_deg + 74.0) < 0.5 and abs(frame.lat_deg - 40.65) < 0.5
     for tr in trips:
         assert len(tr) >= 5 and tr.t[-1] - tr.t[0] >= 300
         assert np.all(np.diff(tr.t) >= 60.0 - 1e-9)

@@ -19,8 +19,8 @@ from firmware_sim.world.mission_env import (
     load_mission,
 )
 from firmware_sim.world.world import Camera, Helicopter, World
-from ground.motion.trajectory import Trajectory
-from onboard.cli_support import InputError
+from kestrel.cli import InputError
+from kestrel.tracks.trajectory import Trajectory
 
 
 def line_track(tid: str, start, vel, n: int = 11, dt: float = 10.0) -> Trajectory:

@@ -18,8 +18,8 @@ import time
 from pathlib import Path
 
 from firmware_sim.charger.pack import PackDesign
-from onboard.can import add_can_arguments, open_bus
-from onboard.cli_support import InputError, common_options
+from kestrel.can import add_can_arguments, open_bus
+from kestrel.cli import InputError, common_options
 
 
 def register(sub: argparse._SubParsersAction) -> None:

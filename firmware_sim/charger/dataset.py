@@ -33,8 +33,8 @@ import numpy as np
 
 from firmware_sim.charger.pack import PackDesign
 from firmware_sim.charger.stand import COOL, StandConfig, TestStand
-from onboard.atomic import write_atomic
-from onboard.progress import progress
+from kestrel.atomic import write_atomic
+from kestrel.progress import progress
 
 COOLING_COLUMNS = ("pack_id", "cycle", "t_s", "voltage_v", "temp_c")
 PACKS_COLUMNS = ("pack_id", "cycles_to_death")

@@ -14,7 +14,7 @@ status bits). The stand samples every 20–60 s, so in practice every sample car
 pair. After the pack dies a last ``PackTiming``/``PackTelemetry`` pair with Phase 4 (dead) is
 sent.
 
-All frames are built by :class:`onboard.can.FrameCodec` from ``kestrel.dbc`` (no hand-packed
+All frames are built by :class:`kestrel.can.FrameCodec` from ``kestrel.dbc`` (no hand-packed
 bytes) and carry the *simulated* time in ``timestamp``. Values outside the DBC ranges are
 saturated as a real sensor front end would (e.g. a temperature spike above 120 °C).
 
@@ -37,8 +37,8 @@ import can
 
 from firmware_sim.charger.pack import PackDesign
 from firmware_sim.charger.stand import CHARGE, DEAD, Sample, StandConfig, TestStand
-from onboard.can import FrameCodec
-from onboard.cli_support import InputError
+from kestrel.can import FrameCodec
+from kestrel.cli import InputError
 
 
 @dataclass(frozen=True)
@@ -117,7 +117,7 @@ def stream_pack(
 
     Parameters
     ----------
-    bus: an open python-can bus (e.g. from :func:`onboard.can.open_bus`).
+    bus: an open python-can bus (e.g. from :func:`kestrel.can.open_bus`).
     pack_seed: the pack's seed (the same seed is the same pack as ``TestStand(pack_seed)``).
     pack_id: 0..255, the ``PackId`` of the frames.
     max_cycles: stop after this many cycles (``None``: run until the pack dies).

@@ -17,7 +17,7 @@ import math
 import signal
 import sys
 
-from onboard.cli_support import InputError, common_options
+from kestrel.cli import InputError, common_options
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -52,8 +52,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from firmware_sim.heli.geo import GeoOrigin
     from firmware_sim.heli.sim import HeliSim, load_signing_key
+    from kestrel.geo import GeoOrigin
 
     if not (math.isfinite(args.speedup) and args.speedup > 0):
         raise InputError(f"--speedup must be a positive number, got {args.speedup}")

@@ -15,7 +15,7 @@ Telemetry (rates in Hz, wall clock, changeable with MAV_CMD_SET_MESSAGE_INTERVAL
 HEARTBEAT 1, SYS_STATUS 1, GPS_RAW_INT 1, BATTERY_STATUS 1, LOCAL_POSITION_NED 4,
 GLOBAL_POSITION_INT 4, ATTITUDE 4, VFR_HUD 2, HOME_POSITION 0.2, GPS_GLOBAL_ORIGIN 0.2
 (the geodetic origin of the world frame: world x east = LOCAL_NED y, world y north =
-LOCAL_NED x; :class:`firmware_sim.heli.geo.GeoOrigin` converts target lat/lon back).
+LOCAL_NED x; :class:`kestrel.geo.GeoOrigin` converts target lat/lon back).
 
 Targets. Every world step (the scenario's ``dt_s`` of simulated time) starts with SYSTEM_TIME
 (``time_boot_ms`` = the step's simulated time); then each target the camera
@@ -54,9 +54,7 @@ import numpy as np
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
-from firmware_sim.heli.geo import GeoOrigin  # noqa: E402
 from firmware_sim.heli.params import ParamStore, default_params  # noqa: E402
-from firmware_sim.heli.signing_key import read_signing_key
 from firmware_sim.heli.vehicle import (  # noqa: E402
     ACCEPTED,
     DENIED,
@@ -71,7 +69,9 @@ from firmware_sim.heli.vehicle import (  # noqa: E402
 )
 from firmware_sim.world.mission_env import load_mission  # noqa: E402
 from firmware_sim.world.world import Camera, World  # noqa: E402
-from onboard.cli_support import InputError  # noqa: E402
+from kestrel.cli import InputError  # noqa: E402
+from kestrel.geo import GeoOrigin  # noqa: E402
+from kestrel.mavlink.signing import read_signing_key
 
 mavlink = mavutil.mavlink
 log = logging.getLogger(__name__)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from onboard.cli_support import InputError, common_options
+from kestrel.cli import InputError, common_options
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -30,7 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _tracks(args: argparse.Namespace) -> int:
     from firmware_sim.world.scenarios import get_scenario
-    from ground.data.tracks import write_labels, write_tracks
+    from kestrel.tracks.track_csv import write_labels, write_tracks
 
     if args.n < 1:
         raise InputError(f"--n must be at least 1, got {args.n}")

@@ -45,8 +45,8 @@ import numpy as np
 
 from firmware_sim.world.replay import ReplayTracks, read_tracks_csv
 from firmware_sim.world.world import Camera, World
-from ground.motion.trajectory import Trajectory
-from onboard.cli_support import InputError
+from kestrel.cli import InputError
+from kestrel.tracks.trajectory import Trajectory
 
 MILE_M = 1609.344
 

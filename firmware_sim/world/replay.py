@@ -5,7 +5,7 @@ timestamps normal. Episode ``e`` uses ``targets_per_episode`` consecutive tracks
 permutation of all tracks (wrapping around), each shifted to start at ``t = 0`` — so all
 targets of an episode start together, as in the thesis's multi-target scenarios (§3.3.3).
 
-Parsing is :func:`ground.data.tracks.read_tracks` (the one reader of the format).
+Parsing is :func:`kestrel.tracks.track_csv.read_tracks` (the one reader of the format).
 """
 
 from __future__ import annotations
@@ -14,13 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ground.data.tracks import read_tracks
-from ground.motion.trajectory import Trajectory
-from onboard.cli_support import InputError
+from kestrel.cli import InputError
+from kestrel.tracks.track_csv import read_tracks
+from kestrel.tracks.trajectory import Trajectory
 
 
 def read_tracks_csv(path: str | Path) -> list[Trajectory]:
-    """Read a trajectory CSV with :func:`ground.data.tracks.read_tracks`; keep tracks with at
+    """Read a trajectory CSV with :func:`kestrel.tracks.track_csv.read_tracks`; keep tracks with at
     least two fixes. Bad input raises :class:`InputError` ("FILE:LINE: reason")."""
     if not Path(path).is_file():
         raise InputError(f"{path}: no such file")

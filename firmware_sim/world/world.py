@@ -21,7 +21,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ground.motion.trajectory import Trajectory
+from kestrel.tracks.trajectory import Trajectory
 
 
 class World:

@@ -34,7 +34,7 @@ from filterpy.kalman import KalmanFilter
 
 from ground.belief.disc import split_by_disc, standard_normal_points
 from ground.belief.predictor import BeliefPredictor
-from ground.motion.trajectory import Trajectory
+from kestrel.tracks.trajectory import Trajectory
 
 
 @dataclass(frozen=True)

@@ -35,7 +35,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from ground.motion.trajectory import Trajectory
+from kestrel.tracks.trajectory import Trajectory
 
 log = logging.getLogger(__name__)
 

@@ -51,34 +51,11 @@ from datetime import UTC, datetime
 
 import numpy as np
 
-from ground.motion.trajectory import Trajectory
-from onboard.cli_support import InputError
+from kestrel.cli import InputError
+from kestrel.geo import GeoOrigin
+from kestrel.tracks.trajectory import Trajectory
 
-EARTH_RADIUS_M = 6_371_008.8
 DOMAINS = {"terrestrial", "generic", "cartesian2d", "cartesian3d"}
-
-
-@dataclass(frozen=True)
-class LocalFrame:
-    """Equirectangular local tangent frame about ``(lon0, lat0)`` degrees (see module doc)."""
-
-    lon0: float
-    lat0: float
-
-    def to_xy(self, lon: np.ndarray, lat: np.ndarray) -> np.ndarray:
-        """(N, 2) metres east/north of the origin."""
-        k = np.pi / 180.0
-        x = EARTH_RADIUS_M * np.cos(self.lat0 * k) * (np.asarray(lon) - self.lon0) * k
-        y = EARTH_RADIUS_M * (np.asarray(lat) - self.lat0) * k
-        return np.column_stack([x, y])
-
-    def to_lonlat(self, xy: np.ndarray) -> np.ndarray:
-        """Inverse of :meth:`to_xy`: (N, 2) lon, lat degrees."""
-        k = np.pi / 180.0
-        p = np.atleast_2d(xy)
-        lon = self.lon0 + p[:, 0] / (EARTH_RADIUS_M * np.cos(self.lat0 * k) * k)
-        lat = self.lat0 + p[:, 1] / (EARTH_RADIUS_M * k)
-        return np.column_stack([lon, lat])
 
 
 @dataclass(frozen=True)
@@ -111,7 +88,7 @@ def read_traj(path: str | os.PathLike[str]) -> list[VesselFixes]:
     Malformed lines raise :class:`InputError` ``"FILE:LINE: reason"``. Trajectories without
     object ids use their line's uuid (or the line number) as the vessel id.
     """
-    from ground.data.tracks import open_text
+    from kestrel.tracks.track_csv import open_text
 
     name = str(path)
     per: dict[str, list[tuple[float, float, float]]] = {}
@@ -331,9 +308,9 @@ def _trim_slow(t: np.ndarray, xy: np.ndarray, idx: np.ndarray, v_min: float) -> 
 def ais_trips(
     vessels: list[VesselFixes],
     params: TripParams | None = None,
-    frame: LocalFrame | None = None,
+    frame: GeoOrigin | None = None,
     days: set[str] | None = None,
-) -> tuple[list[Trajectory], dict[str, dict[str, str]], LocalFrame]:
+) -> tuple[list[Trajectory], dict[str, dict[str, str]], GeoOrigin]:
     """Run the pipeline of the module docstring. Returns (trips, extras per trip, frame).
 
     ``days``: keep only trips whose first fix falls on one of these UTC dates
@@ -344,7 +321,7 @@ def ais_trips(
     if frame is None:
         lon = np.concatenate([v.lon for v in vessels])
         lat = np.concatenate([v.lat for v in vessels])
-        frame = LocalFrame(float(np.mean(lon)), float(np.mean(lat)))
+        frame = GeoOrigin(lat_deg=float(np.mean(lat)), lon_deg=float(np.mean(lon)), alt_m=0.0)
     trajs: list[Trajectory] = []
     extras: dict[str, dict[str, str]] = {}
     for v in vessels:
@@ -361,5 +338,5 @@ def ais_trips(
             tid = f"{v.vessel_id}-{k}"
             trajs.append(Trajectory(tid, t[idx], xy[idx]))
             extras[tid] = {"vessel_id": v.vessel_id, "day": day,
-                           "lon0": repr(frame.lon0), "lat0": repr(frame.lat0)}
+                           "lon0": repr(frame.lon_deg), "lat0": repr(frame.lat_deg)}
     return trajs, extras, frame

@@ -4,8 +4,6 @@
   ``common`` dialect) that tracks the vehicle's state, heartbeats as a GCS at 1 Hz, issues
   commands with retries until COMMAND_ACK, survives loss/corruption/link drops, signs.
 - :mod:`ground.link.state` — :class:`VehicleState`, what the link knows of the vehicle.
-- :mod:`ground.link.signing` — :func:`read_key` (same key-file format as
-  ``firmware-sim heli --signing-key-file``).
 - :mod:`ground.link.remote_env` — :class:`MavlinkMissionEnv`, the lockstep
   :class:`~firmware_sim.world.mission_env.MissionEnv` interface over a real-time vehicle.
 - :mod:`ground.link.progress` — :class:`MissionProgress`, atomically persisted mission

@@ -12,7 +12,7 @@ import argparse
 import json
 import sys
 
-from onboard.cli_support import InputError, common_options
+from kestrel.cli import InputError, common_options
 
 DEFAULT_URL = "udpin:127.0.0.1:14550"
 
@@ -36,7 +36,7 @@ def run_status(args: argparse.Namespace) -> int:
     import math
 
     from ground.link.link import MavLink, mavlink
-    from ground.link.signing import read_key
+    from kestrel.mavlink.signing import read_signing_key as read_key
 
     if not (math.isfinite(args.timeout) and args.timeout > 0):
         raise InputError(f"--timeout must be > 0, got {args.timeout}")

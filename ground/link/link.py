@@ -46,9 +46,9 @@ import numpy as np
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
-from firmware_sim.heli.geo import GeoOrigin  # noqa: E402
 from ground.link.state import TargetReport, VehicleState  # noqa: E402
-from onboard.cli_support import InputError  # noqa: E402
+from kestrel.cli import InputError  # noqa: E402
+from kestrel.geo import GeoOrigin  # noqa: E402
 
 mavlink = mavutil.mavlink
 log = logging.getLogger(__name__)

@@ -15,8 +15,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from onboard.atomic import write_json_atomic
-from onboard.cli_support import InputError
+from kestrel.atomic import write_json_atomic
+from kestrel.cli import InputError
 
 FORMAT = "kestrel-mission-progress"
 VERSION = 1

@@ -2,9 +2,9 @@
 
 Frames: MAVLink LOCAL_NED is (x north, y east, z down) about the EKF origin; the world frame
 of the missions is (x east, y north) metres about the same origin
-(:mod:`firmware_sim.heli.geo`), so ``world = (local.y, local.x)``. Geodetic positions
+(:mod:`kestrel.geo`), so ``world = (local.y, local.x)``. Geodetic positions
 (GLOBAL_POSITION_INT, ADSB_VEHICLE, CAMERA_TRACKING_GEO_STATUS) go back to the world frame
-with :class:`~firmware_sim.heli.geo.GeoOrigin` built from GPS_GLOBAL_ORIGIN.
+with :class:`~kestrel.geo.GeoOrigin` built from GPS_GLOBAL_ORIGIN.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from firmware_sim.heli.geo import GeoOrigin
+from kestrel.geo import GeoOrigin
 
 
 @dataclass

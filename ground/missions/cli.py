@@ -23,8 +23,8 @@ import sys
 from pathlib import Path
 
 from ground.motion.dpgp_options import add_dpgp_argument, parse_dpgp_options
-from onboard.cli_support import InputError, common_options
-from onboard.progress import progress
+from kestrel.cli import InputError, common_options
+from kestrel.progress import progress
 
 DEFAULT_URL = "udpin:127.0.0.1:14550"
 #: the planner names of :data:`ground.planner.policies.PLANNERS`, repeated here so that
@@ -233,8 +233,8 @@ def _fly_mavlink(args: argparse.Namespace, settings, recorder) -> tuple[list, di
     from dataclasses import asdict
 
     from ground.link.link import LinkError
-    from ground.link.signing import read_key
     from ground.missions.runner import run_mavlink
+    from kestrel.mavlink.signing import read_signing_key as read_key
 
     key = read_key(args.signing_key_file) if args.signing_key_file is not None else None
 

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from ground.missions.results import ci95_halfwidth
-from onboard.cli_support import InputError
+from kestrel.cli import InputError
 
 
 def load_summary(path: str | Path) -> dict[str, Any]:

@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from onboard.atomic import write_atomic
-from onboard.cli_support import InputError
+from kestrel.atomic import write_atomic
+from kestrel.cli import InputError
 
 MARKOV_FORMAT = "kestrel-markov-tracks"
 MARKOV_VERSION = 1
@@ -78,7 +78,7 @@ def load_planner_model(planner: Any, path: str | os.PathLike[str], n_learned: in
         planner.predictor.model = load_model(p)
     elif planner.name == "markov":
         from ground.motion.baselines import MarkovModel
-        from ground.motion.trajectory import Trajectory
+        from kestrel.tracks.trajectory import Trajectory
 
         try:
             doc = json.loads(p.read_text())

@@ -23,7 +23,7 @@ import numpy as np
 from scipy import stats
 
 from ground.missions.runner import EpisodeResult
-from onboard.atomic import write_json_atomic as _write_json_atomic
+from kestrel.atomic import write_json_atomic as _write_json_atomic
 
 
 def ci95_halfwidth(values: Sequence[float]) -> float:

@@ -26,7 +26,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from ground.missions.runner import StepRecord
-from onboard.recording import open_recording
+from kestrel.recording import open_recording
 
 RED = (220, 40, 40)
 GREEN = (40, 180, 60)

@@ -1,7 +1,7 @@
 """The interface every motion model (DPGP and the baselines) offers the rest of kestrel.
 
 scikit-learn conventions: ``__init__`` stores parameters only; ``fit`` learns from a list of
-:class:`~ground.motion.trajectory.Trajectory` and returns ``self``; learned attributes end in
+:class:`~kestrel.tracks.trajectory.Trajectory` and returns ``self``; learned attributes end in
 ``_``; ``random_state`` seeds anything stochastic.
 
 ``predict(history, horizons_s)`` answers: having seen ``history`` (a track up to now), where
@@ -18,7 +18,7 @@ from typing import Protocol, Self, runtime_checkable
 
 import numpy as np
 
-from ground.motion.trajectory import Trajectory
+from kestrel.tracks.trajectory import Trajectory
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,7 @@ import numpy as np
 from ground.motion.base import Prediction
 from ground.motion.dpgp import DPGP
 from ground.motion.moment_matching import mix_gaussians
-from ground.motion.trajectory import Trajectory
+from kestrel.tracks.trajectory import Trajectory
 
 
 def _fit_one(params: dict, seed: int | None, trajectories: list[Trajectory]) -> DPGP:

@@ -24,7 +24,7 @@ import sys
 import numpy as np
 
 from ground.motion.dpgp_options import add_dpgp_argument, parse_dpgp_options
-from onboard.cli_support import InputError, common_options
+from kestrel.cli import InputError, common_options
 
 log = logging.getLogger(__name__)
 
@@ -135,7 +135,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 # -- helpers --------------------------------------------------------------------------------
 def _write_json(path: str, doc: dict) -> None:
-    from ground.data.atomic import write_atomic
+    from kestrel.atomic import write_atomic
 
     write_atomic(path, json.dumps(doc, indent=2, allow_nan=True) + "\n", gzip_by_suffix=False)
 
@@ -197,7 +197,7 @@ def _require_dpgp() -> None:
 
 # -- commands -------------------------------------------------------------------------------
 def _train(args: argparse.Namespace) -> int:
-    from ground.data.tracks import read_tracks
+    from kestrel.tracks.track_csv import read_tracks
 
     _require_dpgp()
     from ground.motion.dpgp import DPGP
@@ -214,8 +214,8 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _predict_eval(args: argparse.Namespace) -> int:
-    from ground.data.tracks import read_tracks
     from ground.motion.evaluate import plot_results, run_predict_eval
+    from kestrel.tracks.track_csv import read_tracks
 
     try:
         horizons = [float(x) for x in args.horizons.split(",") if x.strip()]
@@ -312,8 +312,8 @@ def _print_table(doc: dict) -> None:
 
 
 def _clusters(args: argparse.Namespace) -> int:
-    from ground.data.tracks import read_labels, read_tracks
     from ground.motion.clusters import plot_counts, run_clusters
+    from kestrel.tracks.track_csv import read_labels, read_tracks
 
     _require_dpgp()
     tracks = read_tracks(args.tracks)
@@ -342,8 +342,9 @@ def _clusters(args: argparse.Namespace) -> int:
 
 
 def _tracks_from_ais(args: argparse.Namespace) -> int:
-    from ground.data.ais import LocalFrame, TripParams, ais_trips, read_traj
-    from ground.data.tracks import write_tracks
+    from ground.data.ais import TripParams, ais_trips, read_traj
+    from kestrel.geo import GeoOrigin
+    from kestrel.tracks.track_csv import write_tracks
 
     params = TripParams(
         max_speed_mps=args.max_speed_mps, downsample_s=args.downsample_s,
@@ -356,7 +357,7 @@ def _tracks_from_ais(args: argparse.Namespace) -> int:
             lon0, lat0 = (float(x) for x in args.origin.split(","))
         except ValueError:
             raise InputError(f"--origin must be LON,LAT, got {args.origin!r}") from None
-        frame = LocalFrame(lon0, lat0)
+        frame = GeoOrigin(lat_deg=lat0, lon_deg=lon0, alt_m=0.0)
     days = {d.strip() for d in args.days.split(",") if d.strip()} if args.days else None
     vessels = read_traj(args.traj)
     trips, extras, frame = ais_trips(vessels, params, frame=frame, days=days)
@@ -365,6 +366,6 @@ def _tracks_from_ais(args: argparse.Namespace) -> int:
     write_tracks(args.out, trips, extras, extra_columns=["vessel_id", "day", "lon0", "lat0"])
     if not args.quiet:
         sys.stderr.write(f"{len(vessels)} vessels → {len(trips)} trips, "
-                         f"{sum(len(t) for t in trips)} fixes; origin lon0={frame.lon0:.6f} "
-                         f"lat0={frame.lat0:.6f} → {args.out}\n")
+                         f"{sum(len(t) for t in trips)} fixes; origin lon0={frame.lon_deg:.6f} "
+                         f"lat0={frame.lat_deg:.6f} → {args.out}\n")
     return 0

@@ -19,8 +19,8 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from ground.motion.trajectory import Trajectory
-from onboard.cli_support import InputError
+from kestrel.cli import InputError
+from kestrel.tracks.trajectory import Trajectory
 
 
 def co_clustering_errors(assignments: Sequence, labels: Sequence) -> dict[str, float]:
@@ -56,7 +56,7 @@ def run_clusters(
     offer ``add_trajectory``, ``n_patterns_`` and ``assignments_`` (one pattern index per
     trajectory added, in order).
     """
-    from onboard.progress import progress
+    from kestrel.progress import progress
 
     if model_factory is None:
         from ground.motion.dpgp import DPGP

@@ -91,7 +91,7 @@ from ground.motion.moment_matching import (
     mix_gaussians,
     propagate_stacked,
 )
-from ground.motion.trajectory import Trajectory
+from kestrel.tracks.trajectory import Trajectory
 
 log = logging.getLogger(__name__)
 

@@ -39,8 +39,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ground.motion.calibration import CovarianceCalibration, chi2_2_ppf
-from ground.motion.trajectory import Trajectory
-from onboard.cli_support import InputError
+from kestrel.cli import InputError
+from kestrel.tracks.trajectory import Trajectory
 
 log = logging.getLogger(__name__)
 
@@ -255,7 +255,7 @@ def run_predict_eval(
     its covariances calibrated on their cuts (:func:`calibrated_summary`, key
     ``"calibrated"``).
     """
-    from onboard.progress import progress
+    from kestrel.progress import progress
 
     h = np.asarray(sorted(set(float(x) for x in horizons)))
     if len(h) == 0 or np.any(h <= 0):

@@ -13,7 +13,7 @@ and the arrays hold the flow tuples of every training trajectory (concatenated, 
 lengths), the internal pattern label of each trajectory, each pattern's hyperparameters and
 the eq. 3.9 Monte Carlo draws, so that a loaded model predicts exactly as the saved one and
 can keep learning online. Writes are atomic (temporary file in the same directory, fsync,
-``os.replace``). Any problem reading a file raises :class:`onboard.cli_support.InputError`
+``os.replace``). Any problem reading a file raises :class:`kestrel.cli.InputError`
 naming the file. Retained partial-observability completion models
 (``completion_models_``) are not stored; the saved model is the final Gibbs sample.
 """
@@ -29,8 +29,8 @@ import numpy as np
 
 from ground.motion.dpgp import DPGP, N_DESC, _Pattern, descriptor
 from ground.motion.dpgp_prior import DataScale, HyperPrior
-from onboard.atomic import write_npz_atomic
-from onboard.cli_support import InputError
+from kestrel.atomic import write_npz_atomic
+from kestrel.cli import InputError
 
 FORMAT = "kestrel-dpgp"
 OPTIONAL_ARRAYS = {"speeds"}

@@ -51,7 +51,7 @@ from scipy.special import logsumexp
 from ground.motion.dpgp import DPGP, descriptor, prepare
 from ground.motion.gp_threads import single_threaded
 from ground.motion.moment_matching import PatternSupport
-from ground.motion.trajectory import Trajectory
+from kestrel.tracks.trajectory import Trajectory
 
 
 @dataclass(frozen=True)

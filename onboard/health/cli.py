@@ -11,9 +11,9 @@ import argparse
 import sys
 from typing import Any
 
-from onboard.atomic import write_json_atomic
-from onboard.cli_support import InputError, common_options
-from onboard.progress import progress
+from kestrel.atomic import write_json_atomic
+from kestrel.cli import InputError, common_options
+from kestrel.progress import progress
 
 
 def _add_data_args(p: argparse.ArgumentParser) -> None:

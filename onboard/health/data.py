@@ -8,7 +8,7 @@ cooling rest that follows each charge (thesis §4.1.1). ``packs.csv``: ``pack_id
 * irregular sampling and differing sample counts per cycle are normal;
 * rows of one (pack, cycle) need not be contiguous, but within a cycle ``t_s`` must be
   non-decreasing in file order (a decrease means a corrupt or mis-merged log);
-* any malformed content raises :class:`onboard.cli_support.InputError` whose message names the
+* any malformed content raises :class:`kestrel.cli.InputError` whose message names the
   file and the (1-based, header = line 1) line, e.g.
   ``cooling_cycles.csv:17: voltage_v 'abc' is not a number``.
 """
@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from onboard.cli_support import InputError
+from kestrel.cli import InputError
 
 CYCLE_COLUMNS = ("pack_id", "cycle", "t_s", "voltage_v", "temp_c")
 PACK_COLUMNS = ("pack_id", "cycles_to_death")

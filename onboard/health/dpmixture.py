@@ -49,8 +49,8 @@ from typing import Any
 import numpy as np
 from scipy.special import gammaln, logsumexp
 
-from onboard.atomic import write_json_atomic
-from onboard.cli_support import InputError
+from kestrel.atomic import write_json_atomic
+from kestrel.cli import InputError
 from onboard.health.curves import (
     DEFAULT_B3_GRID,
     Normalisation,
@@ -406,7 +406,7 @@ class CoolingBehaviourModel:
             *, progress: Any = None) -> CoolingBehaviourModel:
         """Learn behaviours from training cycles and their remaining lives (Algorithm 3).
 
-        ``progress``: optional callable wrapping the sweep iterable (e.g. onboard.progress).
+        ``progress``: optional callable wrapping the sweep iterable (e.g. kestrel.progress).
         """
         self._validate()
         cycles = list(cycles)

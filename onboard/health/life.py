@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from onboard.cli_support import InputError
+from kestrel.cli import InputError
 from onboard.health.dpmixture import CoolingBehaviourModel
 
 STATE_VERSION = 1

@@ -22,8 +22,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from onboard.can import add_can_arguments, open_bus
-from onboard.cli_support import InputError, common_options
+from kestrel.can import add_can_arguments, open_bus
+from kestrel.cli import InputError, common_options
 
 
 def register(sub: argparse._SubParsersAction) -> None:

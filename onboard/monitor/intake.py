@@ -1,13 +1,13 @@
 """Frame intake: a live python-can bus or a recorded log, as one iterator of ``can.Message``.
 
 The monitor has exactly one code path for frames: whatever the source, it consumes an
-``Iterator[can.Message]``. :func:`bus_messages` polls a bus (``onboard.can.open_bus``) until a
+``Iterator[can.Message]``. :func:`bus_messages` polls a bus (``kestrel.can.open_bus``) until a
 stop condition or an idle timeout; :func:`log_messages` reads a python-can log file
 (candump ``.log``, ``.asc``, ``.blf``, ... -- anything ``can.LogReader`` knows).
 
 Log files are bus input too: a malformed line in a candump ``.log`` is counted and skipped
 (:class:`LogStats`), never a crash. Formats whose reader cannot resume after a bad record
-(binary ``.blf``) end the replay with an :class:`~onboard.cli_support.InputError` that names
+(binary ``.blf``) end the replay with an :class:`~kestrel.cli.InputError` that names
 the file and how far it got.
 """
 
@@ -21,7 +21,7 @@ from pathlib import Path
 
 import can
 
-from onboard.cli_support import InputError
+from kestrel.cli import InputError
 
 log = logging.getLogger(__name__)
 

@@ -1,6 +1,6 @@
 """The onboard monitor: bus frames in, health frames and replacement alerts out.
 
-Per frame (O(1)): validate and decode with :class:`onboard.can.FrameCodec` (corruption, loss,
+Per frame (O(1)): validate and decode with :class:`kestrel.can.FrameCodec` (corruption, loss,
 duplicates and out-of-range values are counted there and the frame dropped), pair
 PackTiming + PackTelemetry into a sample (:class:`~onboard.monitor.segmenter.SamplePairer`),
 feed the pack's :class:`~onboard.monitor.segmenter.RestSegmenter` and advance the simulated
@@ -36,7 +36,7 @@ from typing import Any, Protocol
 import can
 import numpy as np
 
-from onboard.can import FrameCodec
+from kestrel.can import FrameCodec
 from onboard.monitor.outputs import HealthReport, alert_frame, health_frames, heartbeat_frame
 from onboard.monitor.segmenter import (
     PHASE_DEAD,
@@ -231,7 +231,7 @@ class Monitor:
         self._rerun = None
 
     def _resume(self, states: dict[int, dict[str, Any]]) -> None:
-        from onboard.cli_support import InputError
+        from kestrel.cli import InputError
 
         for pid, st in states.items():
             where = self.store.path(pid) if self.store else pid

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import can
 
-from onboard.can import FrameCodec
+from kestrel.can import FrameCodec
 
 NEW_BEHAVIOUR_ID = 255
 

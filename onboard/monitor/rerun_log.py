@@ -89,7 +89,7 @@ class RerunLog:
 
     @classmethod
     def open(cls, path: Path, model: Any) -> RerunLog:
-        from onboard.recording import open_recording
+        from kestrel.recording import open_recording
 
         cm = open_recording(name="monitor", path=path, blueprint=blueprint())
         rec = cm.__enter__()

@@ -38,8 +38,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from onboard.atomic import write_json_atomic
-from onboard.cli_support import InputError
+from kestrel.atomic import write_json_atomic
+from kestrel.cli import InputError
 
 FORMAT = "kestrel.monitor.pack_state"
 VERSION = 1

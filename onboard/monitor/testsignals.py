@@ -4,7 +4,7 @@ It is *not* the test-stand simulator (``firmware_sim.charger`` is): it draws sim
 the thesis's shapes (exponential rest voltage, eq. 4.2; cubic-like temperature, eq. 4.3) so
 that monitor logic -- pairing, segmentation, validation, persistence -- can be exercised with
 known ground truth and no trained model. Each sample is a PackTiming + PackTelemetry pair
-encoded with :class:`onboard.can.FrameCodec`.
+encoded with :class:`kestrel.can.FrameCodec`.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from collections.abc import Iterator
 import can
 import numpy as np
 
-from onboard.can import FrameCodec
+from kestrel.can import FrameCodec
 
 
 def pack_frames(

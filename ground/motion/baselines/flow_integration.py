@@ -9,7 +9,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ground.motion.trajectory import Trajectory
+from kestrel.tracks.trajectory import Trajectory
 
 
 def last_velocity(history: Trajectory, n_points: int = 3) -> np.ndarray:

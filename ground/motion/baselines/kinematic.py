@@ -9,7 +9,7 @@ import numpy as np
 
 from ground.motion.base import Prediction
 from ground.motion.baselines.flow_integration import last_velocity
-from ground.motion.trajectory import Trajectory
+from kestrel.tracks.trajectory import Trajectory
 
 
 class Pursuit:

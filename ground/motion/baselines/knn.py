@@ -29,7 +29,7 @@ from scipy.spatial import cKDTree
 
 from ground.motion.base import Prediction
 from ground.motion.baselines.flow_integration import integrate_flow, last_velocity, median_dt
-from ground.motion.trajectory import Trajectory
+from kestrel.tracks.trajectory import Trajectory
 
 
 class KNNFlow:

@@ -36,7 +36,7 @@ import numpy as np
 
 from ground.motion.base import Prediction
 from ground.motion.baselines.flow_integration import last_velocity, median_dt
-from ground.motion.trajectory import Trajectory
+from kestrel.tracks.trajectory import Trajectory
 
 State = tuple[int, int, int, int]
 

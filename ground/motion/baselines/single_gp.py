@@ -30,7 +30,7 @@ from scipy.optimize import minimize
 
 from ground.motion.base import Prediction
 from ground.motion.gp_threads import single_threaded
-from ground.motion.trajectory import Trajectory
+from kestrel.tracks.trajectory import Trajectory
 
 _LOG2PI = np.log(2 * np.pi)
 

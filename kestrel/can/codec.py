@@ -3,7 +3,7 @@
 Every frame kestrel puts on the bus is defined once, in ``kestrel.dbc``. Frames whose DBC
 definition has a ``Counter`` and a ``CRC`` signal are *protected*: the encoder fills in the
 rolling counter (one stream per message and ``PackId``) and the CRC-8 of
-:mod:`onboard.can.e2e`; the decoder checks both.
+:mod:`kestrel.can.e2e`; the decoder checks both.
 
 The decoder never raises on bus input. Each frame ends up in exactly one :class:`FrameStats`
 bucket (``ok`` or one of the fault kinds); faulty frames are dropped and logged (the first
@@ -24,11 +24,11 @@ import can
 import cantools
 from cantools.database.can import Message as DbcMessage
 
-from onboard.can.e2e import CounterStatus, CounterTracker, crc8_sae_j1850
+from kestrel.can.e2e import CounterStatus, CounterTracker, crc8_sae_j1850
 
 log = logging.getLogger(__name__)
 
-DBC_PATH = Path(str(resources.files("onboard.can").joinpath("kestrel.dbc")))
+DBC_PATH = Path(str(resources.files("kestrel.can").joinpath("kestrel.dbc")))
 """Path of the single DBC file both the simulator and the onboard code load."""
 
 _WARN_FIRST = 10

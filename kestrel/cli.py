@@ -22,7 +22,7 @@ class InputError(ValueError):
 
 
 def expected_errors() -> tuple[type[BaseException], ...]:
-    from onboard.can.bus import BusConfigError
+    from kestrel.can.bus import BusConfigError
 
     return (InputError, BusConfigError, FileNotFoundError, IsADirectoryError, PermissionError)
 

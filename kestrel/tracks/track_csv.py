@@ -14,7 +14,7 @@ meaning is unambiguous and strict where it is not):
 - timestamps need not be regular;
 - blank lines are skipped;
 - anything else malformed (missing column, non-numeric or non-finite value, empty track id,
-  too few fields) raises :class:`onboard.cli_support.InputError` ``"FILE:LINE: reason"``.
+  too few fields) raises :class:`kestrel.cli.InputError` ``"FILE:LINE: reason"``.
 
 Tracks are returned in order of first appearance in the file.
 """
@@ -32,9 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ground.data.atomic import write_atomic
-from ground.motion.trajectory import Trajectory
-from onboard.cli_support import InputError
+from kestrel.atomic import write_atomic
+from kestrel.cli import InputError
+from kestrel.tracks.trajectory import Trajectory
 
 REQUIRED = ("track_id", "t_s", "x_m", "y_m")
 GZIP_MAGIC = b"\x1f\x8b"
@@ -143,7 +143,7 @@ def read_tracks(path: str | os.PathLike[str]) -> list[Trajectory]:
 
 
 def _atomic_write(path: str | os.PathLike[str], text: str) -> None:
-    write_atomic(path, text)
+    write_atomic(path, text, gzip_by_suffix=True)
 
 
 def write_tracks(

@@ -2,7 +2,7 @@
 
 A key file holds the 32-byte secret key as 64 hexadecimal digits (surrounding whitespace
 ignored) or as exactly 32 raw bytes. ``firmware-sim heli`` and the ground station
-(:mod:`ground.link.signing`) read it with :func:`read_signing_key`.
+read it with :func:`read_signing_key`.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from onboard.cli_support import InputError
+from kestrel.cli import InputError
 
 KEY_BYTES = 32
 
