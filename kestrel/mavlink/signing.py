@@ -2,7 +2,7 @@
 
 A key file holds the 32-byte secret key as 64 hexadecimal digits (surrounding whitespace
 ignored) or as exactly 32 raw bytes. ``firmware-sim heli`` and the ground station
-read it with :func:`read_signing_key`.
+read it with :func:`read_signing_key` (the only key reader in kestrel).
 """
 
 from __future__ import annotations
@@ -31,3 +31,9 @@ def read_signing_key(path: str | os.PathLike[str]) -> bytes:
         return raw
     raise InputError(f"{p}: signing key must be 64 hex digits or 32 raw bytes "
                      f"(got {len(raw)} bytes)")
+
+
+def check_signing_key(key: bytes | None) -> None:
+    """:class:`InputError` unless ``key`` is None (no signing) or exactly 32 bytes."""
+    if key is not None and len(key) != KEY_BYTES:
+        raise InputError(f"signing key must be {KEY_BYTES} bytes")

@@ -1,0 +1,53 @@
+"""Opening a MAVLink connection the same way on both ends of the link.
+
+The vehicle sends to where ground stations listen (``udpout``), the ground station listens
+(``udpin``); both default to UDP port 14550 on the loopback interface, the port ground
+stations (MAVProxy, QGroundControl) listen on.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from kestrel.cli import InputError
+from kestrel.mavlink.dialect import mavutil
+from kestrel.mavlink.signing import check_signing_key
+
+DEFAULT_VEHICLE_URL = "udpout:127.0.0.1:14550"
+DEFAULT_GCS_URL = "udpin:127.0.0.1:14550"
+
+
+def _accept_all(_mav: Any, _msgid: int) -> bool:
+    return True
+
+
+def open_connection(url: str, sysid: int, compid: int, *, signing_key: bytes | None = None,
+                    accept_unsigned: bool = False) -> Any:
+    """A pymavlink connection on ``url`` (``common`` dialect, robust parsing) as system
+    ``sysid`` / component ``compid``.
+
+    With a 32-byte ``signing_key`` every outgoing message is signed (MAVLink 2 signing,
+    link id 0). Incoming unsigned or badly signed messages are dropped by pymavlink (they
+    arrive as BAD_DATA "Invalid signature") unless ``accept_unsigned``, which passes them on
+    so the caller can count and answer them itself (``msg.get_signed()``).
+    Raises :class:`InputError` for a connection string pymavlink cannot open."""
+    check_signing_key(signing_key)
+    try:
+        conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=compid,
+                                          dialect="common", robust_parsing=True)
+    except Exception as exc:  # noqa: BLE001 - any connection error is bad input
+        raise InputError(f"cannot open MAVLink {url!r}: {exc}") from None
+    if signing_key is not None:
+        conn.setup_signing(signing_key, sign_outgoing=True, link_id=0,
+                           allow_unsigned_callback=_accept_all if accept_unsigned else None)
+    return conn
+
+
+def close_quietly(conn: Any) -> None:
+    """Close ``conn``; a link that is already gone is not an error on shutdown."""
+    if conn is None:
+        return
+    try:
+        conn.close()
+    except Exception:  # noqa: BLE001 - closing a broken socket
+        pass
