@@ -7,19 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from firmware_sim.world.mission_env import (
-    ExplicitTracks,
-    GridAction,
-    GridShareReward,
-    InterceptTrackReward,
-    MissionConfig,
-    MissionEnv,
-    PositionTarget,
-    grid_actions,
-    load_mission,
-)
+from firmware_sim.world.episodes import ExplicitTracks, load_mission
+from firmware_sim.world.mission_env import MissionEnv
 from firmware_sim.world.world import Camera, Helicopter, World
 from kestrel.cli import InputError
+from kestrel.mission.actions import GridAction, PositionTarget, grid_actions
+from kestrel.mission.definition import MissionConfig
+from kestrel.mission.rewards import GridShareReward, InterceptTrackReward
 from kestrel.tracks.trajectory import Trajectory
 
 

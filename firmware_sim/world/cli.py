@@ -1,7 +1,7 @@
 """``firmware-sim tracks``: synthetic target trajectories of the simulated world.
 
 ``firmware-sim tracks --scenario corridor|blocks|city --n N --seed S --out CSV [--labels CSV]``
-writes the trajectory CSV of DESIGN.md (``track_id,t_s,x_m,y_m``) and, optionally, the true
+writes the trajectory CSV (``track_id,t_s,x_m,y_m``) and, optionally, the true
 pattern labels (``track_id,pattern``). See :mod:`firmware_sim.world.scenarios`.
 """
 

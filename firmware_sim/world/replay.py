@@ -1,33 +1,18 @@
 """Replay of real tracks (trajectory CSV ``track_id,t_s,x_m,y_m``) as the targets' true paths.
 
-DESIGN.md format: one row per sample, extra columns ignored, gzip allowed, irregular
-timestamps normal. Episode ``e`` uses ``targets_per_episode`` consecutive tracks of a seeded
-permutation of all tracks (wrapping around), each shifted to start at ``t = 0`` — so all
-targets of an episode start together, as in the thesis's multi-target scenarios (§3.3.3).
-
-Parsing is :func:`kestrel.tracks.track_csv.read_tracks` (the one reader of the format).
+One row per sample, extra columns ignored, gzip allowed, irregular timestamps normal (the file
+is read by :func:`kestrel.mission.replay.read_tracks_csv`, which the ground station also uses
+to derive the same mission definition). Episode ``e`` uses ``targets_per_episode``
+consecutive tracks of a seeded permutation of all tracks (wrapping around), each shifted to
+start at ``t = 0`` — so all targets of an episode start together, as in the thesis's
+multi-target scenarios (§3.3.3).
 """
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
-from kestrel.cli import InputError
-from kestrel.tracks.track_csv import read_tracks
 from kestrel.tracks.trajectory import Trajectory
-
-
-def read_tracks_csv(path: str | Path) -> list[Trajectory]:
-    """Read a trajectory CSV with :func:`kestrel.tracks.track_csv.read_tracks`; keep tracks with at
-    least two fixes. Bad input raises :class:`InputError` ("FILE:LINE: reason")."""
-    if not Path(path).is_file():
-        raise InputError(f"{path}: no such file")
-    tracks = [tr for tr in read_tracks(path) if len(tr) >= 2]
-    if not tracks:
-        raise InputError(f"{path}: no track with at least two fixes")
-    return tracks
 
 
 class ReplayTracks:
@@ -59,13 +44,3 @@ class ReplayTracks:
 
     def labels(self, episode: int) -> list[int | None]:
         return [None] * self.targets_per_episode
-
-    def extent(self) -> tuple[float, float, float, float]:
-        """(xmin, ymin, xmax, ymax) over all tracks."""
-        xy = np.concatenate([tr.xy for tr in self.all_tracks])
-        return (float(xy[:, 0].min()), float(xy[:, 1].min()),
-                float(xy[:, 0].max()), float(xy[:, 1].max()))
-
-    def median_dt(self) -> float:
-        dts = np.concatenate([np.diff(tr.t) for tr in self.all_tracks])
-        return float(np.median(dts))

@@ -17,10 +17,11 @@ plus Gaussian position noise ``noise_m``.
   square, 254.5 m cells); cars drive along the street grid on a fixed set of routes
   (origin → destination, going x-first or y-first), one true pattern per route.
 
-The missions code uses the same specs for the world the helicopter flies over: query
-``spec.bounds``, ``spec.obstacles``, ``spec.starts``, ``spec.destinations``, draw targets with
-:meth:`ScenarioSpec.sample_track` (online, one at a time) or :meth:`ScenarioSpec.generate`
-(batch). Same seed → same tracks.
+Region, obstacles and step length come from the mission definition
+(:data:`kestrel.mission.definition.REGIONS`), which the ground station reads too; the rest of
+the geometry (start and destination points, routes, speeds, noise) only the target generator
+needs. Draw targets with :meth:`ScenarioSpec.sample_track` (online, one at a time) or
+:meth:`ScenarioSpec.generate` (batch). Same seed → same tracks.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from kestrel.mission.definition import BLOCKS_ENTRY, REGIONS
 from kestrel.tracks.trajectory import Trajectory
 
 Point = tuple[float, float]
@@ -271,25 +273,30 @@ class CitySpec(ScenarioSpec):
         return way, f"r{i}-{'xy' if xfirst else 'yx'}"
 
 
-CITY_SIDE_M = float(np.sqrt(10.0) * 1609.344)  # 10 square miles → 5089 m side
+def _region(name: str) -> dict:
+    """Region, obstacles and step length of ``name`` from the mission definition
+    (:data:`kestrel.mission.definition.REGIONS`: one copy of the numbers for both ends)."""
+    r = REGIONS[name]
+    return {"bounds": Rect(*r.bounds), "obstacles": tuple(Rect(*o) for o in r.obstacles),
+            "dt_s": r.dt_s}
+
 
 SCENARIOS: dict[str, ScenarioSpec] = {
     "corridor": CorridorSpec(
-        name="corridor", bounds=Rect(-50.0, 0.0, 1050.0, 400.0),
+        name="corridor", **_region("corridor"),
         starts=((0.0, 200.0),), destinations=((1000.0, 200.0),),
-        dt_s=10.0, speed_mps=(4.0, 6.0), noise_m=2.0, patterns=("corridor",)),
+        speed_mps=(4.0, 6.0), noise_m=2.0, patterns=("corridor",)),
     "blocks": BlocksSpec(
-        name="blocks", bounds=Rect(0.0, 0.0, 1200.0, 800.0),
-        obstacles=(Rect(400.0, 250.0, 800.0, 550.0),),
-        starts=((1150.0, 400.0),),
+        name="blocks", **_region("blocks"),
+        starts=(BLOCKS_ENTRY,),
         destinations=((10.0, 150.0), (10.0, 400.0), (10.0, 650.0)),
-        dt_s=10.0, speed_mps=(4.0, 6.0), noise_m=2.0,
+        speed_mps=(4.0, 6.0), noise_m=2.0,
         patterns=tuple(f"{s}-{j}" for s in ("above", "below") for j in range(3))),
     "city": CitySpec(
-        name="city", bounds=Rect(0.0, 0.0, CITY_SIDE_M, CITY_SIDE_M),
+        name="city", **_region("city"), grid_n=REGIONS["city"].grid_n,
         routes=(((1, 1), (18, 17)), ((18, 2), (2, 16)), ((8, 0), (12, 19)),
                 ((0, 9), (19, 12)), ((3, 18), (15, 4)), ((17, 18), (5, 1))),
-        dt_s=30.0, speed_mps=(8.0, 14.0), noise_m=5.0,
+        speed_mps=(8.0, 14.0), noise_m=5.0,
         patterns=tuple(f"r{i}-{o}" for i in range(6) for o in ("xy", "yx"))),
 }
 

@@ -8,10 +8,11 @@ agent, and nothing otherwise; a target is intercepted when the agent comes withi
 interception radius ``r_int`` (``r_int`` ≪ ``r_obs``).
 
 Frames: the world is a local metric frame, ``x`` east and ``y`` north, in metres (the
-trajectory CSV frame of DESIGN.md). The MAVLink endpoint converts to NED (north = y, east = x).
+trajectory CSV frame). The MAVLink endpoint converts to NED (north = y, east = x).
 
 Nothing here knows about rewards or MAVLink; :mod:`firmware_sim.world.mission_env` adds the
-mission (rewards, action sets, episodes) and :mod:`firmware_sim.heli` the vehicle endpoint.
+mission of :mod:`kestrel.mission` (rewards, action sets, episodes) and :mod:`firmware_sim.heli`
+the vehicle endpoint.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from kestrel.mission.roster import EpisodeRoster
 from kestrel.tracks.trajectory import Trajectory
 
 
@@ -75,16 +77,9 @@ class World:
         any_active = np.flatnonzero(self.active.any(axis=1))
         return int(any_active[-1]) if len(any_active) else 0
 
-    def positions_at_time(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """True positions (n, 2) and active mask (n,) at an arbitrary time (continuous sim)."""
-        n = len(self.tracks)
-        xy = np.empty((n, 2))
-        act = np.empty(n, dtype=bool)
-        for i, tr in enumerate(self.tracks):
-            xy[i, 0] = np.interp(t_s, tr.t, tr.xy[:, 0])
-            xy[i, 1] = np.interp(t_s, tr.t, tr.xy[:, 1])
-            act[i] = tr.t[0] <= t_s <= tr.t[-1]
-        return xy, act
+    def roster(self, episode: int) -> EpisodeRoster:
+        """The episode's roster as the vehicle announces it (:mod:`kestrel.mission.roster`)."""
+        return EpisodeRoster.from_active(episode, self.track_ids, self.active)
 
 
 class Camera:
