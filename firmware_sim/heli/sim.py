@@ -26,7 +26,8 @@ CAMERA_TRACKING_GEO_STATUS (velocities NaN = unknown). At each episode start, wh
 scenario has a ground alert network (§3.3.3), every target is announced once as ADSB_VEHICLE
 with ``squawk`` 1 and valid velocity/heading flags (true initial position and velocity).
 Episode boundaries and interceptions are STATUSTEXT (``EPISODE n start``, ``EPISODE n end
-reward R``, ``TGT02 intercepted``).
+reward R``, ``TGT02 intercepted``); each episode start also announces the episode's roster
+(its targets' ids and steps in the world, :mod:`kestrel.mission.roster`).
 
 Signing. With a 32-byte key every outgoing message is signed; any incoming message that is
 unsigned or wrongly signed is rejected and counted (``stats['rejected_unsigned']``,
@@ -67,7 +68,7 @@ from firmware_sim.heli.vehicle import (  # noqa: E402
     UNSUPPORTED,
     Vehicle,
 )
-from firmware_sim.world.mission_env import load_mission  # noqa: E402
+from firmware_sim.world.episodes import load_mission  # noqa: E402
 from firmware_sim.world.world import Camera, World  # noqa: E402
 from kestrel.cli import InputError  # noqa: E402
 from kestrel.geo import GeoOrigin  # noqa: E402
@@ -410,6 +411,8 @@ class HeliSim:
                 self.vehicle.teleport(cfg.cell_centre(cfg.cell_of(cfg.agent_start)))
         self._last_world_xy = self.vehicle.heli.xy.copy()
         self.statustext(f"EPISODE {self.episode} start ({self.world.n_targets} targets)")
+        for text in self.world.roster(self.episode).texts():
+            self.statustext(text)
         if cfg.alert_network:
             for i, tr in enumerate(self.world.tracks):
                 v = (tr.xy[1] - tr.xy[0]) / (tr.t[1] - tr.t[0])
