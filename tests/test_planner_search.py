@@ -7,7 +7,6 @@ import itertools
 import numpy as np
 import pytest
 
-from firmware_sim.world.mission_env import GridShareReward, InterceptTrackReward
 from ground.planner.policies import reward_spec_from_model
 from ground.planner.problem import PlanningProblem, RewardSpec
 from ground.planner.search import (
@@ -17,6 +16,7 @@ from ground.planner.search import (
     outcome_table,
     step_reward,
 )
+from kestrel.mission.rewards import GridShareReward, InterceptTrackReward
 
 ACTIONS5 = np.array([[0, 0], [50, 0], [-50, 0], [0, 50], [0, -50]], float)
 
