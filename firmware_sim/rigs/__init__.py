@@ -1,0 +1,32 @@
+"""Simulated rigs of thesis ch. 5 as Gymnasium environments (registered on import).
+
+* ``kestrel/MountainCarRock-v0`` (:mod:`firmware_sim.rigs.mountain_car`, §5.3.1): the car
+  with a second valley and a rock of strength ``rock_c``;
+* ``kestrel/CartPoleWind-v0`` (:mod:`firmware_sim.rigs.cartpole_wind`, §5.3.2): the Barto
+  cart-pole with a wind force ``wind_f`` and noise on ψ;
+* ``kestrel/HydroCartPole-v0`` (:mod:`firmware_sim.rigs.hydro_cartpole`, §5.3.3): a simulated
+  stand-in for the thesis's water-channel rig (not a reproduction of it).
+
+Each module also exposes its dynamics on batches for fast vectorised rollouts
+(:mod:`firmware_sim.rigs.rollout`).
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+RIGS = {
+    "kestrel/MountainCarRock-v0": ("firmware_sim.rigs.mountain_car:MountainCarRockEnv", 500),
+    "kestrel/CartPoleWind-v0": ("firmware_sim.rigs.cartpole_wind:CartPoleWindEnv", 500),
+    "kestrel/HydroCartPole-v0": ("firmware_sim.rigs.hydro_cartpole:HydroCartPoleEnv", 500),
+}
+
+
+def register() -> None:
+    """Register the rigs' ids with Gymnasium (idempotent)."""
+    for env_id, (entry, steps) in RIGS.items():
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point=entry, max_episode_steps=steps)
+
+
+register()
