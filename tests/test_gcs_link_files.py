@@ -18,7 +18,7 @@ KEY = bytes(range(32))
 
 
 def test_key_file_formats_match_the_vehicle(tmp_path):
-    from firmware_sim.heli.sim import load_signing_key
+    from kestrel.mavlink.signing import read_signing_key as load_signing_key
 
     (tmp_path / "hex").write_text("  " + KEY.hex().upper() + "\n")
     (tmp_path / "raw").write_bytes(KEY)

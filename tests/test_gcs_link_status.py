@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from firmware_sim.heli.sim import HeliSim
+from firmware_sim.heli.sim import HeliSim, TelemetryConfig
 from ground.link.link import CommandError, MavLink, mavlink
 
 BIN = Path(sys.executable).parent
@@ -88,7 +88,7 @@ def test_commands_get_acks_and_give_up_clearly():
     port = free_udp_port()
     link = MavLink(f"udpin:127.0.0.1:{port}")
     sim = HeliSim("blocks", 0, f"udpout:127.0.0.1:{port}", speedup=20.0,
-                  rates_hz={"HEARTBEAT": 5.0}).start()
+                  telemetry=TelemetryConfig(rates_hz={"HEARTBEAT": 5.0})).start()
     try:
         assert link.wait_vehicle(5) is not None
         assert link.command_long(mavlink.MAV_CMD_GET_HOME_POSITION) == \

@@ -15,8 +15,16 @@ import pytest
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
-from firmware_sim.heli.sim import HeliSim, icao_for, load_signing_key  # noqa: E402
+from firmware_sim.heli.sim import (  # noqa: E402
+    FlightConfig,
+    HeliSim,
+    LinkConfig,
+    TelemetryConfig,
+    WorldConfig,
+)
 from kestrel.cli import InputError  # noqa: E402
+from kestrel.mavlink.signing import read_signing_key as load_signing_key  # noqa: E402
+from kestrel.mavlink.targets import icao_for  # noqa: E402
 
 M = mavutil.mavlink
 VENV_BIN = Path(sys.executable).parent
@@ -71,7 +79,9 @@ def sim_link(request):
     # faster status messages than the 1 Hz defaults keep the tests short
     rates = kw.pop("rates_hz", {"HEARTBEAT": 5.0, "SYS_STATUS": 5.0, "BATTERY_STATUS": 5.0})
     sim = HeliSim(kw.pop("scenario", "blocks"), 0, f"udpout:127.0.0.1:{port}",
-                  speedup=kw.pop("speedup", 20.0), rates_hz=rates, **kw).start()
+                  speedup=kw.pop("speedup", 20.0), telemetry=TelemetryConfig(rates_hz=rates),
+                  flight=FlightConfig(**kw.pop("flight", {})),
+                  link=LinkConfig(**kw.pop("link", {}))).start()
     link.wait("HEARTBEAT")
     yield sim, link
     sim.stop()
@@ -147,7 +157,7 @@ def test_mode_changes_and_ack_results(sim_link):
     assert sim.rates_hz["ATTITUDE"] == 0.0
 
 
-@pytest.mark.parametrize("sim_link", [{"airborne": False}], indirect=True)
+@pytest.mark.parametrize("sim_link", [{"flight": {"airborne": False}}], indirect=True)
 def test_landed_arm_takeoff_land(sim_link):
     sim, link = sim_link
     assert link.position()[2] == pytest.approx(0.0)
@@ -249,7 +259,7 @@ def test_params_and_ftp_nak(sim_link):
     assert reply[3] == 129 and reply[5] == 4 and reply[4] == 1 and reply[12] != 0
 
 
-@pytest.mark.parametrize("sim_link", [{"gcs_timeout_s": 2.0, "failsafe_hover_s": 0.5}],
+@pytest.mark.parametrize("sim_link", [{"flight": {"gcs_timeout_s": 2.0, "failsafe_hover_s": 0.5}}],
                          indirect=True)
 def test_failsafe_hover_then_rtl(sim_link):
     sim, link = sim_link
@@ -267,7 +277,7 @@ def test_failsafe_hover_then_rtl(sim_link):
     assert sim.failsafe_stage == "rtl"
 
 
-@pytest.mark.parametrize("sim_link", [{"signing_key": KEY}], indirect=True)
+@pytest.mark.parametrize("sim_link", [{"link": {"signing_key": KEY}}], indirect=True)
 def test_signing_rejects_unsigned_and_badly_signed(sim_link, tmp_path):
     sim, link = sim_link  # the test link does not sign
     hb = link.wait("HEARTBEAT")
@@ -339,7 +349,8 @@ def test_tlog_readable_by_mavlogdump(tmp_path):
     port = free_udp_port()
     link = Link(port)
     tlog = tmp_path / "heli.tlog"
-    sim = HeliSim("corridor", 0, f"udpout:127.0.0.1:{port}", speedup=20.0, tlog=tlog).start()
+    sim = HeliSim("corridor", 0, f"udpout:127.0.0.1:{port}", speedup=20.0,
+                  link=LinkConfig(tlog=tlog)).start()
     link.wait("HEARTBEAT")
     link.gcs_heartbeat()
     set_guided(link)
@@ -356,7 +367,8 @@ def test_tlog_readable_by_mavlogdump(tmp_path):
 def test_episodes_and_duration_limits():
     port = free_udp_port()
     link = Link(port)
-    sim = HeliSim("corridor", 3, f"udpout:127.0.0.1:{port}", speedup=200.0, episodes=2)
+    sim = HeliSim("corridor", 3, f"udpout:127.0.0.1:{port}", speedup=200.0,
+                  world=WorldConfig(episodes=2))
     t0 = time.monotonic()
     sim.start()
     sim.join(20)
@@ -375,8 +387,9 @@ def test_battery_file_from_another_process(tmp_path):
     port = free_udp_port()
     link = Link(port)
     bf = tmp_path / "battery.json"
-    sim = HeliSim("blocks", 0, f"udpout:127.0.0.1:{port}", speedup=20.0, battery_file=bf,
-                  rates_hz={"BATTERY_STATUS": 5.0}).start()
+    sim = HeliSim("blocks", 0, f"udpout:127.0.0.1:{port}", speedup=20.0,
+                  telemetry=TelemetryConfig(rates_hz={"BATTERY_STATUS": 5.0},
+                                            battery_file=bf)).start()
     try:
         link.wait("HEARTBEAT")
         bf.write_text("{not json")

@@ -18,6 +18,7 @@ import signal
 import sys
 
 from kestrel.cli import InputError, common_options
+from kestrel.mavlink import DEFAULT_VEHICLE_URL
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -30,8 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scenario", required=True,
                    help="corridor | blocks | city | tracks:FILE (CSV track_id,t_s,x_m,y_m)")
     p.add_argument("--seed", type=int, default=0, help="world seed (default 0)")
-    p.add_argument("--mavlink", default="udpout:127.0.0.1:14550",
-                   help="pymavlink connection (default udpout:127.0.0.1:14550)")
+    p.add_argument("--mavlink", default=DEFAULT_VEHICLE_URL,
+                   help=f"pymavlink connection (default {DEFAULT_VEHICLE_URL})")
     p.add_argument("--signing-key-file", help="MAVLink 2 signing key (64 hex digits or 32 bytes)")
     p.add_argument("--tlog", help="record the link to this .tlog")
     p.add_argument("--speedup", type=float, default=1.0,
@@ -52,8 +53,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from firmware_sim.heli.sim import HeliSim, load_signing_key
+    from firmware_sim.heli.sim import (
+        FlightConfig,
+        HeliSim,
+        LinkConfig,
+        TelemetryConfig,
+        WorldConfig,
+    )
     from kestrel.geo import GeoOrigin
+    from kestrel.mavlink.signing import read_signing_key
 
     if not (math.isfinite(args.speedup) and args.speedup > 0):
         raise InputError(f"--speedup must be a positive number, got {args.speedup}")
@@ -63,11 +71,14 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--origin: {exc}") from None
     if not 2 <= args.gcs_timeout <= 120:
         raise InputError("--gcs-timeout must be within 2..120 s (FS_GCS_TIMEOUT range)")
-    key = load_signing_key(args.signing_key_file) if args.signing_key_file else None
-    sim = HeliSim(args.scenario, args.seed, args.mavlink, signing_key=key, tlog=args.tlog,
-                  speedup=args.speedup, duration_s=args.duration, episodes=args.episodes,
-                  info=args.info, origin=origin, airborne=args.start == "airborne",
-                  gcs_timeout_s=args.gcs_timeout, battery_file=args.battery_file)
+    key = read_signing_key(args.signing_key_file) if args.signing_key_file else None
+    sim = HeliSim(args.scenario, args.seed, args.mavlink, speedup=args.speedup,
+                  world=WorldConfig(info=args.info, origin=origin, episodes=args.episodes,
+                                    duration_s=args.duration),
+                  flight=FlightConfig(airborne=args.start == "airborne",
+                                      gcs_timeout_s=args.gcs_timeout),
+                  link=LinkConfig(signing_key=key, tlog=args.tlog),
+                  telemetry=TelemetryConfig(battery_file=args.battery_file))
     if args.quiet:
         logging.getLogger("firmware_sim").setLevel(logging.ERROR)
     signal.signal(signal.SIGTERM, lambda *_: sim.stop(timeout=0))

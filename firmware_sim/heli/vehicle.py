@@ -15,6 +15,7 @@ import numpy as np
 
 from firmware_sim.heli.params import ParamStore
 from firmware_sim.world.world import Helicopter
+from kestrel.mavlink import events
 
 STABILIZE, GUIDED, RTL, LAND = 0, 4, 6, 9
 MODE_NAMES = {STABILIZE: "STABILIZE", GUIDED: "GUIDED", RTL: "RTL", LAND: "LAND"}
@@ -66,6 +67,10 @@ class Vehicle:
         self.heli.xy = np.asarray(xy, dtype=float).reshape(2).copy()
         self.heli.hold()
 
+    def _event(self, fmt: events.TextFormat, **fields: float | str) -> None:
+        """Queue a STATUSTEXT of format ``fmt`` for the endpoint to send."""
+        self.events.append((fmt.severity, fmt(**fields)))
+
     def apply_params(self) -> None:
         self.heli.speed_ms = self.params["WPNAV_SPEED"] / 100.0
         if self.mode != LAND and self._rtl_phase != "land":
@@ -94,20 +99,20 @@ class Vehicle:
             if self.armed:
                 return ACCEPTED
             if self.mode not in (STABILIZE, GUIDED):
-                self.events.append((4, f"Arm: Mode not armable ({MODE_NAMES[self.mode]})"))
+                self._event(events.ARM_REFUSED, mode=MODE_NAMES[self.mode])
                 return FAILED
             self.armed = True
-            self.events.append((6, "Arming motors"))
+            self._event(events.ARMED)
             return ACCEPTED
         if not self.armed:
             return ACCEPTED
         if self.flying and not force:
-            self.events.append((4, "Disarm denied: vehicle is flying"))
+            self._event(events.DISARM_REFUSED)
             return DENIED
         self.armed = False
         self.heli.alt_m = 0.0
         self.heli.hold()
-        self.events.append((6, "Disarming motors"))
+        self._event(events.DISARMED)
         return ACCEPTED
 
     def takeoff(self, alt_m: float) -> int:
@@ -116,7 +121,7 @@ class Vehicle:
         if not (alt_m > 0):
             return DENIED
         self.heli.set_target(self.heli.xy, alt_m)
-        self.events.append((6, f"Takeoff to {alt_m:.1f} m"))
+        self._event(events.TAKEOFF, alt_m=alt_m)
         return ACCEPTED
 
     def goto(self, xy: np.ndarray | None, alt_m: float | None = None) -> int:
@@ -126,7 +131,7 @@ class Vehicle:
         if not self.flying:
             return FAILED
         if xy is not None and not self.inside_fence(xy):
-            self.events.append((4, "Guided target outside fence, rejected"))
+            self._event(events.FENCE_REJECTED)
             return DENIED
         self.heli.set_target(xy, alt_m if alt_m is None or alt_m > 0.5 else None)
         return ACCEPTED
@@ -161,4 +166,4 @@ class Vehicle:
         if self.mode in (LAND, RTL) and self.heli.alt_m <= 0.0 and self.heli.target_alt_m <= 0:
             if self.mode == LAND or self._rtl_phase == "land":
                 self.armed = False
-                self.events.append((6, "Landed, disarming"))
+                self._event(events.LANDED)

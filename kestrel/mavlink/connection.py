@@ -1,9 +1,5 @@
-"""Opening a MAVLink connection the same way on both ends of the link.
-
-The vehicle sends to where ground stations listen (``udpout``), the ground station listens
-(``udpin``); both default to UDP port 14550 on the loopback interface, the port ground
-stations (MAVProxy, QGroundControl) listen on.
-"""
+"""Opening a MAVLink connection the same way on both ends of the link (defaults:
+:data:`kestrel.mavlink.DEFAULT_VEHICLE_URL`, :data:`kestrel.mavlink.DEFAULT_GCS_URL`)."""
 
 from __future__ import annotations
 
@@ -12,9 +8,6 @@ from typing import Any
 from kestrel.cli import InputError
 from kestrel.mavlink.dialect import mavutil
 from kestrel.mavlink.signing import check_signing_key
-
-DEFAULT_VEHICLE_URL = "udpout:127.0.0.1:14550"
-DEFAULT_GCS_URL = "udpin:127.0.0.1:14550"
 
 
 def _accept_all(_mav: Any, _msgid: int) -> bool:

@@ -1,0 +1,179 @@
+"""The simulated world behind the endpoint: episodes, world steps, rewards and what the
+camera reports (thesis §3.3.1).
+
+Every world step (the scenario's ``dt_s`` of simulated time) starts with SYSTEM_TIME
+(``time_boot_ms`` = the step's simulated time); then each target the camera sees (exactly,
+iff within r_obs) is reported as ADSB_VEHICLE (:mod:`kestrel.mavlink.targets`: emitter
+ADSB_EMITTER_TYPE_POINT_OBSTACLE, ICAO from the track id, callsign ``TGT01``…, squawk 0, no
+velocity flags: the camera measures position only) immediately followed by
+CAMERA_TRACKING_GEO_STATUS (velocities NaN = unknown). At each episode start, when the
+scenario has a ground alert network (§3.3.3), every target is announced once as ADSB_VEHICLE
+with squawk 1 and valid velocity/heading flags (true initial position and velocity).
+Episode boundaries and interceptions are STATUSTEXT (:mod:`kestrel.mavlink.events`:
+``EPISODE n start (k targets)``, ``EPISODE n end reward R``, ``TGT02 intercepted``); the
+reward is the scenario's reward model (§3.3.2) on the true world.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from firmware_sim.heli.config import WorldConfig
+from firmware_sim.heli.context import HeliContext
+from firmware_sim.heli.telemetry import Telemetry
+from firmware_sim.world.world import Camera, World
+from kestrel.mavlink import events
+from kestrel.mavlink.dialect import mavlink
+from kestrel.mavlink.targets import (
+    ALERT_SQUAWK,
+    REPORT_SQUAWK,
+    callsign_for,
+    encode_velocity,
+    icao_for,
+)
+
+
+class Episodes:
+    """Steps the world of mission ``config`` (targets from ``source.tracks(e)``) on its time
+    grid as simulated time advances; ``episode`` is the current episode (−1 before the
+    first), ``episode_rewards`` the totals of the finished ones."""
+
+    def __init__(self, ctx: HeliContext, config: Any, source: Any, world: WorldConfig,
+                 telemetry: Telemetry) -> None:
+        self.ctx = ctx
+        self.config = config
+        self.source = source
+        self.max_episodes = world.episodes
+        self.reset_position = world.reset_position
+        self.telemetry = telemetry
+        self.camera = Camera(config.r_obs_m)
+        self.episode = -1
+        self.episode_rewards: list[float] = []
+        self.world: World | None = None
+        self.k = 0
+        self.n_steps = 0
+        self.ep_reward = 0.0
+        self.intercepted = np.zeros(0, dtype=bool)
+        self.callsigns: list[str] = []
+        self._t0 = 0.0
+        self._last_xy = np.zeros(2)
+
+    @property
+    def finished(self) -> bool:
+        """Whether the episode limit has been reached."""
+        return self.max_episodes is not None and self.episode >= self.max_episodes
+
+    def start_xy(self) -> np.ndarray:
+        cfg = self.config
+        return cfg.cell_centre(cfg.cell_of(cfg.agent_start))
+
+    def advance_to(self, target_s: float) -> None:
+        """Integrate the vehicle to simulated time ``target_s``; step the world on its grid
+        (every step lands exactly on ``t0 + k·dt``)."""
+        ctx, clock = self.ctx, self.ctx.clock
+        phys_dt = min(0.1, self.config.dt_s / 4)
+        while clock.t_s < target_s - 1e-9:
+            if self.finished:
+                return
+            t_next = (self.k + 1) * self.config.dt_s + self._t0
+            h = min(phys_dt, target_s - clock.t_s, t_next - clock.t_s)
+            with ctx.lock:
+                ctx.vehicle.advance(h, clock.t_s + h)
+                clock.t_s += h
+                for sev, text in ctx.vehicle.events:
+                    ctx.texts.put(text, sev)
+                ctx.vehicle.events.clear()
+            if clock.t_s >= t_next - 1e-9:
+                clock.t_s = t_next
+                self._step()
+
+    def new_episode(self) -> None:
+        """Start the next episode: its world, the start position, its announcements."""
+        cfg, ctx = self.config, self.ctx
+        self.episode += 1
+        if self.finished:
+            return
+        tracks = self.source.tracks(self.episode)
+        t_end = max(float(tr.t[-1]) for tr in tracks)
+        self.n_steps = max(1, int(min(cfg.max_steps, math.ceil(t_end / cfg.dt_s - 1e-9))))
+        world = self.world = World(tracks, cfg.dt_s, self.n_steps)
+        self.k = 0
+        self._t0 = ctx.clock.t_s
+        self.intercepted = np.zeros(world.n_targets, dtype=bool)
+        self.ep_reward = 0.0
+        self.callsigns = [callsign_for(i) for i in range(world.n_targets)]
+        with ctx.lock:
+            if self.reset_position and self.episode > 0:
+                ctx.vehicle.teleport(self.start_xy())
+        self._last_xy = ctx.vehicle.heli.xy.copy()
+        ctx.texts.put(events.EPISODE_START(episode=self.episode, n_targets=world.n_targets))
+        if cfg.alert_network:
+            for i, tr in enumerate(world.tracks):
+                v = (tr.xy[1] - tr.xy[0]) / (tr.t[1] - tr.t[0])
+                self._send_adsb(i, tr.xy[0], v)
+        self._report_targets()
+
+    def _step(self) -> None:
+        """One world step: reward (§3.3.2), interceptions, reports; the episode's end."""
+        self.k += 1
+        w, cfg, k = self.world, self.config, self.k
+        assert w is not None
+        heli = self.ctx.vehicle.heli.xy.copy()
+        moved = min(2, int(round(math.dist(heli, self._last_xy) / cfg.cell_m)))
+        self._last_xy = heli
+        r, after = cfg.reward.evaluate(heli, w.positions[k], self.intercepted, w.active[k],
+                                       moved)
+        for i in np.flatnonzero(after & ~self.intercepted):
+            self.ctx.texts.put(events.INTERCEPT(callsign=self.callsigns[i]))
+        self.intercepted = after
+        self.ep_reward += float(r)
+        self._report_targets()
+        all_caught = bool(np.all(self.intercepted | ~w.active[k:].any(axis=0)))
+        done = (k >= self.n_steps or not w.active[k:].any()
+                or (cfg.reward.ends_when_all_intercepted and all_caught))
+        if done:
+            self.episode_rewards.append(self.ep_reward)
+            self.ctx.texts.put(events.EPISODE_END(episode=self.episode, reward=self.ep_reward))
+            self.new_episode()
+
+    def _report_targets(self) -> None:
+        """One world step's camera output: SYSTEM_TIME (the step's simulated time), then
+        ADSB_VEHICLE + CAMERA_TRACKING_GEO_STATUS per target in view."""
+        self.telemetry.send("SYSTEM_TIME")
+        w = self.world
+        assert w is not None
+        xy, act = w.positions[self.k], w.active[self.k]
+        seen = self.camera.seen_mask(self.ctx.vehicle.heli.xy, xy, act)
+        for i in np.flatnonzero(seen):
+            self._send_adsb(i, xy[i])
+            self._send_tracking(xy[i])
+        self.ctx.stats["targets_reported"] += int(seen.sum())
+
+    def _send_adsb(self, i: int, xy: np.ndarray, v: np.ndarray | None = None) -> None:
+        """Target ``i`` at ``xy``; with its velocity ``v`` an alert-network announcement."""
+        o = self.ctx.origin
+        lat, lon = o.to_geo(float(xy[0]), float(xy[1]))
+        flags = (mavlink.ADSB_FLAGS_VALID_COORDS | mavlink.ADSB_FLAGS_VALID_CALLSIGN
+                 | mavlink.ADSB_FLAGS_SIMULATED)
+        hdg, hv = 0, 0
+        if v is not None:
+            flags |= mavlink.ADSB_FLAGS_VALID_VELOCITY | mavlink.ADSB_FLAGS_VALID_HEADING
+            hv, hdg = encode_velocity(v)
+        assert self.world is not None
+        self.ctx.mav.adsb_vehicle_send(
+            icao_for(self.world.track_ids[i]), int(lat * 1e7), int(lon * 1e7),
+            mavlink.ADSB_ALTITUDE_TYPE_GEOMETRIC, int(o.alt_m * 1000), hdg, hv, 0,
+            self.callsigns[i].encode(), mavlink.ADSB_EMITTER_TYPE_POINT_OBSTACLE, 0, flags,
+            REPORT_SQUAWK if v is None else ALERT_SQUAWK)
+
+    def _send_tracking(self, xy: np.ndarray) -> None:
+        o, heli = self.ctx.origin, self.ctx.vehicle.heli
+        lat, lon = o.to_geo(float(xy[0]), float(xy[1]))
+        dist = math.sqrt(float(np.sum((xy - heli.xy) ** 2)) + heli.alt_m ** 2)
+        nan = float("nan")
+        self.ctx.mav.camera_tracking_geo_status_send(
+            mavlink.CAMERA_TRACKING_STATUS_FLAGS_ACTIVE, int(lat * 1e7), int(lon * 1e7),
+            float(o.alt_m), 0.0, 0.0, nan, nan, nan, nan, float(dist), nan, nan)
