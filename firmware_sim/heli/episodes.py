@@ -10,8 +10,11 @@ CAMERA_TRACKING_GEO_STATUS (velocities NaN = unknown). At each episode start, wh
 scenario has a ground alert network (§3.3.3), every target is announced once as ADSB_VEHICLE
 with squawk 1 and valid velocity/heading flags (true initial position and velocity).
 Episode boundaries and interceptions are STATUSTEXT (:mod:`kestrel.mavlink.events`:
-``EPISODE n start (k targets)``, ``EPISODE n end reward R``, ``TGT02 intercepted``); the
-reward is the scenario's reward model (§3.3.2) on the true world.
+``EPISODE n start (k targets)``, ``EPISODE n end reward R``, ``TGT02 intercepted``); each
+episode start also announces the episode's roster — its targets' ids and the steps each is in
+the world, never their positions (:mod:`kestrel.mission.roster`) — so the ground station
+learns the targets from the vehicle. The reward is the scenario's reward model (§3.3.2) on
+the true world.
 """
 
 from __future__ import annotations
@@ -110,6 +113,8 @@ class Episodes:
                 ctx.vehicle.teleport(self.start_xy())
         self._last_xy = ctx.vehicle.heli.xy.copy()
         ctx.texts.put(events.EPISODE_START(episode=self.episode, n_targets=world.n_targets))
+        for text in world.roster(self.episode).texts():  # which targets, when (no positions)
+            ctx.texts.put(text)
         if cfg.alert_network:
             for i, tr in enumerate(world.tracks):
                 v = (tr.xy[1] - tr.xy[0]) / (tr.t[1] - tr.t[0])

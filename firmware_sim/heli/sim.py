@@ -32,7 +32,7 @@ from firmware_sim.heli.microservices import Microservices
 from firmware_sim.heli.params import ParamStore, default_params
 from firmware_sim.heli.telemetry import Telemetry
 from firmware_sim.heli.vehicle import MODE_NAMES, Vehicle
-from firmware_sim.world.mission_env import load_mission
+from firmware_sim.world.episodes import load_mission
 from kestrel.cli import InputError
 from kestrel.mavlink import DEFAULT_VEHICLE_URL, events
 from kestrel.mavlink.dialect import mavlink
