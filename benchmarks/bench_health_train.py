@@ -10,7 +10,7 @@ against baselines measured in the same run:
 * training vs the k-means baseline (k = 50, 10 restarts) fitted on the same cycles;
 * the vectorised likelihood matrix (all trajectories × all behaviours, what one Gibbs sweep
   uses) vs a naive per-trajectory, per-behaviour evaluation from the raw samples.
-Targets (issue 2): training < 60 s, per-cycle update < 5 ms.
+Targets: training < 60 s, per-cycle update < 5 ms.
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ def get_data(args: argparse.Namespace):
 def naive_loglik(model: CoolingBehaviourModel, cycles, n_traj: int) -> np.ndarray:
     """Per-trajectory, per-behaviour log-likelihood from the raw samples (reference loop)."""
     p = model.params_
-    grid = model._grid()
+    grid = model.prior.grid
     out = np.empty((n_traj, model.n_behaviours_))
     for i, c in enumerate(cycles[:n_traj]):
         tn, vn, en = model.norm_.apply(c.t, c.v, c.e)
@@ -92,11 +92,11 @@ def main() -> int:
     print(f"baseline k-means fit (k=50, 10 restarts, incl. curve features): {t_km:.2f} s; "
           f"DP/k-means time ratio {t_train / t_km:.1f}")
 
-    st = model._stats_for(cycles)
+    st = model.stats_for(cycles)
     reps = 5
     t0 = time.perf_counter()
     for _ in range(reps):
-        ll = model._loglik(st, model.params_)
+        ll = model.log_likelihood(st)
     t_vec = (time.perf_counter() - t0) / reps
     n_naive = min(300, len(cycles))
     t0 = time.perf_counter()

@@ -13,8 +13,22 @@ from scipy.special import gammaln
 from sklearn.metrics import adjusted_rand_score
 
 from kestrel.cli import InputError
+from kestrel.dirichlet import GammaPrior, resample_concentration
 from onboard.health.curves import compute_stats, stats_from_arrays
-from onboard.health.dpmixture import CoolingBehaviourModel
+from onboard.health.dpmixture import BehaviourPrior, CoolingBehaviourModel
+from onboard.health.dpmixture.behaviour import (
+    log_likelihood,
+    map_params,
+    map_temperature,
+    map_voltage,
+)
+from onboard.health.dpmixture.gibbs import conditional_log_probs
+from onboard.health.dpmixture.marginal import (
+    log_marginal_new,
+    log_marginal_temperature,
+    log_marginal_voltage,
+)
+from onboard.health.dpmixture.model_io import FORMAT_VERSION
 from onboard.health.synthetic import DEFAULT_BEHAVIOURS, sample_mixture
 
 
@@ -40,7 +54,7 @@ def _log_eppf(partition: list[list[int]], alpha: float) -> float:
 def _direct_loglik(model: CoolingBehaviourModel, cyc, p: dict, j: int) -> float:
     """log N(v; b0 + c·exp(b3 t), 1/s_v) + log N(e; cubic, 1/s_e) from raw samples."""
     tn, vn, en = model.norm_.apply(cyc.t, cyc.v, cyc.e)
-    b3 = model._grid()[p["g"][j]]
+    b3 = model.prior.grid[p["g"][j]]
     mv = p["b0"][j] + p["c"][j] * np.exp(b3 * tn)
     me = np.polyval(p["d"][j][::-1], tn)
     return float(stats.norm.logpdf(vn, mv, 1 / math.sqrt(p["s_v"][j])).sum()
@@ -70,14 +84,14 @@ def test_gibbs_conditional_matches_partition_enumeration(tiny, i: int) -> None:
     labels = np.full(4, -1)
     for k, b in enumerate(blocks):
         labels[b] = k
-    st = compute_stats(cycles, model.norm_, model._grid())
-    params = model._map_params(st.take(np.array(others)).sum_by(labels[others], len(blocks)))
+    st = compute_stats(cycles, model.norm_, model.prior.grid)
+    params = map_params(model.prior,
+                        st.take(np.array(others)).sum_by(labels[others], len(blocks)))
     zz = labels.copy()
     zz[i] = 0
-    got = np.exp(model.conditional_log_probs(
-        i, zz, params, model._loglik(st.take(slice(i, i + 1)), params)[0],
-        float(model._log_marginal_new(st.take(slice(i, i + 1)), model.mc_draws_)[0]), alpha))
-    log_m_i = float(model._log_marginal_new(st.take(slice(i, i + 1)), model.mc_draws_)[0])
+    log_m_i = float(log_marginal_new(model.prior, st.take(slice(i, i + 1)), model.mc_draws_)[0])
+    got = np.exp(conditional_log_probs(
+        i, zz, len(blocks), log_likelihood(st.take(slice(i, i + 1)), params)[0], log_m_i, alpha))
     target_other = sorted(sorted(b) for b in blocks)
     want = np.zeros(len(blocks) + 1)
     for part in _set_partitions(list(range(4))):
@@ -128,21 +142,21 @@ def test_new_behaviour_integral_matches_quadrature() -> None:
     t = np.sort(rng.uniform(-1.5, 1.5, 9))
     v = 0.3 + 0.5 * np.exp(-1.2 * t) + rng.normal(0, 0.05, 9)
     e = 0.1 - 0.8 * t + 0.2 * t**3 + rng.normal(0, 0.05, 9)
-    model = CoolingBehaviourModel(gamma_v=(2.0, 200.0), gamma_e=(2.0, 200.0),
-                                  b3_grid=[-3.0, -1.6, -1.0, -0.4, 0.3, 1.1])
-    grid = model._grid()
+    prior = BehaviourPrior(gamma_v=(2.0, 200.0), gamma_e=(2.0, 200.0),
+                           b3_grid=(-3.0, -1.6, -1.0, -0.4, 0.3, 1.1))
+    grid = prior.grid
     st = stats_from_arrays(t, v, e, np.array([9]), grid)
     eps = np.random.default_rng(1).standard_normal(6000)
-    got_e = float(model._log_marg_temperature(st, eps)[0])
+    got_e = float(log_marginal_temperature(prior, st, eps)[0])
     x_e = t[:, None] ** np.arange(4)
-    mu_e, s0_e = np.asarray(model.mu_e, float), np.asarray(model.prec_e, float)
+    mu_e, s0_e = np.asarray(prior.mu_e, float), np.asarray(prior.prec_e, float)
     want_e = _quad_over_s(lambda s: _lin_marginal(e, x_e, mu_e, s0_e, s), 2.0, 200.0, 400.0)
     assert got_e == pytest.approx(want_e, abs=0.03)
-    got_v = float(model._log_marg_voltage(st, eps)[0])
-    mc, pc = model._c_prior()
-    mu_v = np.array([model.mu_v[0], mc])
-    s0_v = np.array([model.prec_v[0], pc])
-    log_pi = model._log_b3_prior(grid)
+    got_v = float(log_marginal_voltage(prior, st, eps)[0])
+    mc, pc = prior.c_prior
+    mu_v = np.array([prior.mu_v[0], mc])
+    s0_v = np.array([prior.prec_v[0], pc])
+    log_pi = prior.log_b3_prior
     per_g = [log_pi[g] + _quad_over_s(
         lambda s, g=g: _lin_marginal(v, np.column_stack([np.ones(9), np.exp(grid[g] * t)]),
                                      mu_v, s0_v, s), 2.0, 200.0, 400.0)
@@ -158,12 +172,12 @@ def test_cubic_map_matches_numerical_optimisation() -> None:
     t = np.concatenate([np.sort(rng.uniform(-1.6, 1.6, n)) for n in lens])
     e = 0.3 - 0.9 * t - 0.2 * t**2 + 0.15 * t**3 + rng.normal(0, 0.1, len(t))
     v = np.zeros_like(t)
-    model = CoolingBehaviourModel(gamma_e=(2.0, 50.0), prec_e=(0.5, 0.5, 0.5, 0.5),
-                                  mu_e=(0.1, 0.0, 0.0, 0.0))
-    st = stats_from_arrays(t, v, e, lens, model._grid())
-    d, s = model._map_temperature(st.sum_by(np.zeros(3, int), 1))
+    prior = BehaviourPrior(gamma_e=(2.0, 50.0), prec_e=(0.5, 0.5, 0.5, 0.5),
+                           mu_e=(0.1, 0.0, 0.0, 0.0))
+    st = stats_from_arrays(t, v, e, lens, prior.grid)
+    d, s = map_temperature(prior, st.sum_by(np.zeros(3, int), 1))
     x = t[:, None] ** np.arange(4)
-    mu0, s0 = np.asarray(model.mu_e), np.asarray(model.prec_e)
+    mu0, s0 = np.asarray(prior.mu_e), np.asarray(prior.prec_e)
 
     def neg(theta: np.ndarray) -> float:
         dd, ss = theta[:4], theta[4]
@@ -181,19 +195,19 @@ def test_cubic_map_matches_numerical_optimisation() -> None:
 def test_voltage_map_matches_brute_force_over_grid() -> None:
     rng = np.random.default_rng(4)
     t = np.sort(rng.uniform(-1.6, 1.6, 40))
-    model = CoolingBehaviourModel(b3_grid=[-3.0, -1.5, -0.7, 0.5], gamma_v=(2.0, 100.0))
-    grid = model._grid()
+    prior = BehaviourPrior(b3_grid=(-3.0, -1.5, -0.7, 0.5), gamma_v=(2.0, 100.0))
+    grid = prior.grid
     v = 0.2 + 0.4 * np.exp(-1.5 * t) + rng.normal(0, 0.05, 40)
     st = stats_from_arrays(t, v, np.zeros_like(t), np.array([40]), grid)
-    b0, c, g, s = model._map_voltage(st)
-    mc, pc = model._c_prior()
-    log_pi = model._log_b3_prior(grid)
+    b0, c, g, s = map_voltage(prior, st)
+    mc, pc = prior.c_prior
+    log_pi = prior.log_b3_prior
     best = None
     for gi, b3 in enumerate(grid):
         def neg(th: np.ndarray, b3: float = b3, gi: int = gi) -> float:
             mean = th[0] + th[1] * np.exp(b3 * t)
             return -(stats.norm.logpdf(v, mean, 1 / math.sqrt(th[2])).sum()
-                     + stats.norm.logpdf(th[0], model.mu_v[0], 1 / math.sqrt(model.prec_v[0]))
+                     + stats.norm.logpdf(th[0], prior.mu_v[0], 1 / math.sqrt(prior.prec_v[0]))
                      + stats.norm.logpdf(th[1], mc, 1 / math.sqrt(pc))
                      + stats.gamma.logpdf(th[2], 2.0, scale=100.0) + log_pi[gi])
         r = optimize.minimize(neg, [0.0, 0.1, 10.0], method="L-BFGS-B",
@@ -207,12 +221,13 @@ def test_voltage_map_matches_brute_force_over_grid() -> None:
 
 
 def test_alpha_resampling_matches_eq_4_6_by_quadrature() -> None:
-    """Escobar-West chain's stationary law = p(k|α,N)p(α) normalised by quadrature."""
-    k, n, shape, scale = 6, 120, 2.0, 1.5
+    """The α update the sampler uses has eq. 4.6 with a (shape, rate) prior as its stationary
+    law: p(α | k, N) ∝ α^k Γ(α)/Γ(α+N) · Gamma(α; shape, rate), normalised by quadrature."""
+    k, n, shape, rate = 6, 120, 2.0, 1.5
 
     def logp(a: float) -> float:
         return (k * math.log(a) + gammaln(a) - gammaln(a + n)
-                + stats.gamma.logpdf(a, shape, scale=scale))
+                + stats.gamma.logpdf(a, shape, scale=1.0 / rate))
 
     z, _ = integrate.quad(lambda a: math.exp(logp(a)), 0, 60, limit=200)
     mean, _ = integrate.quad(lambda a: a * math.exp(logp(a)) / z, 0, 60, limit=200)
@@ -220,13 +235,22 @@ def test_alpha_resampling_matches_eq_4_6_by_quadrature() -> None:
     rng = np.random.default_rng(0)
     a, draws = 1.0, []
     for _ in range(20000):
-        a = CoolingBehaviourModel.resample_alpha(a, k, n, shape, scale, rng)
+        a = resample_concentration(a, k, n, GammaPrior(shape, rate), rng)
         draws.append(a)
     draws = np.array(draws[500:])
     assert draws.mean() == pytest.approx(mean, rel=0.03)
     for q in (0.1, 0.5, 0.9):
         assert cdf(float(np.quantile(draws, q))) == pytest.approx(q, abs=0.02)
 
+
+def test_alpha_prior_is_shape_and_rate() -> None:
+    """A strong prior Gamma(shape 400, rate 4) (mean 100, sd 5) holds α near 100 during the fit;
+    read as (shape, scale) it would have mean 1600."""
+    cycles = _mixture(12, np.repeat([0, 2], [20, 20]))
+    model = CoolingBehaviourModel(alpha_prior=(400.0, 4.0), n_sweeps=4, random_state=0).fit(
+        cycles, np.arange(40)[::-1])
+    assert model.get_params()["alpha_prior"] == GammaPrior(400.0, 4.0)
+    assert 70 < float(np.mean(model.alpha_trace_)) < 130
 
 def _mixture(seed: int, labels: np.ndarray) -> list:
     return sample_mixture(np.random.default_rng(seed), DEFAULT_BEHAVIOURS, labels,
@@ -300,6 +324,8 @@ def test_save_load_round_trip(saved) -> None:
     [
         (lambda d: d.update(format="other"), "format is 'other'"),
         (lambda d: d.update(version=99), "unsupported model version 99"),
+        (lambda d: d["params"]["alpha_prior"].update(rate=-1.0), "bad params"),
+        (lambda d: d["params"]["prior"].update(prec_v=[1, 1, 1]), "bad params: prec_v"),
         (lambda d: d["behaviours"][0].update(count=10**6), "train_remaining must be"),
         (lambda d: d["behaviours"][0].update(s_v=-1.0), "precisions must be > 0"),
         (lambda d: d["behaviours"][0].update(b3_index=999), "b3_index out of range"),
@@ -321,6 +347,48 @@ def test_load_rejects_corrupted_files(saved, tmp_path: Path, mutate, fragment: s
     assert "\n" not in str(ei.value)
 
 
+def _as_version_1(data: dict, alpha_scale: float) -> dict:
+    """The same model in the version-1 layout: flat priors, alpha_prior = [shape, scale]."""
+    old = json.loads(json.dumps(data))
+    prm = old["params"]
+    pr = prm.pop("prior")
+    prm.pop("alpha_prior")
+    prm["alpha_prior"] = [1.0, alpha_scale]
+    prm["gamma_v"] = [pr["gamma_v"]["shape"], pr["gamma_v"]["scale"]]
+    prm["gamma_e"] = [pr["gamma_e"]["shape"], pr["gamma_e"]["scale"]]
+    for key in ("mu_v", "prec_v", "mu_e", "prec_e", "b3_grid"):
+        prm[key] = pr[key]
+    old["version"] = 1
+    return old
+
+
+def test_version_1_file_is_read_with_rate_one_over_scale(saved, tmp_path: Path) -> None:
+    model, path = saved
+    assert json.loads(path.read_text())["version"] == FORMAT_VERSION == 2
+    v1 = tmp_path / "v1.json"
+    v1.write_text(json.dumps(_as_version_1(json.loads(path.read_text()), 0.5)))
+    loaded = CoolingBehaviourModel.load(v1)
+    assert loaded.get_params()["alpha_prior"] == GammaPrior(1.0, 2.0)
+    assert loaded.prior == model.prior
+    c = _mixture(10, np.array([0]))[0]
+    np.testing.assert_array_equal(loaded.predict_pmf(c.t, c.v, c.e),
+                                  model.predict_pmf(c.t, c.v, c.e))
+    resaved = tmp_path / "v2.json"
+    loaded.save(resaved)
+    assert json.loads(resaved.read_text())["params"]["alpha_prior"] == {"shape": 1.0,
+                                                                        "rate": 2.0}
+
+
+def test_version_1_scale_without_rate_is_refused(saved, tmp_path: Path) -> None:
+    _, path = saved
+    v1 = tmp_path / "v1.json"
+    v1.write_text(json.dumps(_as_version_1(json.loads(path.read_text()), 5e-324)))
+    with pytest.raises(InputError) as ei:
+        CoolingBehaviourModel.load(v1)
+    msg = str(ei.value)
+    assert str(v1) in msg and "no (shape, rate) equivalent" in msg and "\n" not in msg
+
+
 def test_load_rejects_truncated_json(saved, tmp_path: Path) -> None:
     _, path = saved
     bad = tmp_path / "trunc.json"
@@ -334,4 +402,8 @@ def test_invalid_configuration_is_rejected() -> None:
     with pytest.raises(ValueError, match="alpha_prior"):
         CoolingBehaviourModel(alpha_prior=(0.0, 1.0)).fit(cycles, [3, 2, 1])
     with pytest.raises(ValueError, match="prec_e"):
-        CoolingBehaviourModel(prec_e=(1.0, 1.0, -1.0, 1.0)).fit(cycles, [3, 2, 1])
+        BehaviourPrior(prec_e=(1.0, 1.0, -1.0, 1.0))
+    with pytest.raises(ValueError, match="gamma_v"):
+        BehaviourPrior(gamma_v=(1.0, 0.0))
+    with pytest.raises(ValueError, match="prior must be a BehaviourPrior"):
+        CoolingBehaviourModel(prior=(1.0, 2.0)).fit(cycles, [3, 2, 1])
