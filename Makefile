@@ -21,17 +21,21 @@ $(VENV)/.installed-test: pyproject.toml | $(VENV)/bin/python
 	touch $@ $(VENV)/.installed
 
 demo: $(VENV)/.installed
-	$(PY) -m ground.demo
+	$(PY) -m harness.demo
 
-test: $(VENV)/.installed-test
-	$(VENV)/bin/ruff check .
-	$(PY) -m pytest -q
-
+# The guard rails (configured in pyproject.toml): ruff (style, complexity, parameter count,
+# namespace packages, commented-out code), import-linter (the layers and no import cycles),
+# vulture (dead code).
 lint: $(VENV)/.installed-test
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/lint-imports --no-logo --no-cache
+	$(VENV)/bin/vulture
+
+test: lint
+	$(PY) -m pytest -q
 
 bench: $(VENV)/.installed-test
 	for b in benchmarks/bench_*.py; do $(PY) $$b || exit 1; done
 
 clean:
-	rm -rf logs/*/ .pytest_cache
+	rm -rf logs/*/ .pytest_cache .ruff_cache .hypothesis build dist

@@ -8,7 +8,9 @@ from collections.abc import Sequence
 from kestrel.cli import build_dispatcher, run_main
 
 # Each module registers its sub-commands with ``register(subparsers)``.
-MODULES: tuple[str, ...] = ()
+MODULES: tuple[str, ...] = (
+    "harness.missions.cli",
+)
 
 
 def build_parser():

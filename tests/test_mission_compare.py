@@ -10,6 +10,7 @@ import pytest
 from ground.cli import main as ground_main
 from ground.missions.compare import compare, episodes_to_plateau, load_summary
 from ground.missions.results import ci95_halfwidth
+from harness.cli import main as lab_main
 from kestrel.cli import InputError
 
 
@@ -49,7 +50,7 @@ def test_cli_table_plot_and_json(tmp_path, capsys) -> None:
     files = []
     for planner in ("pursuit", "naive"):
         out = tmp_path / f"{planner}.json"
-        assert ground_main(["mission", "--scenario", "corridor", "--planner", planner,
+        assert lab_main(["mission", "--scenario", "corridor", "--planner", planner,
                             "--episodes", "4", "--runs", "2", "--seed", "1", "--json",
                             str(out), "--quiet"]) == 0
         files.append(str(out))

@@ -9,15 +9,16 @@ import numpy as np
 import pytest
 
 from firmware_sim.world.mission_env import MissionEnv
-from ground.cli import main as ground_main
 from ground.missions.results import ci95_halfwidth, sliding_window
-from ground.missions.runner import MissionSettings, fly_episode, run_lockstep
+from ground.missions.runner import MissionSettings, fly_episode
 from ground.planner.policies import geometry_from_config, make_planner
+from harness.cli import main as lab_main
+from harness.missions.lockstep import run_lockstep
 
 
 def test_pursuit_mission_cli_writes_results(tmp_path):
     out = tmp_path / "r.json"
-    rc = ground_main(["mission", "--scenario", "corridor", "--planner", "pursuit",
+    rc = lab_main(["mission", "--scenario", "corridor", "--planner", "pursuit",
                       "--episodes", "3", "--runs", "2", "--seed", "4", "--json", str(out),
                       "--plots", str(tmp_path / "plots"), "--rrd-dir", str(tmp_path / "rrd"),
                       "--quiet"])
@@ -73,11 +74,11 @@ def test_same_seed_same_rewards():
 
 
 def test_bad_cli_input_exits_2(capsys):
-    assert ground_main(["mission", "--scenario", "nowhere", "--planner", "pursuit",
+    assert lab_main(["mission", "--scenario", "nowhere", "--planner", "pursuit",
                         "--episodes", "1"]) == 2
-    assert ground_main(["mission", "--scenario", "tracks:/no/such.csv", "--planner",
+    assert lab_main(["mission", "--scenario", "tracks:/no/such.csv", "--planner",
                         "pursuit", "--episodes", "1"]) == 2
-    assert ground_main(["mission", "--scenario", "blocks", "--planner", "pursuit",
+    assert lab_main(["mission", "--scenario", "blocks", "--planner", "pursuit",
                         "--episodes", "0"]) == 2
     err = capsys.readouterr().err
     assert "Traceback" not in err and err.count("error:") == 3
@@ -126,21 +127,21 @@ def test_markov_resolution_and_track_effect_options_reach_the_planner(tmp_path, 
         "markov_cell_m": 20.0, "markov_velocity_bins": 4}))
     assert len(res[0]) == 2
     out = tmp_path / "m.json"
-    assert ground_main(["mission", "--scenario", "corridor", "--planner", "markov",
+    assert lab_main(["mission", "--scenario", "corridor", "--planner", "markov",
                         "--episodes", "2", "--markov-cell", "25", "--markov-bins", "4",
                         "--json", str(out), "--quiet"]) == 0
     assert json.loads(out.read_text())["planner"] == "markov"
     capsys.readouterr()
     for bad in (["--markov-cell", "0"], ["--markov-bins", "0"], ["--track-effect", "-1"],
                 ["--dpgp", "warp=1"], ["--dpgp", "min_speed=-2"]):
-        rc = ground_main(["mission", "--scenario", "corridor", "--planner", "markov",
+        rc = lab_main(["mission", "--scenario", "corridor", "--planner", "markov",
                           "--episodes", "1", "--quiet", *bad])
         err = capsys.readouterr().err.strip()
         assert rc == 2 and bad[0] in err and "Traceback" not in err
         assert len(err.splitlines()) == 1
     # --dpgp reaches the DPGP planner's model and is recorded with the results
     out = tmp_path / "d.json"
-    assert ground_main(["mission", "--scenario", "corridor", "--planner", "dpgp",
+    assert lab_main(["mission", "--scenario", "corridor", "--planner", "dpgp",
                         "--episodes", "1", "--dpgp", "normalise_speed=1,track_effect=0",
                         "--json", str(out), "--quiet"]) == 0
     assert json.loads(out.read_text())["planner_options"] == {"normalise_speed": True,

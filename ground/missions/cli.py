@@ -1,13 +1,14 @@
 """``ground mission`` and ``ground mission-compare``.
 
-``ground mission --scenario corridor|blocks|city|tracks:FILE --planner dpgp|markov|pursuit|naive
---episodes N [--runs R] [--seed S] [--depth D] [--budget-ms B] [--branches K] [--info I]
-[--markov-cell M] [--markov-bins B] [--track-effect RHO] [--dpgp KEY=VALUE …]
-[--json OUT] [--plots DIR] [--window W] [--rrd-dir DIR] [--mavlink URL]
-[--signing-key-file F] [--timeout S] [--state DIR]``: lockstep in-process by default; with
-``--mavlink`` the same planner loop flies a running ``firmware-sim heli`` in real time
+``ground mission --mavlink URL --scenario corridor|blocks|city|tracks:FILE --planner
+dpgp|markov|pursuit|naive --episodes N [--seed S] [--depth D] [--budget-ms B] [--branches K]
+[--info I] [--markov-cell M] [--markov-bins B] [--track-effect RHO] [--dpgp KEY=VALUE …]
+[--json OUT] [--plots DIR] [--window W] [--rrd-dir DIR] [--signing-key-file F] [--timeout S]
+[--state DIR]``: the planner loop flies a running ``firmware-sim heli`` in real time
 (:func:`ground.missions.runner.run_mavlink`), keeping its progress and learned model in
-``--state DIR`` so a restarted ground station resumes the mission.
+``--state DIR`` so a restarted ground station resumes the mission. The same missions in one
+process, lockstep with the simulated world, are ``kestrel-lab mission`` (same options but
+the MAVLink ones, plus ``--runs R``).
 
 ``ground mission-compare --json A.json B.json … [--plot PNG] [--out JSON]``: one table and
 one sliding-window plot of several planners' results (:mod:`ground.missions.compare`).
@@ -24,7 +25,6 @@ from pathlib import Path
 
 from ground.motion.dpgp_options import add_dpgp_argument, parse_dpgp_options
 from kestrel.cli import InputError, common_options
-from kestrel.progress import progress
 
 DEFAULT_URL = "udpin:127.0.0.1:14550"
 #: the planner names of :data:`ground.planner.policies.PLANNERS`, repeated here so that
@@ -32,11 +32,9 @@ DEFAULT_URL = "udpin:127.0.0.1:14550"
 PLANNER_CHOICES = ("dpgp", "markov", "pursuit", "naive")
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    """Add ``mission``."""
-    p = sub.add_parser("mission", parents=[common_options()],
-                       help="fly interception/tracking missions with a planner",
-                       description=__doc__.split("\n\n")[1])
+def add_mission_options(p: argparse.ArgumentParser) -> None:
+    """The options of a mission run that do not depend on the transport (shared with
+    ``kestrel-lab mission``)."""
     p.add_argument("--scenario", required=True, help="corridor | blocks | city | tracks:FILE")
     p.add_argument("--planner", required=True, choices=PLANNER_CHOICES)
     p.add_argument("--episodes", type=int, required=True)
@@ -62,8 +60,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plots", type=Path, default=None, help="folder for the sliding-window PNG")
     p.add_argument("--window", type=int, default=10, help="sliding-window length (episodes)")
     p.add_argument("--rrd-dir", type=Path, default=None, help="one .rrd per run here")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``mission`` and ``mission-compare``."""
+    p = sub.add_parser("mission", parents=[common_options()],
+                       help="fly interception/tracking missions on a running vehicle",
+                       description=__doc__.split("\n\n")[1])
+    add_mission_options(p)
     p.add_argument("--mavlink", default=None, metavar="URL",
-                   help=f"fly a running firmware-sim heli (e.g. {DEFAULT_URL})")
+                   help=f"the running firmware-sim heli to fly (e.g. {DEFAULT_URL})")
     p.add_argument("--signing-key-file", type=Path, default=None)
     p.add_argument("--timeout", type=float, default=20.0,
                    help="MAVLink: seconds to wait for the vehicle / a world step")
@@ -89,75 +95,62 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_mission_compare)
 
 
-def _validate(args: argparse.Namespace) -> None:
-    if args.episodes < 1:
-        raise InputError("--episodes must be >= 1")
-    if args.runs < 1:
-        raise InputError("--runs must be >= 1")
-    if args.depth < 1:
-        raise InputError("--depth must be >= 1")
-    if args.budget_ms < 0:
-        raise InputError("--budget-ms must be >= 0")
-    if args.branches < 1:
-        raise InputError("--branches must be >= 1")
-    if args.window < 1:
-        raise InputError("--window must be >= 1")
+def validate_mission(args: argparse.Namespace) -> None:
+    """InputError for bad values of :func:`add_mission_options`' options."""
+    for flag, value, low in (("--episodes", args.episodes, 1), ("--runs", args.runs, 1),
+                             ("--depth", args.depth, 1), ("--budget-ms", args.budget_ms, 0),
+                             ("--branches", args.branches, 1), ("--window", args.window, 1)):
+        if value < low:
+            raise InputError(f"{flag} must be >= {low}")
     sc = args.scenario
     if not (sc in ("corridor", "blocks", "city") or sc.startswith("tracks:")):
         raise InputError(f"unknown scenario {sc!r}; choose corridor, blocks, city or tracks:FILE")
     if sc.startswith("tracks:") and not Path(sc[7:]).is_file():
         raise InputError(f"{sc[7:]}: no such tracks file")
+
+
+def _validate_link(args: argparse.Namespace) -> None:
+    if not args.mavlink:
+        raise InputError("ground mission flies a running vehicle: give --mavlink URL "
+                         "(missions in one process: kestrel-lab mission)")
+    validate_mission(args)
     if args.signing_key_file is not None and not args.signing_key_file.is_file():
         raise InputError(f"{args.signing_key_file}: no such signing key file")
-    if not args.mavlink:
-        for flag, val in (("--signing-key-file", args.signing_key_file),
-                          ("--state", args.state)):
-            if val is not None:
-                raise InputError(f"{flag} needs --mavlink")
-    else:
-        if args.runs != 1:
-            raise InputError("--mavlink flies one run: use --runs 1")
-        if not args.timeout > 0:
-            raise InputError("--timeout must be > 0")
-        if args.state is not None and args.state.exists() and not args.state.is_dir():
-            raise InputError(f"{args.state}: --state must be a folder")
+    if args.runs != 1:
+        raise InputError("--mavlink flies one run: use --runs 1")
+    if not args.timeout > 0:
+        raise InputError("--timeout must be > 0")
+    if args.state is not None and args.state.exists() and not args.state.is_dir():
+        raise InputError(f"{args.state}: --state must be a folder")
 
 
-def _mission(args: argparse.Namespace) -> int:
-    from ground.missions.results import plot_sliding, summarise, write_json_atomic
-    from ground.missions.runner import MissionSettings, run_lockstep
+def mission_settings(args: argparse.Namespace):
+    """The :class:`~ground.missions.runner.MissionSettings` of parsed mission options."""
+    from ground.missions.runner import MissionSettings
 
-    _validate(args)
-    settings = MissionSettings(
+    return MissionSettings(
         scenario=args.scenario, planner=args.planner, episodes=args.episodes, runs=args.runs,
         seed=args.seed, depth=args.depth, budget_ms=args.budget_ms or None,
         max_branches=args.branches, env_kwargs={"info": args.info} if args.info else {},
         planner_kwargs=_planner_kwargs(args))
-    recorder = None
-    if args.rrd_dir is not None:
-        from ground.missions.rrd import RunRecordings
 
-        recorder = RunRecordings(args.rrd_dir, args.scenario, args.planner)
-    extra: dict = {}
-    try:
-        if args.mavlink:
-            runs, extra = _fly_mavlink(args, settings, recorder)
-        else:
-            def bar(it):
-                return progress(it, total=len(it), desc=f"{args.planner} episodes",
-                                quiet=args.quiet)
 
-            runs = run_lockstep(settings, make_recorder=recorder, progress=bar)
-    except ValueError as exc:
-        raise InputError(str(exc)) from None
-    except _MissionFailed as exc:
-        sys.stderr.write(f"ground mission: {exc}\n")
-        return 1
-    finally:
-        if recorder is not None:
-            recorder.close()
+def recorder_for(args: argparse.Namespace):
+    """One ``.rrd`` per run under ``--rrd-dir`` (or None)."""
+    if args.rrd_dir is None:
+        return None
+    from ground.missions.rrd import RunRecordings
+
+    return RunRecordings(args.rrd_dir, args.scenario, args.planner)
+
+
+def report_mission(args: argparse.Namespace, settings, runs: list, extra: dict,
+                   prog: str) -> int:
+    """Summarise ``runs``: results JSON, sliding-window plot and one line on stdout."""
+    from ground.missions.results import plot_sliding, summarise, write_json_atomic
+
     if not runs[0]:
-        sys.stderr.write("ground mission: no episode completed\n")
+        sys.stderr.write(f"{prog}: no episode completed\n")
         return 1
     summary = summarise(args.planner, args.scenario, runs)
     summary["planner_options"] = _planner_options(args.planner, settings.planner_kwargs)
@@ -175,6 +168,23 @@ def _mission(args: argparse.Namespace) -> int:
               f"{summary['steps']} steps, decision p95 "
               f"{p95 if p95 is None else round(p95, 2)} ms")
     return 0
+
+
+def _mission(args: argparse.Namespace) -> int:
+    _validate_link(args)
+    settings = mission_settings(args)
+    recorder = recorder_for(args)
+    try:
+        runs, extra = _fly_mavlink(args, settings, recorder)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    except _MissionFailed as exc:
+        sys.stderr.write(f"ground mission: {exc}\n")
+        return 1
+    finally:
+        if recorder is not None:
+            recorder.close()
+    return report_mission(args, settings, runs, extra, "ground mission")
 
 
 def _planner_kwargs(args: argparse.Namespace) -> dict:

@@ -83,9 +83,9 @@ class MissionRecorder:
     def start_episode(self, episode: int, obstacles: tuple = ()) -> None:
         if self.ids:
             for tid in self.ids:
-                for ent in (f"world/targets/{tid}", f"world/belief/{tid}",
-                            f"world/predicted/{tid}"):
-                    self.rec.log(ent, rr.Clear(recursive=True))
+                for ent in (f"world/targets/{tid}/seen", f"world/targets/{tid}/unseen",
+                            f"world/belief/{tid}", f"world/predicted/{tid}"):
+                    self.rec.log(ent, rr.Clear(recursive=False))
         self.episode = episode
         self._reset_episode()
         self.rec.set_time("episode", sequence=episode)
@@ -143,7 +143,7 @@ class MissionRecorder:
 
 
 class RunRecordings:
-    """``make_recorder`` for :func:`ground.missions.runner.run_lockstep`: one ``.rrd`` per run
+    """``make_recorder`` for the mission runners: one ``.rrd`` per run
     under ``rrd_dir``, named ``<scenario>_<planner>_run<r>.rrd``."""
 
     def __init__(self, rrd_dir: str | Path, scenario: str, planner: str) -> None:

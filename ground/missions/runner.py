@@ -6,12 +6,13 @@ transport applies it and returns the next observation and the step's reward. Aft
 episode the observed parts of the targets' tracks are added to the motion model (online
 learning, §3.2.3/§3.3.3; Algorithm 2 for the gaps).
 
-A *transport* is anything with the :class:`~firmware_sim.world.mission_env.MissionEnv`
-interface — ``config``, ``reset(episode) -> Observation``, ``alerts()``, ``actions()``,
-``step(action) -> (Observation, reward, done, info)`` — the lockstep environment itself
-(:func:`run_lockstep`), or :class:`ground.link.remote_env.MavlinkMissionEnv` flying a
-real-time ``firmware-sim heli`` (:func:`run_mavlink`). Both runners call :func:`fly_episode`
-and learn online after each episode (``SearchPlanner.end_episode``).
+A *transport* is anything with the mission-environment interface — ``config`` (a
+:class:`kestrel.mission.definition.MissionConfig`), ``reset(episode) -> Observation``,
+``alerts()``, ``actions()``, ``step(action) -> (Observation, reward, done, info)`` —
+:class:`ground.link.remote_env.MavlinkMissionEnv` flying a real-time ``firmware-sim heli``
+(:func:`run_mavlink`), or the simulator's lockstep environment in one process
+(:func:`harness.missions.lockstep.run_lockstep`). Both call :func:`fly_episode` and learn
+online after each episode (``SearchPlanner.end_episode``).
 """
 
 from __future__ import annotations
@@ -145,35 +146,6 @@ class MissionSettings:
             raise ValueError("depth must be >= 1")
 
 
-def run_lockstep(settings: MissionSettings,
-                 make_recorder: Callable[[int, int, Any], Any] | None = None,
-                 progress: Callable[[range], Any] | None = None) -> list[list[EpisodeResult]]:
-    """Runs × episodes in-process. Run ``r`` uses world seed ``seed + r`` and planner seed
-    ``seed + r`` (a fresh model per run, learning online across its episodes).
-
-    ``make_recorder(run, episode, env)`` may return a context manager whose value is an
-    ``on_step`` callable (rerun logging)."""
-    from firmware_sim.world.mission_env import MissionEnv
-
-    out: list[list[EpisodeResult]] = []
-    for r in range(settings.runs):
-        env = MissionEnv(settings.scenario, seed=settings.seed + r, **settings.env_kwargs)
-        geo = geometry_from_config(env.config)
-        planner = make_planner(settings.planner, geo, depth=settings.depth,
-                               budget_ms=settings.budget_ms, max_branches=settings.max_branches,
-                               seed=settings.seed + r, **settings.planner_kwargs)
-        eps = range(settings.episodes)
-        results = []
-        for e in (progress(eps) if progress else eps):
-            if make_recorder is None:
-                results.append(fly_episode(env, planner, e))
-            else:
-                with make_recorder(r, e, env) as on_step:
-                    results.append(fly_episode(env, planner, e, on_step))
-        out.append(results)
-    return out
-
-
 @dataclass
 class MavlinkOutcome:
     """What :func:`run_mavlink` flew besides the episode results (for the JSON summary).
@@ -218,7 +190,7 @@ def run_mavlink(settings: MissionSettings, url: str, *, signing_key: bytes | Non
                 on_episode: Callable[[EpisodeResult], None] | None = None
                 ) -> tuple[list[list[EpisodeResult]], MavlinkOutcome]:
     """Fly ``settings.episodes`` episodes (one run) on the ``firmware-sim heli`` at ``url``
-    with the same planner loop as :func:`run_lockstep` (world seed = planner seed =
+    with the same planner loop as the lockstep runner (world seed = planner seed =
     ``settings.seed``; the vehicle must fly the same scenario and seed).
 
     With ``state_dir`` the mission progress (:class:`~ground.link.progress.MissionProgress`,
