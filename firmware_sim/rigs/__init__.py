@@ -5,7 +5,10 @@
 * ``kestrel/CartPoleWind-v0`` (:mod:`firmware_sim.rigs.cartpole_wind`, §5.3.2): the Barto
   cart-pole with a wind force ``wind_f`` and noise on ψ;
 * ``kestrel/HydroCartPole-v0`` (:mod:`firmware_sim.rigs.hydro_cartpole`, §5.3.3): a simulated
-  stand-in for the thesis's water-channel rig (not a reproduction of it).
+  stand-in for the thesis's water-channel rig (not a reproduction of it);
+* ``kestrel/Toy1D-v0``, ``kestrel/LPPendulum-v0``, ``kestrel/IntruderMonitoring-v0``
+  (:mod:`~firmware_sim.rigs.toy1d`, :mod:`~firmware_sim.rigs.pendulum`,
+  :mod:`~firmware_sim.rigs.intruder`, §6.2): the chapter-6 domains.
 
 Each module also exposes its dynamics on batches for fast vectorised rollouts
 (:mod:`firmware_sim.rigs.rollout`).
@@ -19,6 +22,9 @@ RIGS = {
     "kestrel/MountainCarRock-v0": ("firmware_sim.rigs.mountain_car:MountainCarRockEnv", 500),
     "kestrel/CartPoleWind-v0": ("firmware_sim.rigs.cartpole_wind:CartPoleWindEnv", 500),
     "kestrel/HydroCartPole-v0": ("firmware_sim.rigs.hydro_cartpole:HydroCartPoleEnv", 500),
+    "kestrel/Toy1D-v0": ("firmware_sim.rigs.toy1d:Toy1DEnv", 10),
+    "kestrel/LPPendulum-v0": ("firmware_sim.rigs.pendulum:PendulumEnv", 30),
+    "kestrel/IntruderMonitoring-v0": ("firmware_sim.rigs.intruder:IntruderEnv", 20),
 }
 
 
