@@ -1,6 +1,6 @@
 # kestrel: two commands from a fresh clone.
 #   make demo   - create the virtual environment if missing, install, run a full simulation run
-#   make test   - create it if missing, install with test extras, run the test suite
+#   make test   - create it if missing, install with test extras, run `make lint` and the tests
 PYTHON ?= python3
 VENV   ?= .venv
 PY      = $(VENV)/bin/python

@@ -1,0 +1,8 @@
+"""Names vulture reports as unused that are used where it cannot see (read by `make lint`).
+
+Each entry says who uses the name. Add one only for such a use, never to silence dead code.
+"""
+
+_.writeable  # numpy reads `ndarray.flags.writeable` (set False to make an array read-only)
+_.robust_parsing  # pymavlink's parser reads `MAVLink.robust_parsing`
+_.metadata  # Gymnasium reads `Env.metadata` (render modes, fps)
