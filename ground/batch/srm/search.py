@@ -122,9 +122,12 @@ def local_search(
     if cap <= 0 or maxfev < 1:
         return best["x"], fun(best["x"])
     bounds = [(-cap, cap)] * len(best["x"])
+    options: dict[str, float] = {"maxfev": maxfev}
+    if method == "Powell":
+        options.update(xtol=1e-3 * cap, ftol=1e-9)
     try:
         minimize(neg, np.clip(best["x"], -cap, cap), method=method, bounds=bounds,
-                 options={"maxfev": maxfev, "xtol": 1e-3 * cap, "ftol": 1e-9})
+                 options=options)
     except _Budget:
         pass
     return best["x"], best["f"]

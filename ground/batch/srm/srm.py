@@ -78,7 +78,7 @@ class SRM:
     (20, not given by the thesis); ``centred`` see the module docstring. Learned attributes
     after :meth:`fit`: ``k_`` (k̂, 0-based),
     ``theta_``, ``policy_``, ``bound_``, ``classes_`` (a :class:`ClassResult` per class) and
-    ``n_evaluations_`` (MFMC calls).
+    ``n_evaluations_`` (MFMC calls) and ``signs_`` (the K × Ñ sign draws).
     """
 
     def __init__(
@@ -137,6 +137,7 @@ class SRM:
         self.policy_: LinearPolicy = self.structure[self.k_].policy(self.theta_)
         self.bound_ = results[self.k_].terms.bound
         self.n_evaluations_ = evaluator.n_calls
+        self.signs_ = signs
         return self
 
     def _candidates(self, evaluator: Evaluator, k: int) -> list[Evaluation]:
