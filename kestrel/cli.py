@@ -1,6 +1,6 @@
 """What every kestrel command line shares: one-line errors and exit codes.
 
-Contract (DESIGN.md): exit 0 on success; exit 2 on bad usage or bad input with a one-line
+Contract: exit 0 on success; exit 2 on bad usage or bad input with a one-line
 reason on stderr; never a traceback for bad input. Library code raises :class:`InputError`
 (or a subclass, or a ``BusConfigError``) with a message that names the file and line where it
 can; :func:`run_main` turns it into that one line.

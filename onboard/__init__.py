@@ -1,7 +1,11 @@
-"""Embedded-style software that runs next to the charger test stand.
+"""``onboard``: the battery-health software that runs next to the charger (thesis ch. 4).
 
-Sub-packages: ``kestrel.can`` (bus factory, DBC codec with end-to-end protection, recording
-and replay; shared with the simulator, which speaks the same protocol), ``onboard.health``
-(the Dirichlet-process cooling-behaviour model of thesis ch. 4, its baselines and evaluation)
-and ``onboard.monitor`` (the runtime that turns bus traffic into health frames and alerts).
+* :mod:`onboard.health` -- the Dirichlet-process model of cooling behaviours (§4.1.2), the
+  running remaining-life distribution, the §4.2 baselines and the leave-one-pack-out
+  evaluation (``onboard train``, ``onboard evaluate``);
+* :mod:`onboard.monitor` -- the runtime that turns CAN traffic into health frames and
+  replacement alerts (``onboard monitor``).
+
+It speaks to the simulated stand only through the CAN contract in :mod:`kestrel.can` and the
+data-set files, and imports no other kestrel program.
 """

@@ -45,7 +45,7 @@ def test_round_trip_of_every_protected_message_fills_counter_and_crc():
 def test_corruption_loss_duplicates_and_unknown_ids_are_counted():
     tx, rx = FrameCodec(), FrameCodec()
     msgs = [tx.encode("PackTelemetry", TELEMETRY) for _ in range(6)]
-    assert rx.decode(msgs[0]) is not None
+    assert rx.decode(msgs[0]).counter_status is CounterStatus.FIRST
     assert rx.decode(msgs[0]) is None  # replayed
     assert rx.stats.duplicate == 1
     bad = bytearray(msgs[1].data)
@@ -53,14 +53,21 @@ def test_corruption_loss_duplicates_and_unknown_ids_are_counted():
     corrupted = can.Message(arbitration_id=msgs[1].arbitration_id, data=bad, is_extended_id=True)
     assert rx.decode(corrupted) is None
     assert rx.stats.bad_crc == 1
-    assert rx.decode(msgs[4]) is not None  # 1..3 never arrived (1 was corrupted)
+    after_gap = rx.decode(msgs[4])  # 1..3 never arrived (1 was corrupted)
+    assert after_gap is not None and after_gap.counter_status is CounterStatus.LOST
     assert rx.stats.lost == 3
+    assert rx.decode(msgs[5]).counter_status is CounterStatus.OK
     assert rx.decode(can.Message(arbitration_id=0x123, data=b"\x00" * 8)) is None
     assert rx.stats.unknown_id == 1
     short = can.Message(arbitration_id=msgs[5].arbitration_id, data=msgs[5].data[:7],
                         is_extended_id=True)
     assert rx.decode(short) is None
     assert rx.stats.bad_dlc == 1
+    error_frame = can.Message(arbitration_id=msgs[5].arbitration_id, is_error_frame=True,
+                              is_extended_id=True)
+    assert rx.decode(error_frame) is None
+    assert rx.stats.not_data == 1
+    assert rx.stats.bad == 5 and rx.stats.as_dict()["not_data"] == 1
 
 
 def test_out_of_range_values_are_rejected_even_with_a_valid_crc():

@@ -1,4 +1,4 @@
-"""The K-pack test-stand data set in DESIGN.md formats (cooling_cycles.csv, packs.csv)."""
+"""The K-pack test-stand data set (cooling_cycles.csv, packs.csv)."""
 
 from __future__ import annotations
 

@@ -60,11 +60,17 @@ def test_surface_temperature_overshoots_after_charge_then_decays(clean_cycle) ->
     assert rms(3) < 0.5 * rms(1)
 
 
-def test_capacity_fades_monotonically_and_the_pack_dies() -> None:
-    design = PackDesign(acceleration=25.0)
-    stand = TestStand(3, design=design, record_all=False)
+@pytest.fixture(scope="module")
+def aged_stand() -> TestStand:
+    """Pack seed 3 (it has the weak-cell defect) aged 25x faster, cycled to death."""
+    stand = TestStand(3, design=PackDesign(acceleration=25.0), record_all=False)
     for _ in stand.samples():
         pass
+    return stand
+
+
+def test_capacity_fades_monotonically_and_the_pack_dies(aged_stand: TestStand) -> None:
+    design, stand = aged_stand.design, aged_stand
     caps = np.array([r.ageing.capacity_ah for r in stand.history])
     res = np.array([r.ageing.resistance_ohm for r in stand.history])
     assert stand.death_cycle is not None and stand.death_cycle == len(stand.history)
@@ -72,6 +78,23 @@ def test_capacity_fades_monotonically_and_the_pack_dies() -> None:
     assert np.all(np.diff(res) >= -1e-12)
     assert stand.history[-1].discharge_ah < StandConfig().death_fraction * design.capacity_ah
     assert stand.history[0].discharge_ah > 0.85 * design.capacity_ah
+
+
+def test_the_defective_weak_cell_is_driven_into_reversal_and_overcharge(aged_stand) -> None:
+    """The latent defect: the weakest cell alone is reversed at the end of discharges and
+    overcharged ever more as it dries out; the bulk never reverses."""
+    hist = aged_stand.history
+    assert aged_stand.params.defect
+    rev = np.array([r.ageing.reversal_ah for r in hist])
+    over = np.array([r.ageing.overcharge_ah for r in hist])
+    assert np.all(rev[:, 0] == 0.0) and rev[0, 1] == 0.0 and rev[-1, 1] > 0.3
+    assert over[-1, 1] > 3 * over[0, 1] and over[-1, 1] > 3 * over[-1, 0]
+    assert all(20.0 < r.ageing.mean_temp_c < 60.0 for r in hist)
+
+
+def test_rest_temperature_peaks_above_the_end_of_charge_every_cycle(aged_stand) -> None:
+    """§4.1.2: "the battery initially continues to get warmer after the charging phase"."""
+    assert all(r.peak_cool_temp_c > r.charge_end_temp_c + 1.0 for r in aged_stand.history)
 
 
 def test_open_circuit_steps_are_exact_whatever_their_length() -> None:

@@ -1,4 +1,4 @@
-"""Loader tests for cooling_cycles.csv / packs.csv (DESIGN.md data formats)."""
+"""Loader tests for cooling_cycles.csv / packs.csv (the test-stand data formats)."""
 
 from __future__ import annotations
 

@@ -4,7 +4,7 @@
   two-node thermal model, ageing, latent weak-cell defect).
 * :mod:`~firmware_sim.charger.stand` -- the stand protocol and sensors: charge → cool →
   discharge → rest until death, yielding :class:`Sample` s.
-* :mod:`~firmware_sim.charger.dataset` -- a K-pack data set in DESIGN.md formats.
+* :mod:`~firmware_sim.charger.dataset` -- a K-pack data set (``cooling_cycles.csv``, ``packs.csv``).
 * :mod:`~firmware_sim.charger.stream` -- one pack's life streamed onto a CAN bus.
 
 Python API used by demos and tests::

@@ -3,7 +3,7 @@
 Two modes:
 
 * data set: ``firmware-sim charger --packs K --seed S --out-dir DIR [--gzip]`` cycles K packs
-  to death and writes ``DIR/cooling_cycles.csv`` and ``DIR/packs.csv`` (DESIGN.md formats);
+  to death and writes ``DIR/cooling_cycles.csv`` and ``DIR/packs.csv`` (``docs/formats.md``);
 * streaming: ``firmware-sim charger --stream --pack-seed S [--pack-id N] [--cycles N]
   [--can-interface I --can-channel C] [--log FILE] [--rate F] [--realtime X]`` puts one pack's
   life on a CAN bus as DBC frames stamped with simulated time.

@@ -1,4 +1,4 @@
-"""A K-pack test stand written in the formats of DESIGN.md (thesis §4.1.1 data set).
+"""A K-pack test-stand data set (thesis §4.1.1), the files ``onboard train`` reads.
 
 Files written into the output directory:
 

@@ -71,8 +71,8 @@ full: short-life packs (< 400 cycles). Packs without the defect dry out uniforml
 thermal coupling gives the spread. Early in life all packs look alike; the differences
 appear in the last couple of hundred cycles, as the thesis reports (§4.1).
 
-Numerical note: lives depend slightly (~2 %) on the integration step (the stand's default
-steps were checked against steps three times shorter).
+Numerical note: lives depend slightly on the integration step; a seed reproduces a pack's
+life at the same step lengths (:class:`~firmware_sim.charger.stand.StandConfig`).
 
 Death ("can no longer hold charge", §4.1.1) is decided by the test stand from the measured
 discharge capacity; see :mod:`firmware_sim.charger.stand`.
@@ -188,10 +188,6 @@ class PackDesign:
         if not 0.0 < self.critical_fill < 1.0:
             raise ValueError(f"PackDesign.critical_fill: must be in (0, 1), got "
                              f"{self.critical_fill}")
-
-    @property
-    def nominal_voltage_v(self) -> float:
-        return 1.2 * self.n_cells
 
 
 @dataclass(frozen=True)
@@ -515,6 +511,3 @@ class NiMHPack:
     def min_soc(self) -> float:
         """State of charge of the emptiest cell group."""
         return min(self.groups[0].soc, self.groups[1].soc)
-
-    def group_capacity_ah(self) -> tuple[float, float]:
-        return (self._cap_c[0] / 3600.0, self._cap_c[1] / 3600.0)

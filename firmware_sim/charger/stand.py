@@ -34,7 +34,6 @@ import numpy as np
 from firmware_sim.charger.pack import CycleAgeing, NiMHPack, PackDesign, PackParams
 
 REST, CHARGE, COOL, DISCHARGE, DEAD = 0, 1, 2, 3, 4
-PHASE_NAMES = {REST: "rest", CHARGE: "charge", COOL: "cool", DISCHARGE: "discharge", DEAD: "dead"}
 
 
 @dataclass(frozen=True, slots=True)

@@ -12,10 +12,10 @@ Back-ends kestrel supports and tests:
     In-process; every bus opened on the same channel in one process sees the others' frames.
 ``remote``
     python-can-remote: a real bus shared by several processes over a websocket. Start the
-    server bound to loopback, then point clients at it::
+    server bound to loopback, then give every client
+    ``--can-interface remote --can-channel ws://127.0.0.1:54701/``::
 
         python -m can_remote -i virtual -c 0 -H 127.0.0.1 -p 54701
-        onboard monitor --can-interface remote --can-channel ws://127.0.0.1:54701/ ...
 ``socketcan``
     The Linux kernel's CAN stack, e.g. a virtual ``vcan0`` device::
 

@@ -29,7 +29,7 @@ from kestrel.can.e2e import CounterStatus, CounterTracker, crc8_sae_j1850
 log = logging.getLogger(__name__)
 
 DBC_PATH = Path(str(resources.files("kestrel.can").joinpath("kestrel.dbc")))
-"""Path of the single DBC file both the simulator and the onboard code load."""
+"""Path of the single DBC file every process on the bus loads."""
 
 _WARN_FIRST = 10
 
@@ -117,9 +117,6 @@ class FrameCodec:
 
     def message(self, name: str) -> DbcMessage:
         return self.db.get_message_by_name(name)
-
-    def is_protected(self, name: str) -> bool:
-        return name in self._protected
 
     # ------------------------------------------------------------------ encode
     def encode(

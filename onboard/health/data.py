@@ -1,4 +1,4 @@
-"""Readers for the battery test-stand files of DESIGN.md ("Data formats").
+"""Readers for the battery test-stand files (thesis §4.1.1 data set; ``docs/formats.md``).
 
 ``cooling_cycles.csv``: ``pack_id,cycle,t_s,voltage_v,temp_c`` -- one row per sample of the
 cooling rest that follows each charge (thesis §4.1.1). ``packs.csv``: ``pack_id,cycles_to_death``.
@@ -194,7 +194,8 @@ def load_cycles(path: str | os.PathLike[str]) -> list[CoolingCycle]:
 def remaining_lives(
     cycles: Iterable[CoolingCycle], packs: dict[str, int], *, cycles_name: str = "cooling_cycles",
 ) -> np.ndarray:
-    """``cycles_to_death − cycle`` for each cycle (DESIGN.md); unknown packs are an InputError."""
+    """Remaining life ``cycles_to_death − cycle`` (l of eq. 4.9) of each cycle; a pack missing
+    from ``packs`` is an InputError."""
     cycles = list(cycles)
     missing = sorted({c.pack_id for c in cycles} - set(packs))
     if missing:

@@ -191,8 +191,6 @@ class Monitor:
         self.uptime_s = 0.0
         self._next_hb = 0.0
         self._bad_at_hb = 0
-        self._started = False
-        self._stop_requested = False
         self._settings = {
             "model_id": model_id,
             "threshold_w": self.threshold_w,
@@ -415,9 +413,6 @@ class Monitor:
         self._next_hb = math.floor(self.uptime_s) + 1.0
 
     # ------------------------------------------------------------------ report
-    def health_reports(self) -> dict[int, HealthReport | None]:
-        return {pid: pr.last_health for pid, pr in self.packs.items()}
-
     def summary(self) -> dict[str, Any]:
         """Counts for the end-of-run report (JSON-safe)."""
         st = self.codec.stats

@@ -47,7 +47,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-PHASE_REST, PHASE_CHARGE, PHASE_COOL, PHASE_DISCHARGE, PHASE_DEAD = 0, 1, 2, 3, 4
+# Values of PackTelemetry.Phase (kestrel.dbc): 0 rest, 1 charge, 2 cool, 3 discharge, 4 dead.
+PHASE_COOL, PHASE_DEAD = 2, 4
 
 
 @dataclass(frozen=True, slots=True)
