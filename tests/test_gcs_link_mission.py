@@ -12,11 +12,12 @@ import numpy as np
 import pytest
 
 from firmware_sim.heli.sim import HeliSim
-from firmware_sim.world.mission_env import MissionEnv, Observation
+from firmware_sim.world.mission_env import MissionEnv
 from ground.link.link import MavLink
 from ground.link.remote_env import MavlinkMissionEnv
 from ground.missions.runner import action_vectors, fly_episode
 from ground.planner.policies import geometry_from_config, make_planner
+from kestrel.mission.observations import Observation
 
 
 def pursuit(env: MavlinkMissionEnv):

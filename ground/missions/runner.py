@@ -204,7 +204,7 @@ def run_mavlink(settings: MissionSettings, url: str, *, signing_key: bytes | Non
     (e.g. an unsigned ground station and a signing vehicle)."""
     if settings.runs != 1:
         raise ValueError("a MAVLink mission flies one run (--runs 1)")
-    from ground.link.remote_env import make_remote_env
+    from ground.link.remote_env import LinkTiming, make_remote_env
     from ground.missions.model_state import load_planner_model, save_planner_model
 
     if settings.planner == "dpgp":
@@ -213,7 +213,8 @@ def run_mavlink(settings: MissionSettings, url: str, *, signing_key: bytes | Non
         warm_up()   # compile before the link exists: the vehicle does not wait for it
     env = make_remote_env(url, settings.scenario, settings.seed, signing_key,
                           state_dir=None if state_dir is None else str(state_dir),
-                          vehicle_timeout_s=vehicle_timeout_s, **settings.env_kwargs)
+                          timing=LinkTiming(vehicle_timeout_s=vehicle_timeout_s),
+                          **settings.env_kwargs)
     out = MavlinkOutcome()
     results: list[EpisodeResult] = []
     try:
