@@ -23,8 +23,8 @@ MODE_NAMES = {STABILIZE: "STABILIZE", GUIDED: "GUIDED", RTL: "RTL", LAND: "LAND"
 ARDUCOPTER_OTHER_MODES = {1, 2, 3, 5, 7, 8, 11, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23,
                           24, 25, 26, 27, 28, 29}
 
-# MAV_RESULT
-ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+# MAV_RESULT values the vehicle answers with
+ACCEPTED, DENIED, UNSUPPORTED, FAILED = 0, 2, 3, 4
 
 FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2 to force
 
@@ -40,7 +40,6 @@ class Vehicle:
         self.heli = Helicopter(self.home_xy, alt_m=altitude_m if airborne else 0.0,
                                speed_ms=params["WPNAV_SPEED"] / 100.0,
                                climb_ms=params["WPNAV_SPEED_UP"] / 100.0)
-        self.cruise_alt_m = float(altitude_m)
         self.armed = bool(airborne)
         self.mode = STABILIZE
         self.fence = fence

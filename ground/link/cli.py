@@ -13,8 +13,7 @@ import json
 import sys
 
 from kestrel.cli import InputError, common_options
-
-DEFAULT_URL = "udpin:127.0.0.1:14550"
+from kestrel.mavlink import DEFAULT_GCS_URL
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -22,8 +21,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     s = sub.add_parser("status", parents=[common_options()],
                        help="print the vehicle's state over MAVLink",
                        description=__doc__.split("\n\n")[1])
-    s.add_argument("--mavlink", default=DEFAULT_URL, metavar="URL",
-                   help=f"pymavlink connection (default {DEFAULT_URL})")
+    s.add_argument("--mavlink", default=DEFAULT_GCS_URL, metavar="URL",
+                   help=f"pymavlink connection (default {DEFAULT_GCS_URL})")
     s.add_argument("--timeout", type=float, default=5.0,
                    help="seconds to wait for a vehicle heartbeat (default 5)")
     s.add_argument("--signing-key-file", default=None,
@@ -35,12 +34,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run_status(args: argparse.Namespace) -> int:
     import math
 
-    from ground.link.link import MavLink, mavlink
-    from kestrel.mavlink.signing import read_signing_key as read_key
+    from ground.link.commands import CommandError
+    from ground.link.link import MavLink
+    from kestrel.mavlink.dialect import mavlink
+    from kestrel.mavlink.signing import read_signing_key
 
     if not (math.isfinite(args.timeout) and args.timeout > 0):
         raise InputError(f"--timeout must be > 0, got {args.timeout}")
-    key = read_key(args.signing_key_file) if args.signing_key_file else None
+    key = read_signing_key(args.signing_key_file) if args.signing_key_file else None
     with MavLink(args.mavlink, signing_key=key) as link:
         if link.wait_vehicle(args.timeout) is None:
             sys.stderr.write(f"ground status: no vehicle heartbeat on {args.mavlink} within "
@@ -55,7 +56,7 @@ def run_status(args: argparse.Namespace) -> int:
                 try:
                     link.command_long(mavlink.MAV_CMD_REQUEST_MESSAGE, msgid, retries=2,
                                       timeout_s=0.3)
-                except Exception:  # noqa: BLE001 - best effort; the state says "?"
+                except CommandError:  # best effort; the state says "?"
                     pass
         link.wait_for(lambda: st.local_ned is not None and st.lat_deg is not None
                       and st.battery_remaining_pct is not None and st.sim_time_ms is not None,

@@ -5,18 +5,31 @@ of the missions is (x east, y north) metres about the same origin
 (:mod:`kestrel.geo`), so ``world = (local.y, local.x)``. Geodetic positions
 (GLOBAL_POSITION_INT, ADSB_VEHICLE, CAMERA_TRACKING_GEO_STATUS) go back to the world frame
 with :class:`~kestrel.geo.GeoOrigin` built from GPS_GLOBAL_ORIGIN.
+
+:class:`StateReader` keeps a :class:`VehicleState` up to date from the vehicle's telemetry
+(HEARTBEAT, LOCAL_POSITION_NED, GLOBAL_POSITION_INT, BATTERY_STATUS, SYS_STATUS,
+GPS_GLOBAL_ORIGIN), one handler per message type.
 """
 
 from __future__ import annotations
 
 import math
-from collections import deque
+import time
+from collections import Counter, deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from kestrel.geo import GeoOrigin
+from kestrel.mavlink.dialect import mavlink, mavutil
+
+
+def mode_name(vehicle_type: int, custom_mode: int) -> str:
+    """The flight mode's name for a vehicle type (ArduPilot's names; ``Mode(n)`` if none)."""
+    names = mavutil.mode_mapping_bynumber(vehicle_type) or {}
+    return names.get(custom_mode, f"Mode({custom_mode})")
 
 
 @dataclass
@@ -53,7 +66,6 @@ class VehicleState:
     last_heartbeat_wall: float | None = None
     local_ned: tuple[float, float, float] | None = None       # x north, y east, z down (m)
     local_vel_ned: tuple[float, float, float] | None = None   # m/s
-    local_t_ms: int | None = None
     lat_deg: float | None = None
     lon_deg: float | None = None
     alt_amsl_m: float | None = None
@@ -79,11 +91,6 @@ class VehicleState:
             return None
         return np.array([self.local_ned[1], self.local_ned[0]])
 
-    @property
-    def local_xy(self) -> np.ndarray | None:
-        """Alias of :attr:`world_xy`."""
-        return self.world_xy
-
     def targets_at(self, t_ms: int | None) -> list[TargetReport]:
         """Targets reported at world step ``t_ms`` (the latest step when None)."""
         if t_ms is None:
@@ -98,11 +105,14 @@ class VehicleState:
             "sysid": self.sysid, "mode": self.mode, "custom_mode": self.custom_mode,
             "armed": self.armed,
             "local_ned_m": None if self.local_ned is None else list(self.local_ned),
+            "local_vel_ned_ms": None if self.local_vel_ned is None else list(self.local_vel_ned),
+            "heading_deg": self.heading_deg,
             "world_xy_m": None if xy is None else [float(xy[0]), float(xy[1])],
             "lat_deg": self.lat_deg, "lon_deg": self.lon_deg, "alt_amsl_m": self.alt_amsl_m,
             "alt_rel_m": self.alt_rel_m,
             "battery_remaining_pct": self.battery_remaining_pct,
             "battery_voltage_v": self.battery_voltage_v,
+            "battery_charge_state": self.battery_charge_state,
             "sim_time_s": None if self.sim_time_ms is None else self.sim_time_ms / 1000.0,
             "targets": [{"callsign": r.callsign, "icao": r.icao, "lat_deg": r.lat_deg,
                          "lon_deg": r.lon_deg, "xy_m": self._xy_of(r)} for r in tg],
@@ -147,3 +157,64 @@ class VehicleState:
             lines.append("targets in view: 0")
         lines.append(f"last statustext: {d['last_statustext'] or '-'}")
         return "\n".join(lines)
+
+
+class StateReader:
+    """Telemetry handlers updating ``state`` (call them under the link's lock);
+    ``positions`` holds the latest LOCAL_POSITION_NED samples as
+    ``(time_boot_ms, world xy, world velocity)``."""
+
+    def __init__(self, state: VehicleState, stats: Counter[str]) -> None:
+        self.state = state
+        self.stats = stats
+        self.positions: deque[tuple[int, np.ndarray, np.ndarray]] = deque(maxlen=256)
+
+    def handlers(self) -> dict[str, Callable[[Any], None]]:
+        """Message type → handler, for the link's dispatch table."""
+        return {"HEARTBEAT": self.on_heartbeat, "LOCAL_POSITION_NED": self._local_position,
+                "GLOBAL_POSITION_INT": self._global_position,
+                "BATTERY_STATUS": self._battery_status, "SYS_STATUS": self._sys_status,
+                "GPS_GLOBAL_ORIGIN": self._gps_global_origin}
+
+    def on_heartbeat(self, m: Any) -> None:
+        st = self.state
+        st.sysid, st.compid = m.get_srcSystem(), m.get_srcComponent()
+        st.vehicle_type, st.autopilot = m.type, m.autopilot
+        st.custom_mode = int(m.custom_mode)
+        st.mode = mode_name(m.type, st.custom_mode)
+        st.armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        st.system_status = m.system_status
+        st.last_heartbeat_wall = time.monotonic()
+
+    def _local_position(self, m: Any) -> None:
+        st = self.state
+        st.local_ned = (m.x, m.y, m.z)
+        st.local_vel_ned = (m.vx, m.vy, m.vz)
+        self.positions.append((int(m.time_boot_ms), np.array([m.y, m.x]),
+                               np.array([m.vy, m.vx])))
+
+    def _global_position(self, m: Any) -> None:
+        st = self.state
+        st.lat_deg, st.lon_deg = m.lat / 1e7, m.lon / 1e7
+        st.alt_amsl_m, st.alt_rel_m = m.alt / 1000.0, m.relative_alt / 1000.0
+        st.heading_deg = None if m.hdg == 65535 else m.hdg / 100.0
+
+    def _battery_status(self, m: Any) -> None:
+        st = self.state
+        st.battery_remaining_pct = None if m.battery_remaining < 0 else int(m.battery_remaining)
+        cell0 = m.voltages[0]
+        st.battery_voltage_v = None if cell0 == 65535 else cell0 / 1000.0
+        st.battery_charge_state = getattr(m, "charge_state", None)
+
+    def _sys_status(self, m: Any) -> None:
+        st = self.state
+        if st.battery_voltage_v is None and m.voltage_battery not in (0, 65535):
+            st.battery_voltage_v = m.voltage_battery / 1000.0
+        if st.battery_remaining_pct is None and m.battery_remaining >= 0:
+            st.battery_remaining_pct = int(m.battery_remaining)
+
+    def _gps_global_origin(self, m: Any) -> None:
+        try:
+            self.state.origin = GeoOrigin(m.latitude / 1e7, m.longitude / 1e7, m.altitude / 1e3)
+        except ValueError:
+            self.stats["bad_origin"] += 1
