@@ -86,6 +86,11 @@ EPISODE_START = TextFormat("episode_start", "EPISODE {episode:d} start ({n_targe
 EPISODE_END = TextFormat("episode_end", "EPISODE {episode:d} end reward {reward:.0f}")
 INTERCEPT = TextFormat("intercept", "{callsign} intercepted", patterns=_CALLSIGN)
 DURATION_REACHED = TextFormat("duration_reached", "Simulation duration reached")
+# the episode's roster (which targets, when; never where): a header, then one text per target
+ROSTER_HEADER = TextFormat("roster_header",
+                           "ROSTER {episode:d} {n_targets:d} targets {n_steps:d} steps")
+ROSTER_ENTRY = TextFormat("roster_entry",
+                          "ROSTER {episode:d} #{index:d} {first:d} {last:d} {track_id}")
 # the ground-station heartbeat failsafe
 FAILSAFE_HOVER = TextFormat("failsafe_hover",
                             "GCS failsafe: no heartbeat {silent_s:.1f}s, hovering", _C)
@@ -110,9 +115,10 @@ BATTERY_REPLACE = TextFormat(
     "Pack {pack_id:d} replace: P(rem<{threshold_cycles:d})={probability:.2f} cyc {cycle:d}", _W)
 
 FORMATS: tuple[TextFormat, ...] = (
-    EPISODE_START, EPISODE_END, INTERCEPT, DURATION_REACHED, FAILSAFE_HOVER, FAILSAFE_RTL,
-    FAILSAFE_CLEARED, REJECTED_UNSIGNED, PARAM_REJECTED, ARM_REFUSED, ARMED, DISARM_REFUSED,
-    DISARMED, TAKEOFF, FENCE_REJECTED, LANDED, BATTERY_REPLACE)
+    EPISODE_START, EPISODE_END, INTERCEPT, DURATION_REACHED, ROSTER_HEADER, ROSTER_ENTRY,
+    FAILSAFE_HOVER, FAILSAFE_RTL, FAILSAFE_CLEARED, REJECTED_UNSIGNED, PARAM_REJECTED,
+    ARM_REFUSED, ARMED, DISARM_REFUSED, DISARMED, TAKEOFF, FENCE_REJECTED, LANDED,
+    BATTERY_REPLACE)
 
 
 def parse_status_text(text: str) -> StatusEvent | None:
