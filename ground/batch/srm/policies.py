@@ -39,17 +39,21 @@ def _grid(low, high, counts) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass(frozen=True)
 class RBFBasis:
-    """f_i(s) = exp(−c ‖(s − s̄_i) / h‖²) (eq. 6.12); ``centres`` (M, d_s), ``scale`` h (d_s,)."""
+    """f_i(s) = exp(−c ‖(z − s̄_i) / h‖²) with z = s (or z = s·P with a ``projection`` P of
+    shape (d_s, d_z), e.g. the intruder's position relative to the camera) (eq. 6.12);
+    ``centres`` (M, d_z), ``scale`` h (d_z,)."""
 
     centres: np.ndarray
     scale: np.ndarray
     width: float = 0.5
+    projection: np.ndarray | None = None
 
     @classmethod
-    def grid(cls, low, high, counts, width: float = 0.5) -> RBFBasis:
+    def grid(cls, low, high, counts, width: float = 0.5,
+             projection: np.ndarray | None = None) -> RBFBasis:
         """Centres evenly spaced over the box (``counts`` per dimension), h = grid spacing."""
         centres, spacing = _grid(low, high, counts)
-        return cls(centres, spacing, float(width))
+        return cls(centres, spacing, float(width), projection)
 
     @property
     def n_basis(self) -> int:
@@ -57,12 +61,17 @@ class RBFBasis:
 
     def features(self, states: np.ndarray) -> np.ndarray:
         """Feature matrix (p, M) for states (p, d_s)."""
-        z = (np.asarray(states, dtype=float)[:, None, :] - self.centres[None]) / self.scale
+        s = np.asarray(states, dtype=float)
+        if self.projection is not None:
+            s = s @ self.projection
+        z = (s[:, None, :] - self.centres[None]) / self.scale
         return np.exp(-self.width * np.einsum("pmd,pmd->pm", z, z))
 
     def describe(self) -> dict:
+        proj = None if self.projection is None else np.asarray(self.projection).tolist()
         return {"kind": "rbf", "n_basis": self.n_basis, "width_c": self.width,
-                "scale": self.scale.tolist(), "centres": self.centres.tolist()}
+                "scale": self.scale.tolist(), "centres": self.centres.tolist(),
+                "projection": proj}
 
 
 @dataclass(frozen=True)
