@@ -2,13 +2,14 @@
 
 Contract: exit 0 on success; exit 2 on bad usage or bad input with a one-line
 reason on stderr; never a traceback for bad input. Library code raises :class:`InputError`
-(or a subclass, or a ``BusConfigError``) with a message that names the file and line where it
-can; :func:`run_main` turns it into that one line.
+(or a subclass such as :class:`kestrel.can.BusConfigError`) with a message that names the file
+and line where it can; :func:`run_main` turns it into that one line.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import logging
 import sys
 from collections.abc import Callable, Sequence
@@ -21,10 +22,9 @@ class InputError(ValueError):
     """Bad user input (file, value, model); ``str(exc)`` is the one-line reason."""
 
 
-def expected_errors() -> tuple[type[BaseException], ...]:
-    from kestrel.can.bus import BusConfigError
-
-    return (InputError, BusConfigError, FileNotFoundError, IsADirectoryError, PermissionError)
+EXPECTED_ERRORS: tuple[type[BaseException], ...] = (
+    InputError, FileNotFoundError, IsADirectoryError, PermissionError)
+"""Errors :func:`run_main` reports as one line with exit 2 (bad input, not a bug)."""
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -51,7 +51,7 @@ def run_main(
     )
     try:
         rc = args.func(args)
-    except expected_errors() as exc:
+    except EXPECTED_ERRORS as exc:
         msg = str(exc) if not isinstance(exc, OSError) or not exc.filename else (
             f"{exc.filename}: {exc.strerror}"
         )
@@ -73,8 +73,6 @@ def common_options() -> argparse.ArgumentParser:
 
 def build_dispatcher(prog: str, description: str, modules: Sequence[str]) -> OneLineParser:
     """A parser whose sub-commands are registered by ``register(subparsers)`` in ``modules``."""
-    import importlib
-
     parser = OneLineParser(prog=prog, description=description)
     sub = parser.add_subparsers(title="commands", metavar="COMMAND", parser_class=OneLineParser)
     for name in modules:

@@ -39,14 +39,17 @@ from typing import Any
 
 import can
 
+from kestrel.cli import InputError
+
 DEFAULT_INTERFACE = "virtual"
 DEFAULT_CHANNEL = "kestrel"
 BITRATE = 250_000
 REFUSED_INTERFACES = {"udp_multicast": "it sends to multicast addresses; use 'remote' instead"}
 
 
-class BusConfigError(ValueError):
-    """The bus could not be opened as configured (one-line reason in ``str(exc)``)."""
+class BusConfigError(InputError):
+    """The bus could not be opened as configured (one-line reason in ``str(exc)``; a command
+    line reports it like any bad input, exit 2)."""
 
 
 def socketcan_available() -> tuple[bool, str]:
