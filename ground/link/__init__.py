@@ -1,11 +1,23 @@
-"""The ground station's MAVLink side.
+"""The ground station's MAVLink side, on the shared MAVLink core (:mod:`kestrel.mavlink`).
 
-- :mod:`ground.link.link` — :class:`MavLink`: a pymavlink ``mavutil`` link (MAVLink 2,
-  ``common`` dialect) that tracks the vehicle's state, heartbeats as a GCS at 1 Hz, issues
-  commands with retries until COMMAND_ACK, survives loss/corruption/link drops, signs.
-- :mod:`ground.link.state` — :class:`VehicleState`, what the link knows of the vehicle.
-- :mod:`ground.link.remote_env` — :class:`MavlinkMissionEnv`, the lockstep
-  :class:`~firmware_sim.world.mission_env.MissionEnv` interface over a real-time vehicle.
+The link, split by job:
+
+- :mod:`ground.link.link` — :class:`MavLink`: the link a program opens; heartbeats as a GCS
+  at 1 Hz, survives loss, corruption and link drops, signs; one dispatch table routes what
+  the vehicle sends to the parts below.
+- :mod:`ground.link.transport` — the connection: open, thread-safe send, reopen.
+- :mod:`ground.link.commands` — commands re-sent until COMMAND_ACK, mode changes, setpoints
+  (:class:`CommandError`, :class:`LinkError`).
+- :mod:`ground.link.state` — :class:`VehicleState`, what the link knows of the vehicle, and
+  the telemetry handlers that keep it current.
+- :mod:`ground.link.steps` — the vehicle's world steps (:class:`StepFrame`) and STATUSTEXT
+  events (:class:`TextEvent`).
+
+Missions over the link:
+
+- :mod:`ground.link.remote_env` — :class:`MavlinkMissionEnv`, the mission-environment
+  interface over a real-time vehicle (with :mod:`ground.link.mission_sync` and
+  :mod:`ground.link.mission_state`).
 - :mod:`ground.link.progress` — :class:`MissionProgress`, atomically persisted mission
   progress so a restarted ground station resumes.
 - :mod:`ground.link.cli` — ``ground status`` (``ground mission --mavlink`` is
