@@ -80,6 +80,13 @@ def test_leave_one_pack_out(stand) -> None:
     # the synthetic behaviours mark the last 12 / 30 cycles: the DP must exploit that
     dp = summary["methods"]["dp"]["mae_remaining_lt_100"]
     assert dp < summary["methods"]["naive"]["mae_remaining_lt_100"]
+    # the results record every setting the thesis leaves open, priors with their meaning
+    settings = json.loads(json.dumps(summary["settings"]))
+    assert settings["seed"] == 0 and settings["kmeans_restarts"] == 10
+    assert settings["dp"]["n_sweeps"] == 2 and settings["dp"]["sigma_l"] == 25.0
+    assert settings["dp"]["alpha_prior"] == {"shape": 1.0, "rate": 1.0}
+    assert settings["dp"]["prior"]["gamma_v"] == {"shape": 1.0, "scale": 1e6}
+    assert settings["tracker"]["threshold_w"] == 50.0 and settings["tracker"]["mixing"] == 1e-3
 
 
 def _write_stand(d: Path, cycles: list[CoolingCycle], packs: dict[str, int]) -> tuple[Path, Path]:

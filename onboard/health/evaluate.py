@@ -36,6 +36,7 @@ from onboard.health.baselines import (
 )
 from onboard.health.data import CoolingCycle
 from onboard.health.dpmixture import CoolingBehaviourModel
+from onboard.health.dpmixture.model_io import encode_settings
 from onboard.health.life import RemainingLifeTracker, pmf_quantile
 
 DEFAULT_THRESHOLDS: tuple[int, ...] = (10, 20, 30, 50, 75, 100, 150, 200)
@@ -67,6 +68,7 @@ def run_fold(cycles: Sequence[CoolingCycle], remaining: np.ndarray, test_pack: s
     out["dp_p_below_50"] = np.array(pbelow50)
     out["dp_n_behaviours"] = dp.n_behaviours_
     out["dp_behaviour"] = np.argmax(post, axis=1)
+    out["tracker_settings"] = tracker.settings()
     out["naive"] = NaiveBaseline().fit(train, r_train).predict(test)
     out["linear"] = LinearBaseline().fit(train, r_train).predict(test)
     knn = KNNBaseline().fit(train, r_train)
@@ -119,7 +121,15 @@ def evaluate(
     else:
         it = (run_fold(cycles, remaining, p, **kw) for p in packs)
         folds = list(progress(it, total=len(packs)) if progress else it)
-    return summarise(folds, ks, kmeans_ks, thresholds), folds
+    summary = summarise(folds, ks, kmeans_ks, thresholds)
+    summary["settings"] = {
+        "seed": seed,
+        "dp": encode_settings(CoolingBehaviourModel(random_state=seed, **kw["dp_params"])
+                              .get_params()),
+        "tracker": folds[0]["tracker_settings"],
+        "kmeans_restarts": KMeansBaseline(1).n_init,
+    }
+    return summary, folds
 
 
 def _cat(folds: list[dict[str, Any]], key: str, k: int | None = None) -> np.ndarray:

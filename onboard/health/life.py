@@ -86,6 +86,12 @@ class RemainingLifeTracker:
         self.pmf: np.ndarray | None = None
         self.last_cycle: int | None = None
 
+    def settings(self) -> dict[str, float]:
+        """The filter's constants (results files record them: the thesis gives none)."""
+        return {"threshold_w": self.threshold_w, "alert_probability": self.alert_probability,
+                "evidence_weight": self.evidence_weight, "mixing": self.mixing,
+                "floor": self.floor}
+
     # -------------------------------------------------------------- filter steps
     def _shift(self, pmf: np.ndarray, delta: int) -> np.ndarray:
         """π(l) ← π(l + Δ); mass below 0 goes to l = 0."""

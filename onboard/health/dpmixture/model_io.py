@@ -61,10 +61,19 @@ def read_json(path: str | os.PathLike[str]) -> Any:
         raise InputError(f"{name}:{exc.lineno}: not a JSON model file ({exc.msg})") from exc
 
 
-def encode(settings: dict[str, Any], learned: dict[str, Any]) -> dict[str, Any]:
-    """The version-2 JSON object of a fitted model (``settings`` as from ``get_params``)."""
+def encode_settings(settings: dict[str, Any]) -> dict[str, Any]:
+    """The ``params`` block of the file: constructor arguments (as from ``get_params``) in JSON
+    form, every prior with its parameterisation spelled out (results files record it too)."""
     alpha_prior: GammaPrior = settings["alpha_prior"]
     prior: BehaviourPrior = settings["prior"]
+    return {"alpha_prior": {"shape": alpha_prior.shape, "rate": alpha_prior.rate},
+            "prior": prior.to_dict(),
+            "n_sweeps": int(settings["n_sweeps"]), "n_mc": int(settings["n_mc"]),
+            "sigma_l": float(settings["sigma_l"]), "random_state": settings["random_state"]}
+
+
+def encode(settings: dict[str, Any], learned: dict[str, Any]) -> dict[str, Any]:
+    """The version-2 JSON object of a fitted model (``settings`` as from ``get_params``)."""
     p = learned["params_"]
     counts, rems = learned["counts_"], learned["train_remaining_"]
     return {
@@ -72,11 +81,7 @@ def encode(settings: dict[str, Any], learned: dict[str, Any]) -> dict[str, Any]:
         "version": FORMAT_VERSION,
         "description": "DP mixture of battery cooling behaviours (Joseph 2014, ch. 4); "
                        "parameters in normalised units x_n = (x - mean)/scale",
-        "params": {"alpha_prior": {"shape": alpha_prior.shape, "rate": alpha_prior.rate},
-                   "prior": prior.to_dict(),
-                   "n_sweeps": int(settings["n_sweeps"]), "n_mc": int(settings["n_mc"]),
-                   "sigma_l": float(settings["sigma_l"]),
-                   "random_state": settings["random_state"]},
+        "params": encode_settings(settings),
         "normalisation": learned["norm_"].to_dict(),
         "alpha": float(learned["alpha_"]),
         "n_train": int(learned["n_train_"]),
