@@ -2,14 +2,25 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from scipy.special import logsumexp
 
 from ground.motion.base import Prediction
-from ground.motion.dpgp import DPGP
+from ground.motion.dpgp import DPGP, DPGPState
+from ground.motion.dpgp import hyperparameters as hp
+from ground.motion.dpgp import likelihoods as lk
+from ground.motion.dpgp import sampler as sm
+from ground.motion.dpgp.presets import preset_params
 from ground.motion.gp_threads import blas_single_thread
 from kestrel.tracks.trajectory import Trajectory
+
+
+def make(random_state: int | None = None, **options) -> DPGP:
+    """A DPGP with the default preset and ``options`` by their (bare or dotted) names."""
+    return DPGP(random_state=random_state, **preset_params("default", options))
 
 
 def _line(track: str, start, velocity, n: int, rng, dt: float = 5.0, noise: float = 0.5):
@@ -72,27 +83,29 @@ def test_gibbs_conditional_matches_enumeration(likelihood: str, n_max: int, rho:
     and the cached leave-self-out path (n_max=10), with and without the per-trajectory
     flow deviation ``track_effect``."""
     trajs, _ = crossing_flows(2, seed=1, n=6)
-    m = DPGP(n_sweeps=1, random_state=0, n_max=n_max, likelihood=likelihood, n_mc=7,
+    m = make(n_sweeps=1, random_state=0, n_max=n_max, likelihood=likelihood, n_mc=7,
              track_effect=rho)
     m.fit(trajs)
     for i in range(len(trajs)):
-        labels, lw = m._log_weights(m._X[i], m._Y[i], m._desc[i], i, float(m._lnew[i]))
+        st = m.state_
+        labels, lw = lk.log_weights(m.settings(), st, st.X[i], st.Y[i], st.desc[i], i,
+                                    float(st.lnew[i]))
         got = np.exp(lw - logsumexp(lw))
         want = []
         for lab in labels:
-            p = m._patterns[lab]
+            p = m.state_.patterns[lab]
             others = [k for k in p.members if k != i]
             if len(others) > n_max:   # N_max nearest, by the documented distance
-                others = m._nearest(m._desc[i], others)
-            Xc = np.concatenate([m._X[k] for k in others])
-            Yc = np.concatenate([m._Y[k] for k in others])
-            gc = np.concatenate([np.full(len(m._X[k]), k) for k in others])
+                others = lk.nearest(m.settings(), m.state_, m.state_.desc[i], others)
+            Xc = np.concatenate([m.state_.X[k] for k in others])
+            Yc = np.concatenate([m.state_.Y[k] for k in others])
+            gc = np.concatenate([np.full(len(m.state_.X[k]), k) for k in others])
             want.append(np.log(len([k for k in p.members if k != i]))
-                        + _brute_loglik(m._X[i], m._Y[i], Xc, Yc, np.exp(p.log_hyp),
+                        + _brute_loglik(m.state_.X[i], m.state_.Y[i], Xc, Yc, np.exp(p.log_hyp),
                                         likelihood, gc, rho))
-        lnew = logsumexp([_brute_loglik(m._X[i], m._Y[i], np.zeros((0, 2)), np.zeros((0, 2)),
-                                        m._mc_hyp[s], likelihood, rho=rho)
-                          for s in range(m.n_mc)]) - np.log(m.n_mc)
+        lnew = logsumexp([_brute_loglik(st.X[i], st.Y[i], np.zeros((0, 2)), np.zeros((0, 2)),
+                                        st.mc_hyp[s], likelihood, rho=rho)
+                          for s in range(m.sampler.n_mc)]) - np.log(m.sampler.n_mc)
         want.append(np.log(m.alpha_) + lnew)
         want = np.exp(np.array(want) - logsumexp(want))
         np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-10)
@@ -103,14 +116,14 @@ def test_alpha_update_targets_its_posterior() -> None:
     p(α | K, N) ∝ Gamma(α; a, b) α^K Γ(α)/Γ(α+N) (Antoniak 1974; E&W eq. 10)."""
     from scipy.special import gammaln
 
-    m = DPGP(alpha_prior=(2.0, 1.0), random_state=3)
-    m._reset()
-    m._z = [0] * 6 + [1] * 4 + [2] * 2          # N = 12, K = 3
-    m._patterns = {0: None, 1: None, 2: None}   # only len() is used
+    cfg = DPGP(alpha_prior=(2.0, 1.0)).settings()
+    st = DPGPState.empty(random_state=3, alpha=2.0, dt=1.0, n_mc=cfg.sampler.n_mc)
+    st.z = [0] * 6 + [1] * 4 + [2] * 2          # N = 12, K = 3
+    st.patterns = {0: None, 1: None, 2: None}   # type: ignore[dict-item]  # only len() is used
     draws = []
     for _ in range(20000):
-        m._resample_alpha()
-        draws.append(m.alpha_)
+        sm.resample_alpha(cfg, st)
+        draws.append(st.alpha)
     grid = np.linspace(1e-3, 20, 20000)
     a, b, K, N = 2.0, 1.0, 3, 12
     logp = ((a - 1) * np.log(grid) - b * grid + K * np.log(grid)
@@ -123,7 +136,7 @@ def test_alpha_update_targets_its_posterior() -> None:
 
 def test_recovers_two_crossing_flows() -> None:
     trajs, labels = crossing_flows(8, seed=0)
-    m = DPGP(n_sweeps=2, random_state=0).fit(trajs)
+    m = make(n_sweeps=2, random_state=0).fit(trajs)
     z = m.assignments_
     assert m.n_patterns_ == 2
     # a perfect partition, up to relabelling
@@ -135,8 +148,8 @@ def test_recovers_two_crossing_flows() -> None:
 
 def test_deterministic_given_seed() -> None:
     trajs, _ = crossing_flows(4, seed=2)
-    a = DPGP(n_sweeps=2, random_state=7).fit(trajs)
-    b = DPGP(n_sweeps=2, random_state=7).fit(trajs)
+    a = make(n_sweeps=2, random_state=7).fit(trajs)
+    b = make(n_sweeps=2, random_state=7).fit(trajs)
     np.testing.assert_array_equal(a.assignments_, b.assignments_)
     assert a.alpha_ == b.alpha_
     for pa, pb in zip(a.patterns_, b.patterns_, strict=True):
@@ -145,7 +158,7 @@ def test_deterministic_given_seed() -> None:
 
 def test_classification_and_prediction_follow_the_right_flow() -> None:
     trajs, labels = crossing_flows(8, seed=0)
-    m = DPGP(n_sweeps=1, random_state=0).fit(trajs)
+    m = make(n_sweeps=1, random_state=0).fit(trajs)
     rng = np.random.default_rng(9)
     east = _line("q", (-140, 2.0), (5.0, 0.0), 6, rng)
     post = m.pattern_posterior(east)
@@ -174,7 +187,7 @@ def test_classification_and_prediction_follow_the_right_flow() -> None:
 
 def test_flow_and_propagate_shapes_and_mixture() -> None:
     trajs, _ = crossing_flows(6, seed=4)
-    m = DPGP(n_sweeps=1, random_state=0).fit(trajs)
+    m = make(n_sweeps=1, random_state=0).fit(trajs)
     K = m.n_patterns_
     pts = np.array([[-100.0, 0.0], [0.0, -100.0]])
     w = np.zeros(K + 1)
@@ -194,7 +207,7 @@ def test_flow_and_propagate_shapes_and_mixture() -> None:
 
 def test_online_add_trajectory_counts_and_refits() -> None:
     trajs, labels = crossing_flows(6, seed=5)
-    m = DPGP(n_sweeps=1, refit_every=4, random_state=0)
+    m = make(n_sweeps=1, refit_every=4, random_state=0)
     for tr in trajs:
         m.add_trajectory(tr)
     assert len(m.history_n_patterns_) == len(trajs)
@@ -207,15 +220,15 @@ def test_bad_configuration_is_rejected() -> None:
     with pytest.raises(ValueError):
         DPGP(alpha_prior=(0.0, 1.0))
     with pytest.raises(ValueError):
-        DPGP(n_max=0)
+        make(n_max=0)
     with pytest.raises(ValueError):
-        DPGP(likelihood="other")
+        make(likelihood="other")
     with pytest.raises(RuntimeError):
         DPGP().predict(Trajectory("a", [0, 1], [[0, 0], [1, 1]]), np.array([1.0]))
 
 
 def test_irregular_timing_and_resampling() -> None:
-    from ground.motion.dpgp import prepare
+    from ground.motion.dpgp.tuples import prepare
 
     t = np.array([0.0, 1.0, 4.0, 4.5, 9.0, 10.0])
     tr = Trajectory("a", t, np.column_stack([3.0 * t, -1.0 * t]))
@@ -224,7 +237,7 @@ def test_irregular_timing_and_resampling() -> None:
     X2, Y2 = prepare(tr, 2.0)
     assert X2.shape == (5, 2) and np.allclose(Y2, [3.0, -1.0])
     np.testing.assert_allclose(X2[:, 0], 3.0 * np.arange(0.0, 10.0, 2.0))
-    m = DPGP(n_sweeps=0, random_state=0, dt=2.0).fit([tr, tr])
+    m = make(n_sweeps=0, random_state=0, dt=2.0).fit([tr, tr])
     assert m.dt_ == 2.0
     # horizons off the integration grid are hit exactly
     p = m.predict(tr.until(4.5), np.array([1.0, 3.0]))
@@ -234,51 +247,55 @@ def test_irregular_timing_and_resampling() -> None:
 def test_far_pattern_shortcut_matches_conditioning() -> None:
     """A pattern far (> 7 length scales) from the query: the shortcut (GP prior predictive)
     equals the conditioned likelihood computed by brute force."""
-    from ground.motion.dpgp import descriptor
+    from ground.motion.dpgp.tuples import descriptor
 
     trajs, _ = crossing_flows(3, seed=6, n=8)
-    m = DPGP(n_sweeps=1, random_state=0).fit(trajs)
-    p = m._patterns[m._order[0]]
+    m = make(n_sweeps=1, random_state=0).fit(trajs)
+    p = m.state_.patterns[m.state_.order[0]]
     hyp = np.exp(p.log_hyp)
     shift = 8.0 * hyp[:, 2:].max() + 400.0
-    X, Y = m._X[0] + shift, m._Y[0]
-    assert m._far(X, p, hyp)
-    got = m._loglik(X, Y, descriptor(X), p, None)
-    Xc = np.concatenate([m._X[k] for k in p.members])
-    Yc = np.concatenate([m._Y[k] for k in p.members])
-    gc = np.concatenate([np.full(len(m._X[k]), k) for k in p.members])
-    want = _brute_loglik(X, Y, Xc, Yc, hyp, m.likelihood, gc, m.track_effect)
+    X, Y = m.state_.X[0] + shift, m.state_.Y[0]
+    assert lk.far(m.state_, X, p, hyp)
+    got = lk.loglik(m.settings(), m.state_, X, Y, descriptor(X), p, None)
+    Xc = np.concatenate([m.state_.X[k] for k in p.members])
+    Yc = np.concatenate([m.state_.Y[k] for k in p.members])
+    gc = np.concatenate([np.full(len(m.state_.X[k]), k) for k in p.members])
+    want = _brute_loglik(X, Y, Xc, Yc, hyp, m.approximations.likelihood, gc,
+                         m.kernel.track_effect)
     assert got == pytest.approx(want, abs=1e-6)
 
 
-def test_persistent_noise_model_widens_long_horizons() -> None:
+def test_persistent_noise_adds_t2_sigma_n2() -> None:
+    """With noise the predicted covariance is the noise-free flow's plus t² σ_n² (a
+    persistent offset), the means unchanged; the sampling reference (one offset per path)
+    agrees."""
     trajs, _ = crossing_flows(4, seed=8)
-    m = DPGP(n_sweeps=0, random_state=0, noise_model="white").fit(trajs)
+    m = make(n_sweeps=0, random_state=0).fit(trajs)
     q = trajs[0].until(trajs[0].t[5])
     h = np.array([5.0, 50.0])
-    white = m.predict(q, h)
-    m.noise_model = "persistent"
-    pers = m.predict(q, h)
-    np.testing.assert_allclose(pers.mean, white.mean, atol=0.5)  # Σ feeds back into μ
-    sn2 = np.exp(2 * m._patterns[m._order[0]].log_hyp[:, 1])
-    assert np.trace(pers.cov[1]) > np.trace(white.cov[1])
-    assert np.trace(pers.cov[1]) >= 50.0 ** 2 * sn2.min()
-    ps = m.predict_samples(q, h, n_samples=3000, random_state=0)
+    pers = m.predict(q, h, mode="map")
+    quiet = make(n_sweeps=0, random_state=0, include_noise=False).fit(trajs)
+    flow_only = quiet.predict(q, h, mode="map")
+    np.testing.assert_allclose(pers.mean, flow_only.mean, rtol=1e-12)
+    j = int(np.argmax(m.pattern_posterior(q)))
+    sn2 = np.exp(2 * m.state_.patterns[m.state_.order[j]].log_hyp[:, 1])
+    for k, t in enumerate(h):
+        np.testing.assert_allclose(pers.cov[k] - flow_only.cov[k], np.diag(t * t * sn2),
+                                   rtol=1e-9, atol=1e-9)
+    ps = m.predict_samples(q, h, n_samples=3000, random_state=0, mode="map")
     assert np.trace(ps.cov[1]) == pytest.approx(np.trace(pers.cov[1]), rel=0.15)
-    with pytest.raises(ValueError):
-        DPGP(noise_model="pink")
 
 
 def test_prediction_conditions_on_the_histories_own_velocity() -> None:
     """eq. 3.3 conditions on x_{1:t}: a target moving faster than its pattern is predicted
     faster than the pattern alone would predict."""
     trajs, _ = crossing_flows(6, seed=0)
-    m = DPGP(n_sweeps=0, random_state=0, history_points=0).fit(trajs)
+    m = make(n_sweeps=0, random_state=0, history_points=0).fit(trajs)
     rng = np.random.default_rng(3)
     fast = _line("q", (-140, 0.0), (8.0, 0.0), 6, rng, noise=0.1)
     h = np.array([10.0])
     base = m.predict(fast, h, mode="map").mean[0, 0] - fast.xy[-1, 0]
-    m.history_points = 5
+    m.prediction = dataclasses.replace(m.prediction, history_points=5)
     cond = m.predict(fast, h, mode="map").mean[0, 0] - fast.xy[-1, 0]
     assert 40 < base < 65          # pattern speed ~5 m/s
     assert base + 1.0 < cond < 80  # pulled towards the target's own 8 m/s
@@ -316,14 +333,16 @@ def _canonical(z) -> tuple[int, ...]:
 def _shared_theta_model(trajs, hyp: np.ndarray, alpha: float) -> DPGP:
     """A DPGP whose patterns (and the single eq. 3.9 draw) all use the fixed ``hyp``: its
     target is then exactly the DP posterior over partitions with θ shared."""
-    m = DPGP(n_sweeps=0, n_mc=1, refit_every=0, random_state=0, shared_noise=False).fit(trajs)
-    m._mc_hyp = hyp[None].copy()
-    m._lnew_s = np.array([m._new_loglik_samples(m._X[i], m._Y[i]) for i in range(len(trajs))])
-    m._lnew = m._lnew_s[:, 0].copy()
-    for p in m._patterns.values():
+    m = make(n_sweeps=0, n_mc=1, refit_every=0, random_state=0, shared_noise=False).fit(trajs)
+    m.state_.mc_hyp = hyp[None].copy()
+    cfg, st = m.settings(), m.state_
+    st.lnew_s = np.array([lk.new_loglik_samples(cfg, st, st.X[i], st.Y[i])
+                          for i in range(len(trajs))])
+    m.state_.lnew = m.state_.lnew_s[:, 0].copy()
+    for p in m.state_.patterns.values():
         p.log_hyp = np.log(hyp)
         p.invalidate()
-    m.alpha_ = alpha
+    m.state_.alpha = alpha
     return m
 
 
@@ -345,11 +364,11 @@ def test_split_merge_chain_matches_enumerated_posterior(with_gibbs: bool) -> Non
     for part in _set_partitions([0, 1, 2, 3]):
         lp = len(part) * np.log(alpha)
         for c in part:
-            X = np.concatenate([m._X[k] for k in c])
-            Y = np.concatenate([m._Y[k] for k in c])
-            g = np.concatenate([np.full(len(m._X[k]), k) for k in c])
+            X = np.concatenate([m.state_.X[k] for k in c])
+            Y = np.concatenate([m.state_.Y[k] for k in c])
+            g = np.concatenate([np.full(len(m.state_.X[k]), k) for k in c])
             lp += float(np.sum(np.log(np.arange(1, len(c))))) + _brute_cluster_logml(
-                X, Y, g, hyp, m.track_effect)
+                X, Y, g, hyp, m.kernel.track_effect)
         z = np.empty(4, int)
         for ci, c in enumerate(part):
             z[c] = ci
@@ -362,10 +381,10 @@ def test_split_merge_chain_matches_enumerated_posterior(with_gibbs: bool) -> Non
     with blas_single_thread():
         for _ in range(n_iter):
             if with_gibbs:
-                for i in m._rng.permutation(4):
-                    m._gibbs_step(int(i))
-            m._split_merge()
-            counts[_canonical(m._z)] += 1
+                for i in m.state_.rng.permutation(4):
+                    sm.gibbs_step(m.settings(), m.state_, int(i))
+            sm.split_merge(m.settings(), m.state_)
+            counts[_canonical(m.state_.z)] += 1
     freq = np.array([counts[k] for k in keys]) / n_iter
     assert 0.5 * np.abs(freq - exact).sum() < 0.05, (freq.round(3), exact.round(3))
 
@@ -374,21 +393,21 @@ def test_split_merge_separates_two_flows_started_merged() -> None:
     """Two crossing flows forced into one pattern: single-trajectory Gibbs moves rarely
     undo that, a few split–merge moves do (to the true partition)."""
     trajs, labels = crossing_flows(8, seed=1)
-    m = DPGP(n_sweeps=0, random_state=0, n_split_merge=5).fit(trajs)
-    lab = m._z[0]
+    m = make(n_sweeps=0, random_state=0, n_split_merge=5).fit(trajs)
+    lab = m.state_.z[0]
     for k in range(len(trajs)):
-        m._move(k, lab)
-    m._fit_hyper(m._patterns[lab])
-    assert len(m._patterns) == 1
+        sm.move(m.state_, k, lab)
+    hp.fit_hyper(m.settings(), m.state_, m.state_.patterns[lab])
+    assert len(m.state_.patterns) == 1
     for _ in range(40):
-        if m._split_merge():
+        if sm.split_merge(m.settings(), m.state_):
             break
-    assert len(m._patterns) == 2                                # the first accepted move
+    assert len(m.state_.patterns) == 2                                # the first accepted move
     with blas_single_thread():
         for _ in range(2):
-            m._sweep()                                          # Gibbs + split–merge + refits
-    assert len(m._patterns) == 2
-    assert len(set(zip(m._z, labels, strict=True))) == 2
+            m.sweep()                                          # Gibbs + split–merge + refits
+    assert len(m.state_.patterns) == 2
+    assert len(set(zip(m.state_.z, labels, strict=True))) == 2
 
 
 def _same_route_two_speeds(n_each: int = 6, seed: int = 0):
@@ -407,68 +426,52 @@ def _same_route_two_speeds(n_each: int = 6, seed: int = 0):
     return trajs
 
 
-def test_speed_normalised_patterns_are_speed_invariant() -> None:
+def test_thesis_kernel_splits_speed_bands() -> None:
+    """With the thesis's kernel (ρ = 0) a steady speed difference on one route is scored as
+    a different flow."""
     trajs = _same_route_two_speeds()
-    m = DPGP(n_sweeps=2, random_state=0, track_effect=0.0, normalise_speed=True).fit(trajs)
-    # both speed bands follow one relative flow field
-    assert m.n_patterns_ == 1
-    speeds = np.array(m._speeds)
-    np.testing.assert_allclose(speeds[0::2], 3.0, rtol=0.1)
-    np.testing.assert_allclose(speeds[1::2], 6.0, rtol=0.1)
-    assert 3.0 < m.speed_ref_ < 6.0
-    # a time-rescaled history has the same scaled tuples, hence the same likelihoods
-    q = trajs[0].until(trajs[0].t[3])     # 90 m along the 300 m eastbound leg
-    fast = Trajectory("f", q.t / 2.0, q.xy)
-    np.testing.assert_allclose(m.log_likelihoods(fast), m.log_likelihoods(q), rtol=1e-10)
-    assert m.history_speed(fast) == pytest.approx(2 * m.history_speed(q))
-    # ... and prediction walks the route at the target's own speed
-    for tr, v in ((q, 3.0), (fast, 6.0)):
-        pred = m.predict(tr, np.array([30.0]))
-        step = np.linalg.norm(pred.mean[0] - tr.xy[-1])
-        assert step == pytest.approx(30.0 * v, rel=0.15)
-    # the planner interface and the flow scale the relative field by the given speed
-    x0 = q.xy[-1]
-    m1, _ = m.propagate(x0, np.eye(2), None, 10.0, 3, speed=3.0)
-    m2, _ = m.propagate(x0, np.eye(2), None, 5.0, 3, speed=6.0)   # the same 30 m steps
-    assert np.linalg.norm(m2[-1] - m1[-1]) < 0.05 * np.linalg.norm(m1[-1] - x0)
-    f3, _ = m.flow(x0[None], speed=3.0)
-    f6, v6 = m.flow(x0[None], speed=6.0)
-    np.testing.assert_allclose(f6, 2 * f3)
-    with pytest.raises(ValueError, match="speed"):
-        m.propagate(x0, np.eye(2), None, 10.0, 3, speed=-1.0)
-
-
-def test_without_normalisation_speed_bands_split() -> None:
-    """The contrast of the test above: the thesis's kernel on raw derivatives scores the
-    second speed band as a different flow."""
-    trajs = _same_route_two_speeds()
-    m = DPGP(n_sweeps=2, random_state=0, track_effect=0.0).fit(trajs)
+    m = make(n_sweeps=2, random_state=0, track_effect=0.0).fit(trajs)
     assert m.n_patterns_ >= 2
-    assert m.speed_ref_ == 1.0 and set(m._speeds) == {1.0}
 
 
-def test_nearest_prediction_support_equals_the_full_pattern_when_nothing_is_dropped() -> None:
-    """With N_max above every pattern's size and no thinning, the per-history support of
-    ``prediction_support="nearest"`` conditions on the same points as an uncapped pattern
-    support, so the two predictions agree to rounding."""
+def test_nearest_member_support_equals_the_full_pattern_when_nothing_is_dropped() -> None:
+    """With N_max above every pattern's size and no thinning, :meth:`predict`'s per-history
+    support (the members nearest to the history) is the whole pattern, so without history
+    points it predicts what :meth:`propagate` (cached supports of all members) does."""
     trajs, _ = crossing_flows(4, seed=5, n=8)
-    kw = dict(n_sweeps=1, random_state=0, n_max=50, max_support=10 ** 6,
-              support_spacing=0.0, max_cond_points=10 ** 6)
-    a = DPGP(**kw, prediction_support="pattern").fit(trajs)
-    b = DPGP(**kw, prediction_support="nearest").fit(trajs)
+    m = make(n_sweeps=1, random_state=0, n_max=50, max_support=10 ** 6,
+             support_spacing=0.0, max_cond_points=10 ** 6, history_points=0).fit(trajs)
     q = trajs[0].until(trajs[0].t[4])
-    h = np.array([10.0, 30.0, 60.0])
-    pa, pb = a.predict(q, h), b.predict(q, h)
-    np.testing.assert_allclose(pb.mean, pa.mean, rtol=1e-7, atol=1e-6)
-    np.testing.assert_allclose(pb.cov, pa.cov, rtol=1e-6, atol=1e-6)
-    sa = a.predict_samples(q, h, n_samples=50, random_state=3)
-    sb = b.predict_samples(q, h, n_samples=50, random_state=3)
-    np.testing.assert_allclose(sb.mean, sa.mean, rtol=1e-7, atol=1e-6)
+    dt = m.dt_
+    p = m.predict(q, dt * np.array([1.0, 2.0, 3.0]))
+    w = m.pattern_posterior(q)[:m.n_patterns_]
+    means, covs = m.propagate(q.xy[-1], np.zeros((2, 2)), w, dt, 3)
+    np.testing.assert_allclose(p.mean, means, rtol=1e-7, atol=1e-6)
+    np.testing.assert_allclose(p.cov, covs, rtol=1e-6, atol=1e-6)
 
 
-def test_prediction_support_is_validated() -> None:
-    with pytest.raises(ValueError, match="prediction_support"):
-        DPGP(prediction_support="local")
+def test_options_are_validated_and_named() -> None:
+    for bad, name in (({"kernel.track_effect": -1.0}, "kernel.track_effect"),
+                      ({"sampler.n_split_merge": -1}, "sampler.n_split_merge"),
+                      ({"approximations.likelihood": "other"}, "approximations.likelihood"),
+                      ({"prediction.n_nearest": 0}, "prediction.n_nearest"),
+                      ({"warp": 1}, "unknown DPGP option")):
+        with pytest.raises(ValueError, match=name):
+            DPGP.from_preset("default", bad)
+    with pytest.raises(ValueError, match="preset"):
+        DPGP.from_preset("fast")
+    with pytest.raises(ValueError, match="kernel must be a KernelOptions"):
+        DPGP(kernel={"track_effect": 0.0})  # type: ignore[arg-type]
+
+
+def test_mission_preset_is_rho_004_with_plain_gibbs() -> None:
+    from ground.motion.dpgp import PRESETS
+
+    m = DPGP.from_preset("mission", {"sampler.n_sweeps": 2}, random_state=4)
+    assert m.kernel.track_effect == 0.04 and m.sampler.n_split_merge == 0
+    assert m.sampler.n_sweeps == 2 and m.random_state == 4
+    assert DPGP.from_preset("default").get_params() == DPGP().get_params()
+    assert set(PRESETS) == {"default", "mission"}
 
 
 def test_length_scale_bound_is_the_data_resolution() -> None:
@@ -483,8 +486,8 @@ def test_length_scale_bound_is_the_data_resolution() -> None:
     sc = DataScale.from_data(X, rng.normal(size=(60, 2)))
     assert sc.resolution == pytest.approx(np.median(d.min(axis=1)), rel=1e-12)
     trajs, _ = crossing_flows(8, seed=0)
-    m = DPGP(n_sweeps=1, random_state=0).fit(trajs)
-    lo = np.exp(m._bounds(0)[2, 0])
+    m = make(n_sweeps=1, random_state=0).fit(trajs)
+    lo = np.exp(hp.bounds(m.settings(), m.state_.scale, 0)[2, 0])
     assert lo == pytest.approx(max(1e-3 * m.scale_.extent, m.scale_.resolution))
     for p in m.patterns_:
         assert np.all(p["hyperparameters"][:, 2:] >= lo * (1 - 1e-9))
@@ -495,6 +498,6 @@ def test_crossing_flows_are_not_over_split(seed: int) -> None:
     """Without the resolution bound, seeds 0 and 3 split a straight flow into 3–4 patterns
     (length scales of 0.3–1.2 m used as extra noise); with it every seed finds 2."""
     trajs, labels = crossing_flows(8, seed=0)
-    m = DPGP(n_sweeps=2, random_state=seed).fit(trajs)
+    m = make(n_sweeps=2, random_state=seed).fit(trajs)
     assert m.n_patterns_ == 2
     assert len(set(zip(m.assignments_, labels, strict=True))) == 2

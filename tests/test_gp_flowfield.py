@@ -258,10 +258,11 @@ def test_dpgp_propagate_equals_per_pattern_mixture() -> None:
     """DPGP.propagate (batched, cached) = the moment-matched mixture of per-pattern
     propagations with the same components (weight floor applied, renormalised)."""
     from firmware_sim.world.scenarios import get_scenario
-    from ground.motion.dpgp import DPGP, WEIGHT_FLOOR
+    from ground.motion.dpgp import DPGP
+    from ground.motion.dpgp.prediction import WEIGHT_FLOOR, components
 
     trajs, _ = get_scenario("blocks").generate(24, seed=3)
-    m = DPGP(n_sweeps=1, random_state=0).fit(trajs)
+    m = DPGP.from_preset("default", {"sampler.n_sweeps": 1}, random_state=0).fit(trajs)
     K = m.n_patterns_
     assert K >= 2
     w = np.linspace(1.0, 2.0, K + 1)
@@ -271,7 +272,7 @@ def test_dpgp_propagate_equals_per_pattern_mixture() -> None:
     means, covs = m.propagate(x0, S0, w, m.dt_, 15)
     again = m.propagate(x0, S0, w, m.dt_, 15)      # served from the stacked cache
     np.testing.assert_array_equal(again[1], covs)
-    comps = m._components(w)
+    comps = components(m.settings(), m.state_, w)
     assert len(comps) == K and abs(sum(c[0] for c in comps) - 1.0) < 1e-12
     dts = np.full(15, m.dt_)
     ref_m, ref_c = [], []

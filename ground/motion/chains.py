@@ -12,8 +12,7 @@ Each chain's prediction is its moment-matched pattern mixture (eq. 3.5 pushed th
 :meth:`DPGP.predict`); the C Gaussians are moment-matched once more into one
 (:func:`~ground.motion.moment_matching.mix_gaussians`). Independent chains, not successive
 sweeps of one chain: after its first sweeps a chain's state barely moves, while chains
-from different seeds settle in different partitions (on NY Harbor AIS trips, three seeds
-gave 10-minute errors 836–855 m, their average 807 m; README).
+from different seeds settle in different partitions (docs/results/ch3.md measures both).
 
 Cost: C fits (in parallel with ``n_jobs`` > 1, one process each) and C predictions.
 Chains fitted elsewhere (e.g. ``ground train --seed S`` in separate processes, saved as
@@ -48,7 +47,8 @@ class DPGPChains:
     random_state : int or None
         Seed of chain 0; chain c uses ``random_state + c``.
     dpgp_params : dict or None
-        Constructor arguments shared by every chain (not ``random_state``).
+        Constructor arguments shared by every chain (not ``random_state``), e.g.
+        :func:`ground.motion.dpgp.presets.preset_params` of a preset.
     n_jobs : int
         Processes used to fit the chains (1: in this process, one after another).
 

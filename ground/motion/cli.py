@@ -11,22 +11,31 @@
   online pattern counts and co-clustering rates (:mod:`ground.motion.clusters`).
 - ``ground tracks-from-ais --traj FILE --out CSV [...]`` — AIS ``.traj`` → trip CSV
   (:mod:`ground.data.ais`).
+
+The DPGP commands start from the ``default`` preset (:data:`ground.motion.dpgp.PRESETS`);
+``--dpgp KEY=VALUE`` (:mod:`ground.motion.dpgp_options`) overrides any setting, e.g.
+``--dpgp dt=20,sampler.n_split_merge=0``, and the results JSON records the preset and the
+overrides.
 """
 
 from __future__ import annotations
 
 import argparse
-import inspect
 import json
 import logging
 import sys
 
 import numpy as np
 
+from ground.motion.dpgp.presets import preset_params
 from ground.motion.dpgp_options import add_dpgp_argument, parse_dpgp_options
 from kestrel.cli import InputError, common_options
 
 log = logging.getLogger(__name__)
+
+#: the DPGP preset these commands start from (:data:`ground.motion.dpgp.PRESETS`), recorded in
+#: their results JSON with the ``--dpgp`` overrides
+DPGP_PRESET = "default"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -140,26 +149,20 @@ def _write_json(path: str, doc: dict) -> None:
     write_atomic(path, json.dumps(doc, indent=2, allow_nan=True) + "\n", gzip_by_suffix=False)
 
 
-def _dpgp_kwargs(sweeps: int | None, track_effect: float | None = None,
-                 options: list[str] | None = None) -> dict:
-    """DPGP constructor arguments of ``--dpgp``, ``--sweeps`` and ``--track-effect`` (the
+def _dpgp_options(sweeps: int | None, track_effect: float | None = None,
+                  options: list[str] | None = None) -> dict[str, object]:
+    """DPGP overrides (dotted names) of ``--dpgp``, ``--sweeps`` and ``--track-effect`` (the
     named flags win over the same key in ``--dpgp``)."""
-    kw: dict = parse_dpgp_options(options)
+    kw = parse_dpgp_options(options)
     if track_effect is not None:
         if not (np.isfinite(track_effect) and track_effect >= 0):
             raise InputError("--track-effect must be a finite number >= 0")
-        kw["track_effect"] = float(track_effect)
-    if sweeps is None:
-        return kw
-    if sweeps < 0:
-        raise InputError("--sweeps must be >= 0")
-    from ground.motion.dpgp import DPGP
-
-    params = inspect.signature(DPGP).parameters
-    for name in ("n_sweeps", "sweeps", "n_gibbs_sweeps", "max_sweeps"):
-        if name in params:
-            return {**kw, name: sweeps}
-    raise InputError("this DPGP has no sweeps parameter")
+        kw["kernel.track_effect"] = float(track_effect)
+    if sweeps is not None:
+        if sweeps < 0:
+            raise InputError("--sweeps must be >= 0")
+        kw["sampler.n_sweeps"] = sweeps
+    return kw
 
 
 def _subset(tracks: list, n: int | None, seed: int, what: str) -> list:
@@ -204,8 +207,8 @@ def _train(args: argparse.Namespace) -> int:
     from ground.motion.model_io import save_model
 
     tracks = _subset(read_tracks(args.tracks), args.max_tracks, args.subset_seed, "tracks")
-    model = DPGP(random_state=args.seed,
-                 **_dpgp_kwargs(args.sweeps, args.track_effect, args.dpgp)).fit(tracks)
+    opts = _dpgp_options(args.sweeps, args.track_effect, args.dpgp)
+    model = DPGP.from_preset(DPGP_PRESET, opts, random_state=args.seed).fit(tracks)
     save_model(model, args.out)
     if not args.quiet:
         sys.stderr.write(f"trained DPGP on {len(tracks)} tracks: {model.n_patterns_} "
@@ -268,8 +271,9 @@ def _predict_eval(args: argparse.Namespace) -> int:
                       "calibration")
         _require_held_out(cal, train, "--train")
         _require_held_out(cal, test, "--test")
-    kw = (_dpgp_kwargs(args.sweeps, args.track_effect, args.dpgp) if "dpgp" in methods
-          else {})
+    opts = (_dpgp_options(args.sweeps, args.track_effect, args.dpgp) if "dpgp" in methods
+            else {})
+    kw = preset_params(DPGP_PRESET, opts)
     doc = run_predict_eval(train, test, horizons, methods=methods, seed=args.seed,
                            n_cuts=args.cuts, ade_step_s=args.ade_step_s, models=models,
                            quiet=args.quiet, dpgp_kwargs=kw, dpgp_chains=args.chains,
@@ -279,8 +283,9 @@ def _predict_eval(args: argparse.Namespace) -> int:
     if args.calibration:
         doc["calibration_file"] = args.calibration
     if "dpgp" in methods and not args.dpgp_model:
-        # the DPGP configuration that produced the numbers (constructor overrides)
-        doc["methods"]["dpgp"]["options"] = dict(kw)
+        # the DPGP configuration that produced the numbers (preset and its overrides)
+        doc["methods"]["dpgp"]["preset"] = DPGP_PRESET
+        doc["methods"]["dpgp"]["options"] = dict(opts)
         doc["methods"]["dpgp"]["chains"] = args.chains
     elif "dpgp" in methods:
         doc["methods"]["dpgp"]["models"] = [str(f) for f in args.dpgp_model]
@@ -320,14 +325,16 @@ def _clusters(args: argparse.Namespace) -> int:
     labels = read_labels(args.labels) if args.labels else None
     from ground.motion.dpgp import DPGP
 
-    kw = _dpgp_kwargs(args.sweeps, args.track_effect, args.dpgp)
+    opts = _dpgp_options(args.sweeps, args.track_effect, args.dpgp)
     if args.refit_every is not None:
         if args.refit_every < 0:
             raise InputError("--refit-every must be >= 0")
-        kw["refit_every"] = args.refit_every
+        opts["sampler.refit_every"] = args.refit_every
     doc = run_clusters(tracks, labels, seed=args.seed, quiet=args.quiet,
-                       model_factory=lambda s: DPGP(random_state=s, **kw))
+                       model_factory=lambda s: DPGP.from_preset(DPGP_PRESET, opts,
+                                                                random_state=s))
     doc["tracks_file"] = args.tracks
+    doc["dpgp_preset"], doc["dpgp_options"] = DPGP_PRESET, dict(opts)
     _write_json(args.json, doc)
     if args.plots:
         plot_counts(doc, args.plots)

@@ -248,7 +248,8 @@ def run_predict_eval(
 
     ``models`` may supply already fitted models by method name (e.g. a DPGP loaded from a
     model file); those are not refitted, their ``fit_s`` is 0 and ``prefitted`` is true.
-    ``dpgp_kwargs``: extra DPGP constructor arguments (e.g. ``{"n_sweeps": 2}``).
+    ``dpgp_kwargs``: DPGP constructor arguments (e.g.
+    :func:`ground.motion.dpgp.presets.preset_params` of a preset and its overrides).
     ``dpgp_chains`` > 1: "dpgp" is the average of that many independent chains
     (:class:`~ground.motion.chains.DPGPChains`, fitted in ``n_jobs`` processes).
     ``calibration``: held-out tracks; every method with a covariance is also scored with

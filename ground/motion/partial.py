@@ -18,12 +18,13 @@ Gap filling (step 1), for a gap between observed indices a and b:
 the *bridge correction* ``x̃_k = x_k + τ_k (x_b − x_b^sim)``, ``τ_k = (t_k − t_a)/(t_b − t_a)``,
 which joins the completion to the next observed point exactly (for a random walk with drift
 this is the exact Brownian bridge; here it is the standard approximation). Leading gaps are
-integrated backward from the first observed point, trailing gaps forward only, when
-``DPGP(complete_tails=True)`` (the thesis's Algorithm 2 as written). By default
+integrated backward from the first observed point, trailing gaps forward only, with
+``complete_tails=True`` (the thesis's Algorithm 2 as written). By default
 (``complete_tails=False``, kestrel deviation) they are not completed at all and the track is
-learned over its observed span only (:func:`observed_span`): an unconstrained tail walks out
-of the pattern's data, where eq. 3.5's variance is the prior's and the drawn derivatives are
-noise (measurements in :class:`~ground.motion.dpgp.DPGP`). A draw is
+learned over its observed span only (:func:`observed_span`): a tail has no observation to
+bridge to, so its draw walks out of the pattern's data, where eq. 3.5's variance is the
+prior's and the drawn derivatives are noise; such a completion fits no pattern and opens its
+own. A draw is
 rejected if any gap position lies within ``r_obs`` of the observer at that time; after
 ``max_tries`` rejections the draw with the fewest violations is kept and its violating points
 are moved radially onto the circle of radius ``r_obs`` (documented fallback; it keeps the
@@ -31,16 +32,15 @@ are moved radially onto the circle of radius ``r_obs`` (documented fallback; it 
 ``n_fallback``).
 
 Model averaging: the model states after each of the last ``n_completions`` sweeps are
-retained (``DPGP.completion_models_``) with weights ∝ p(observed data | model) (the product
-over trajectories of eq. 3.3 for their observed parts), and :meth:`DPGP.predict` mixes their
-predictions with those weights (``weighting="likelihood"``, the thesis's Bayesian model
-averaging). Because the retained states are already posterior (Gibbs) samples,
-``weighting="equal"`` — the plain Monte Carlo average — is offered as well.
+retained (``DPGP.completion_models_``, :meth:`DPGP.snapshot`) with weights ∝ p(observed
+data | model) (the product over trajectories of eq. 3.3 for their observed parts), and
+:meth:`DPGP.predict` mixes their predictions with those weights (``weighting="likelihood"``,
+the thesis's Bayesian model averaging). Because the retained states are already posterior
+(Gibbs) samples, ``weighting="equal"`` — the plain Monte Carlo average — is offered as well.
 """
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -48,7 +48,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import logsumexp
 
-from ground.motion.dpgp import DPGP, descriptor, prepare
+from ground.motion.dpgp import DPGP
+from ground.motion.dpgp.likelihoods import loglik, nearest, set_track_data
+from ground.motion.dpgp.tuples import descriptor, prepare
 from ground.motion.gp_threads import single_threaded
 from ground.motion.moment_matching import PatternSupport
 from kestrel.tracks.trajectory import Trajectory
@@ -82,7 +84,7 @@ class PartialTrajectory:
 
 def observed_span(pt: PartialTrajectory) -> PartialTrajectory:
     """``pt`` cut to its first … last observed fix: interior gaps stay, leading and trailing
-    unobserved fixes are dropped (``DPGP(complete_tails=False)``)."""
+    unobserved fixes are dropped (``complete_tails=False``)."""
     idx = np.flatnonzero(pt.trajectory.observed)
     a, b = int(idx[0]), int(idx[-1]) + 1
     if a == 0 and b == len(pt.trajectory):
@@ -141,12 +143,10 @@ def initial_completion(pt: PartialTrajectory) -> np.ndarray:
 
 
 def complete(pt: PartialTrajectory, support: PatternSupport, rng: np.random.Generator,
-             max_tries: int = 50, include_noise: bool = True, speed: float = 1.0
-             ) -> tuple[np.ndarray, int]:
+             max_tries: int = 50, include_noise: bool = True) -> tuple[np.ndarray, int]:
     """One Algorithm-2 draw of the unobserved positions from the flow field ``support``
     (see module docstring); returns (completed xy (L, 2), number of gaps that needed the
-    fallback). ``speed``: the track's speed scale when the model's flow is speed-normalised
-    (:attr:`DPGP.normalise_speed`): the walk is ``x ← x + speed · f(x) Δt``."""
+    fallback)."""
     tr = pt.trajectory
     t, obs_mask = tr.t, tr.observed
     xy = tr.xy.copy()
@@ -156,8 +156,7 @@ def complete(pt: PartialTrajectory, support: PatternSupport, rng: np.random.Gene
         forward = s > 0
         best, best_bad = None, None
         for _ in range(max_tries):
-            # scaling time by `speed` scales every step (the bridge uses time ratios only)
-            seg = _draw_gap(xy, t * speed, s, e, forward, support, rng, include_noise)
+            seg = _draw_gap(xy, t, s, e, forward, support, rng, include_noise)
             n_bad = int(np.sum(np.linalg.norm(seg - pt.observer_xy[idx], axis=1) < pt.r_obs))
             if best_bad is None or n_bad < best_bad:
                 best, best_bad = seg, n_bad
@@ -207,119 +206,125 @@ def _draw_gap(xy: np.ndarray, t: np.ndarray, s: int, e: int, forward: bool,
 def _support_for(model: DPGP, i: int) -> PatternSupport:
     """The flow field of trajectory i's pattern given the pattern's other trajectories
     (N_max nearest), or its own current completion when it is alone."""
-    z = model._z[i]
-    p = model._patterns[z]
+    cfg, st = model.settings(), model.state_
+    p = st.patterns[st.z[i]]
     others = [k for k in p.members if k != i] or [i]
-    near = model._nearest(model._desc[i], others)
-    X, Y, g = model._gather_groups(near, model.max_cond_points)
-    return _population(PatternSupport.build(X, Y, np.exp(p.log_hyp), g,
-                                            float(model.track_effect)))
+    near = nearest(cfg, st, st.desc[i], others)
+    X, Y, g = st.gather_groups(near, cfg.approx.max_cond_points)
+    return _population(PatternSupport.build(X, Y, np.exp(p.log_hyp), g, cfg.rho))
 
 
 def _population(sup: PatternSupport) -> PatternSupport:
     """The support of the pattern's population flow for gap filling: :func:`complete`
     draws the derivative independently per step, which is right for σ_n but not for the
-    trajectory's own smooth deviation g (``DPGP.track_effect``), so its variance ρσ² is
+    trajectory's own smooth deviation g (``kernel.track_effect``), so its variance ρσ² is
     left out (drawn per step it would add a random walk to the completion)."""
     return dataclasses.replace(sup, self_scale=1.0)
 
 
 def _observed_loglik(model: DPGP, partials: Sequence[PartialTrajectory]) -> float:
     """log p(observed data | model state): Σ_i log l(b_{z_i}; observed part of tⁱ)."""
+    cfg, st = model.settings(), model.state_
     tot = 0.0
     for i, pt in enumerate(partials):
-        z = model._z[i]
+        z = st.z[i]
         if z < 0:
             continue
-        X, Y = prepare(pt.trajectory.observed_part(), model.dt)
-        Y = Y / model._speeds[i]
-        tot += model._loglik(X, Y, descriptor(X), model._patterns[z], i)
+        X, Y = prepare(pt.trajectory.observed_part(), cfg.dt)
+        tot += loglik(cfg, st, X, Y, descriptor(X), st.patterns[z], i)
     return tot
 
 
-def _snapshot(model: DPGP) -> DPGP:
-    snap = copy.copy(model)
-    snap.completion_models_ = []
-    snap._patterns = {k: copy.copy(p) for k, p in model._patterns.items()}
-    for p in snap._patterns.values():
-        p.members = list(p.members)
-    snap._X, snap._Y = list(model._X), list(model._Y)
-    snap._speeds = list(model._speeds)
-    snap._desc = model._desc.copy()
-    snap._z = list(model._z)
-    snap._lnew, snap._lnew_s = model._lnew.copy(), model._lnew_s.copy()
-    snap._publish()
-    return snap
+@dataclass
+class _Completions:
+    """What :func:`fit_partial` keeps from its last sweeps."""
+
+    models: list[tuple[float, DPGP]]
+    xy: list[list[np.ndarray]]
+    n_fallback: int = 0
+
+
+def _complete_gaps(model: DPGP, partials: list[PartialTrajectory], with_gaps: list[int],
+                   max_tries: int, keep: _Completions | None) -> int:
+    """Step 1 of Algorithm 2 for every track with gaps: draw its unobserved positions from
+    its pattern's flow and replace its flow tuples; returns the fallbacks used."""
+    cfg, st = model.settings(), model.state_
+    n_fallback = 0
+    for i in with_gaps:
+        if st.z[i] < 0:
+            continue
+        xy, nf = complete(partials[i], _support_for(model, i), st.rng, max_tries,
+                          cfg.prediction.include_noise)
+        n_fallback += nf
+        tr = Trajectory(partials[i].trajectory.track_id, partials[i].trajectory.t, xy)
+        set_track_data(cfg, st, i, *prepare(tr, cfg.dt))
+        if keep is not None:
+            keep.xy[i].append(xy)
+    return n_fallback
 
 
 @single_threaded
 def fit_partial(model: DPGP, partials: Sequence[PartialTrajectory], n_completions: int = 3,
-                max_tries: int = 50, weighting: str = "likelihood") -> DPGP:
-    """Algorithm 2 on ``partials``; ``model.n_sweeps`` sweeps (at least ``n_completions``).
-    Sets ``completions_`` (per trajectory, the retained completions (L, 2)),
-    ``completion_models_`` (weight, model) and ``n_fallback_``."""
+                max_tries: int = 50, weighting: str = "likelihood",
+                complete_tails: bool = False) -> DPGP:
+    """Algorithm 2 (§3.3.2) on ``partials``: ``sampler.n_sweeps`` sweeps (at least
+    ``n_completions``), each after completing every track's gaps. ``complete_tails``: also
+    complete the unobserved fixes before the first and after the last observation (the
+    thesis's Algorithm 2 as written); by default a track is learned over its observed span
+    (see the module docstring). Sets ``model.completions_`` (per trajectory, the retained
+    completions (L, 2)), ``model.completion_models_`` (weight, model) and
+    ``model.n_fallback_``; returns ``model``."""
     if weighting not in ("likelihood", "equal"):
         raise ValueError("weighting must be 'likelihood' or 'equal'")
     if n_completions < 1:
         raise ValueError("n_completions must be >= 1")
     partials = list(partials)
-    if not model.complete_tails:
+    if not complete_tails:
         partials = [observed_span(p) for p in partials]
     init = [Trajectory(p.trajectory.track_id, p.trajectory.t, initial_completion(p))
             for p in partials]
-    sweeps = model.n_sweeps
-    model.n_sweeps = 0
-    try:
-        model.fit(init)
-    finally:
-        model.n_sweeps = sweeps
-    rng = model._rng
-    n_total = max(sweeps, n_completions)
-    kept: list[tuple[float, DPGP]] = []
-    completions: list[list[np.ndarray]] = [[] for _ in partials]
-    model.n_fallback_ = 0
+    model.initialise(init)
+    n_total = max(model.sampler.n_sweeps, n_completions)
+    kept = _Completions([], [[] for _ in partials])
     with_gaps = [i for i, p in enumerate(partials) if not p.trajectory.observed.all()]
     for sweep in range(n_total):
-        for i in with_gaps:
-            if model._z[i] < 0:
-                continue
-            xy, nf = complete(partials[i], _support_for(model, i), rng, max_tries,
-                              model.include_noise, model._speeds[i])
-            model.n_fallback_ += nf
-            tr = Trajectory(partials[i].trajectory.track_id, partials[i].trajectory.t, xy)
-            model._set_track_data(i, *prepare(tr, model.dt))
-            if sweep >= n_total - n_completions:
-                completions[i].append(xy)
-        model._sweep()
-        model._publish()
-        if sweep >= n_total - n_completions:
-            kept.append((_observed_loglik(model, partials), _snapshot(model)))
-    lw = np.array([k[0] for k in kept])
-    w = np.exp(lw - logsumexp(lw)) if weighting == "likelihood" else np.full(len(kept),
-                                                                             1 / len(kept))
-    model.completion_models_ = [(float(wj), m) for wj, (_, m) in zip(w, kept, strict=True)]
-    model.completions_ = completions
-    model._publish()
+        last = sweep >= n_total - n_completions
+        kept.n_fallback += _complete_gaps(model, partials, with_gaps, max_tries,
+                                          kept if last else None)
+        model.sweep()
+        if last:
+            kept.models.append((_observed_loglik(model, partials), model.snapshot()))
+    lw = np.array([k[0] for k in kept.models])
+    w = (np.exp(lw - logsumexp(lw)) if weighting == "likelihood"
+         else np.full(len(kept.models), 1 / len(kept.models)))
+    model.completion_models_ = [(float(wj), m)
+                                for wj, (_, m) in zip(w, kept.models, strict=True)]
+    model.completions_ = kept.xy
+    model.n_fallback_ = kept.n_fallback
     return model
 
 
 @single_threaded
 def add_partial(model: DPGP, pt: PartialTrajectory, max_tries: int = 50,
-                random_state: int | None = None) -> DPGP:
+                random_state: int | None = None, complete_tails: bool = False) -> DPGP:
     """Online (§3.3.3): complete a new partial track with the flow field of its most likely
-    pattern (classified from its observed part), then :meth:`DPGP.add_trajectory`."""
-    rng = np.random.default_rng(random_state) if random_state is not None else model._rng
-    if not model.complete_tails:
+    pattern (classified from its observed part), then :meth:`DPGP.add_trajectory`.
+    ``complete_tails`` as in :func:`fit_partial`; the draws come from the model's generator
+    unless ``random_state`` is given. Adds the fallbacks used to ``model.n_fallback_``."""
+    fitted = hasattr(model, "patterns_")
+    if random_state is not None or not fitted:
+        rng = np.random.default_rng(random_state)
+    else:
+        rng = model.state_.rng
+    if not complete_tails:
         pt = observed_span(pt)
     xy = initial_completion(pt)
-    if hasattr(model, "patterns_") and model.n_patterns_ > 0 and len(
-            pt.trajectory.observed_part()) >= 2:
+    if fitted and model.n_patterns_ > 0 and len(pt.trajectory.observed_part()) >= 2:
         post = model.pattern_posterior(pt.trajectory.observed_part())
         j = int(np.argmax(post))
         if j < model.n_patterns_:
-            sup = _population(model._supports()[j])
-            xy, nf = complete(pt, sup, rng, max_tries, model.include_noise,
-                              model.history_speed(pt.trajectory.observed_part()))
+            xy, nf = complete(pt, _population(model.pattern_support(j)), rng, max_tries,
+                              model.prediction.include_noise)
             model.n_fallback_ = getattr(model, "n_fallback_", 0) + nf
     model.completion_models_ = []
     return model.add_trajectory(Trajectory(pt.trajectory.track_id, pt.trajectory.t, xy))
