@@ -25,7 +25,9 @@ mkdir "$work/src"
 
 start=$(date +%s)
 "${PYTHON:-python3}" -m venv "$work/venv"
-"$work/venv/bin/python" -m pip install -qq "$work/src"
+# --no-compile: byte-compiling the 1.3 GB of dependencies would double the install time; the
+# imports below compile what they load.
+"$work/venv/bin/python" -m pip install -qq --no-compile "$work/src"
 "$work/venv/bin/python" -m pip check
 echo "check_base_install: base install in $(( $(date +%s) - start )) s"
 

@@ -6,3 +6,13 @@ Each entry says who uses the name. Add one only for such a use, never to silence
 _.writeable  # numpy reads `ndarray.flags.writeable` (set False to make an array read-only)
 _.robust_parsing  # pymavlink's parser reads `MAVLink.robust_parsing`
 _.metadata  # Gymnasium reads `Env.metadata` (render modes, fps)
+_.secret_key  # pymavlink's MAVLinkSigning reads these three to sign and check messages
+_.sign_outgoing
+_.link_id
+# Gymnasium builds these from the entry-point strings in firmware_sim.rigs.RIGS.
+MountainCarRockEnv
+CartPoleWindEnv
+HydroCartPoleEnv
+Toy1DEnv
+PendulumEnv
+IntruderEnv
