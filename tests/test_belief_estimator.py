@@ -156,7 +156,7 @@ def test_config_is_validated():
 
 
 def test_dpgp_predictor_learns_gappy_tracks_through_algorithm_2():
-    """Online learning (§3.3.3): a track with a gap goes through DPGP.add_partial — the gap
+    """Online learning (§3.3.3): a track with a gap goes through add_partial — the gap
     is filled (Algorithm 2) so the model holds the whole track, not just the seen points."""
     from ground.belief.predictor import DPGPPredictor, dpgp_add_partial
     from ground.motion.dpgp import DPGP
@@ -167,7 +167,9 @@ def test_dpgp_predictor_learns_gappy_tracks_through_algorithm_2():
         calls.append(int((~traj.observed).sum()))
         dpgp_add_partial(model, traj, obs_xy, r)
 
-    pred = DPGPPredictor(DPGP(random_state=0, n_sweeps=1, refit_every=0),
+    pred = DPGPPredictor(DPGP.from_preset("default", {"sampler.n_sweeps": 1,
+                                                      "sampler.refit_every": 0},
+                                          random_state=0),
                          partial_learner=recording_add_partial)
     for k in range(3):
         pred.learn(_line(str(k)))

@@ -89,7 +89,9 @@ def test_predict_eval_cli_schema_and_plots(blocks_files, tmp_path: Path) -> None
     for name in ("dpgp", "markov", "gp"):
         assert set(doc["methods"][name]["nll"]) == {"30", "60", "120"}
         assert all(0 <= v <= 1 for v in doc["methods"][name]["inside95"].values())
-    assert doc["methods"]["dpgp"]["options"] == {"n_sweeps": 1}   # the config is recorded
+    # the config is recorded: the preset and its overrides
+    assert doc["methods"]["dpgp"]["options"] == {"sampler.n_sweeps": 1}
+    assert doc["methods"]["dpgp"]["preset"] == "default"
     # learning from the other tracks beats standing still on this data
     assert doc["methods"]["dpgp"]["ade"]["120"] < doc["methods"]["pursuit"]["ade"]["120"]
     assert (plots / "ade_vs_horizon.png").stat().st_size > 1000
@@ -147,17 +149,18 @@ def test_dpgp_options_reach_the_model(blocks_files, tmp_path: Path) -> None:
     from ground.motion.dpgp_options import parse_dpgp_options
     from ground.motion.model_io import load_model
 
-    assert parse_dpgp_options(["normalise_speed=yes,track_effect=0", "n_split_merge=3",
-                               "dt=none"]) == {"normalise_speed": True, "track_effect": 0.0,
-                                               "n_split_merge": 3, "dt": None}
+    assert parse_dpgp_options(["shared_noise=no,track_effect=0", "sampler.n_split_merge=3",
+                               "dt=none", "prediction.n_nearest=4"]) == {
+        "kernel.shared_noise": False, "kernel.track_effect": 0.0, "sampler.n_split_merge": 3,
+        "dt": None, "prediction.n_nearest": 4}
     train, _, _ = blocks_files
     model = tmp_path / "m.npz"
     assert main(["train", "--tracks", str(train), "--out", str(model), "--sweeps", "1",
-                 "--dpgp", "normalise_speed=1,track_effect=0", "--dpgp", "min_speed=0.5",
-                 "--quiet"]) == 0
+                 "--dpgp", "kernel.track_effect=0,n_split_merge=2", "--dpgp",
+                 "approximations.n_max=7", "--quiet"]) == 0
     m = load_model(model)
-    assert m.normalise_speed and m.track_effect == 0.0 and m.min_speed == 0.5
-    assert m.n_sweeps == 1 and m.speed_ref_ > 1.0   # BLOCKS targets drive at 4–6 m/s
+    assert m.kernel.track_effect == 0.0 and m.sampler.n_split_merge == 2
+    assert m.approximations.n_max == 7 and m.sampler.n_sweeps == 1
 
 
 def test_chains_are_averaged_and_recorded(blocks_files, tmp_path: Path) -> None:
@@ -168,7 +171,7 @@ def test_chains_are_averaged_and_recorded(blocks_files, tmp_path: Path) -> None:
                  "--json", str(out), "--quiet"]) == 0
     doc = json.loads(out.read_text())
     assert doc["methods"]["dpgp"]["chains"] == 2
-    assert doc["methods"]["dpgp"]["options"] == {"n_sweeps": 1}
+    assert doc["methods"]["dpgp"]["options"] == {"sampler.n_sweeps": 1}
 
 
 def test_co_clustering_rates() -> None:
@@ -231,13 +234,15 @@ def test_run_clusters_with_factory_and_missing_label() -> None:
     (["predict-eval", "--train", "{good}", "--test", "{good}", "--json", "{o}",
       "--dpgp-model", "{bad}"], "bad.csv"),
     (["train", "--tracks", "{good}", "--out", "{o}", "--dpgp", "warp=1"],
-     "unknown DPGP parameter 'warp'"),
+     "unknown DPGP option 'warp'"),
     (["train", "--tracks", "{good}", "--out", "{o}", "--dpgp", "n_max=two"],
-     "--dpgp n_max: expected an integer"),
-    (["clusters", "--tracks", "{good}", "--json", "{o}", "--dpgp", "normalise_speed=maybe"],
+     "--dpgp approximations.n_max: expected an integer"),
+    (["clusters", "--tracks", "{good}", "--json", "{o}", "--dpgp", "shared_noise=maybe"],
      "expected a boolean"),
-    (["clusters", "--tracks", "{good}", "--json", "{o}", "--dpgp", "min_speed=0"],
-     "min_speed must be"),
+    (["clusters", "--tracks", "{good}", "--json", "{o}", "--dpgp", "track_effect=-1"],
+     "kernel.track_effect must be"),
+    (["clusters", "--tracks", "{good}", "--json", "{o}", "--dpgp", "normalise_speed=1"],
+     "unknown DPGP option 'normalise_speed'"),
     (["train", "--tracks", "{good}", "--out", "{o}", "--dpgp", "n_max"], "expected KEY=VALUE"),
     (["train", "--tracks", "{good}", "--out", "{o}", "--max-tracks", "0"],
      "--max-tracks must be >= 1"),

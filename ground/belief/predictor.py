@@ -150,11 +150,13 @@ class ModelPredictor:
 
 
 def dpgp_add_partial(model: Any, trajectory: Trajectory, observer_xy: np.ndarray,
-                     r_obs: float) -> None:
-    """Algorithm 2 online (§3.3.3): ``DPGP.add_partial`` on the episode's track with gaps."""
-    from ground.motion.partial import PartialTrajectory
+                     r_obs: float, complete_tails: bool = False) -> None:
+    """Algorithm 2 online (§3.3.3): :func:`ground.motion.partial.add_partial` on the
+    episode's track with gaps (``complete_tails`` as there)."""
+    from ground.motion.partial import PartialTrajectory, add_partial
 
-    model.add_partial(PartialTrajectory(trajectory, np.asarray(observer_xy, float), r_obs))
+    add_partial(model, PartialTrajectory(trajectory, np.asarray(observer_xy, float), r_obs),
+                complete_tails=complete_tails)
 
 
 class DPGPPredictor:
@@ -176,7 +178,7 @@ class DPGPPredictor:
         self.process_var = float(process_var)
         self.partial_learner = partial_learner
         self.n_learned_ = 0
-        self._w_cache: dict[str, tuple[bytes, np.ndarray, float | None]] = {}
+        self._w_cache: dict[str, tuple[bytes, np.ndarray]] = {}
 
     def weights(self, history: Trajectory) -> np.ndarray:
         """Pattern posterior of the observed history, cached per target.
@@ -186,20 +188,17 @@ class DPGPPredictor:
         holds one entry per track id, keyed by the exact bytes of the history (times,
         positions, observed flags), and is cleared whenever the model learns.
         """
-        return self._cached(history)[0]
+        return self._cached(history)
 
-    def _cached(self, history: Trajectory) -> tuple[np.ndarray, float | None]:
-        """(pattern posterior, the model's speed scale of the history or None)."""
+    def _cached(self, history: Trajectory) -> np.ndarray:
+        """The pattern posterior of the history's observed part, cached per target."""
         key = history.t.tobytes() + history.xy.tobytes() + history.observed.tobytes()
         hit = self._w_cache.get(history.track_id)
         if hit is not None and hit[0] == key:
-            return hit[1], hit[2]
-        obs = history.observed_part()
-        w = np.asarray(self.model.pattern_posterior(obs), float)
-        speed_of = getattr(self.model, "history_speed", None)
-        speed = float(speed_of(obs)) if speed_of is not None else None
-        self._w_cache[history.track_id] = (key, w, speed)
-        return w, speed
+            return hit[1]
+        w = np.asarray(self.model.pattern_posterior(history.observed_part()), float)
+        self._w_cache[history.track_id] = (key, w)
+        return w
 
     def open_loop(self, history: Trajectory, mean: np.ndarray, cov: np.ndarray, dt: float,
                   n_steps: int, *, t_now: float | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -209,11 +208,8 @@ class DPGPPredictor:
         if self.n_learned_ == 0 or len(history) == 0:
             return StationaryPredictor(self.process_var).open_loop(history, mean, cov, dt,
                                                                    n_steps)
-        w, speed = self._cached(history)
-        if speed is None:
-            means, covs = self.model.propagate(mean, cov, w, dt, n_steps)
-        else:
-            means, covs = self.model.propagate(mean, cov, w, dt, n_steps, speed=speed)
+        w = self._cached(history)
+        means, covs = self.model.propagate(mean, cov, w, dt, n_steps)
         means = np.asarray(means, float).reshape(n_steps, 2)
         covs = np.asarray(covs, float).reshape(n_steps, 2, 2)
         k = np.arange(1, n_steps + 1, dtype=float)

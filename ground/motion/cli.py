@@ -27,7 +27,6 @@ import sys
 
 import numpy as np
 
-from ground.motion.dpgp.presets import preset_params
 from ground.motion.dpgp_options import add_dpgp_argument, parse_dpgp_options
 from kestrel.cli import InputError, common_options
 
@@ -271,6 +270,8 @@ def _predict_eval(args: argparse.Namespace) -> int:
                       "calibration")
         _require_held_out(cal, train, "--train")
         _require_held_out(cal, test, "--test")
+    from ground.motion.dpgp.presets import preset_params
+
     opts = (_dpgp_options(args.sweeps, args.track_effect, args.dpgp) if "dpgp" in methods
             else {})
     kw = preset_params(DPGP_PRESET, opts)

@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 from collections.abc import Iterable
 
-from ground.motion.dpgp.presets import apply_overrides, canonical_name, option_defaults
 from kestrel.cli import InputError
 
 _TRUE = {"1", "true", "yes", "on"}
@@ -54,6 +53,9 @@ def parse_dpgp_options(items: Iterable[str] | None) -> dict[str, object]:
     """``["track_effect=0", "sampler.n_split_merge=3"]`` → ``{"kernel.track_effect": 0.0,
     "sampler.n_split_merge": 3}`` (dotted names); raises :class:`InputError` (one line) on
     unknown keys, malformed items or invalid values."""
+    # imported when used: building a command's parser must stay free of the model's imports
+    from ground.motion.dpgp.presets import apply_overrides, canonical_name, option_defaults
+
     defaults = option_defaults()
     out: dict[str, object] = {}
     for item in items or []:

@@ -9,8 +9,9 @@ The lockstep runner and the MAVLink runner both call :meth:`begin_episode`,
 
 Planners compared in the thesis (§3.2.3, §3.3.3), built by :func:`make_planner`:
 
-* ``dpgp`` — DPGP motion model (:class:`~ground.belief.predictor.DPGPPredictor`), learned
-  online; gaps filled by Algorithm 2 (``DPGP.add_partial``).
+* ``dpgp`` — DPGP motion model (:class:`~ground.belief.predictor.DPGPPredictor`) with the
+  ``mission`` preset (:data:`MISSION_DPGP_PRESET`), learned online; gaps filled by
+  Algorithm 2 (:func:`ground.motion.partial.add_partial`).
 * ``markov`` — the Markov model with a position cell equal to the interception region and
   two velocity bins per axis, self-transition prior (§3.3.3).
 * ``pursuit`` — "goes to the target's last observed location but uses forward search"
@@ -22,7 +23,9 @@ Planners compared in the thesis (§3.2.3, §3.3.3), built by :func:`make_planner
 
 from __future__ import annotations
 
+import functools
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -34,6 +37,7 @@ from ground.belief.predictor import (
     DPGPPredictor,
     ModelPredictor,
     StationaryPredictor,
+    dpgp_add_partial,
     psd2,
 )
 from ground.planner.problem import PlanningProblem, RewardSpec
@@ -240,26 +244,26 @@ class NaivePursuit(SearchPlanner):
         return a
 
 
-# The DPGP configuration the mission results (README, "Missions") were measured with: a
-# larger per-trajectory flow deviation and plain Gibbs sweeps. The model's own defaults
-# (ρ = 0.01 with split–merge since stop 11) were chosen for batch clustering; in the
-# CORRIDOR one-pattern world ρ = 0.04 reached the plateau by episode 2 with 1–4 patterns,
-# and online the split–merge moves are extra work in every refit. ``dpgp_params``
-# entries override these.
-MISSION_DPGP_PARAMS: dict = {"track_effect": 0.04, "n_split_merge": 0}
+#: the DPGP preset missions fly with (:data:`ground.motion.dpgp.PRESETS`); the mission results
+#: JSON records it (``dpgp_preset``)
+MISSION_DPGP_PRESET = "mission"
 
 
 def make_planner(name: str, geometry: MissionGeometry, *, depth: int = 3,
                  budget_ms: float | None = 80.0, max_branches: int = 3, seed: int = 0,
                  markov_cell_m: float | None = None, markov_velocity_bins: int = 2,
-                 dpgp_params: dict | None = None) -> SearchPlanner:
+                 dpgp_params: Mapping[str, object] | None = None,
+                 complete_tails: bool = False) -> SearchPlanner:
     """Build planner ``name`` (one of :data:`PLANNERS`) for a mission.
 
     ``markov_cell_m`` / ``markov_velocity_bins``: the Markov model's position cell
     (default: the interception radius) and velocity bins per axis (default 2, §3.3.3; the
-    §3.2.3 comparison used several resolutions). ``dpgp_params``: DPGP constructor
-    arguments over :data:`MISSION_DPGP_PARAMS` (e.g. ``{"track_effect": 0.0}`` for the
-    thesis's kernel)."""
+    §3.2.3 comparison used several resolutions). ``dpgp_params``: DPGP settings over the
+    :data:`MISSION_DPGP_PRESET` preset, by their dotted names (e.g.
+    ``{"kernel.track_effect": 0.0}`` for the thesis's kernel;
+    :func:`ground.motion.dpgp_options.parse_dpgp_options` reads them from ``--dpgp``).
+    ``complete_tails``: Algorithm 2 also completes the unobserved head and tail of every
+    partial track (:func:`ground.motion.partial.add_partial`)."""
     if name not in PLANNERS:
         raise ValueError(f"unknown planner {name!r}; choose from {', '.join(PLANNERS)}")
     search = ForwardSearch(max_depth=depth, max_branches=max_branches, budget_ms=budget_ms,
@@ -270,8 +274,10 @@ def make_planner(name: str, geometry: MissionGeometry, *, depth: int = 3,
         from ground.motion.moment_matching_kernels import warm_up
 
         warm_up()   # compile the propagation kernels before the first timed decision
-        model = DPGP(random_state=seed, **{**MISSION_DPGP_PARAMS, **(dpgp_params or {})})
-        pred: BeliefPredictor = DPGPPredictor(model, process_var=q_proc / geometry.dt_s)
+        model = DPGP.from_preset(MISSION_DPGP_PRESET, dpgp_params, random_state=seed)
+        learner = functools.partial(dpgp_add_partial, complete_tails=complete_tails)
+        pred: BeliefPredictor = DPGPPredictor(model, process_var=q_proc / geometry.dt_s,
+                                              partial_learner=learner)
         return SearchPlanner(name, pred, search, geometry, True, seed)
     if name == "markov":
         from ground.motion.baselines import MarkovModel

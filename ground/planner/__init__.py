@@ -1,0 +1,8 @@
+"""The mission planner (thesis §3.2.3, §3.3.3): POMDP forward search over the helicopter's
+moves against the targets' forecast beliefs.
+
+:mod:`~ground.planner.problem` states one planning problem (actions, rewards, observation
+model), :mod:`~ground.planner.search` solves it by depth-limited expectimax, and
+:mod:`~ground.planner.policies` builds the planners the thesis compares (DPGP, Markov,
+pursuit, naive pursuit) with :func:`~ground.planner.policies.make_planner`.
+"""
