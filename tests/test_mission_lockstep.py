@@ -121,8 +121,8 @@ def test_markov_resolution_and_track_effect_options_reach_the_planner(tmp_path, 
     geo = geometry_from_config(MissionEnv("corridor", seed=0).config)
     pl = make_planner("markov", geo, markov_cell_m=20.0, markov_velocity_bins=4)
     assert pl.predictor.model.cell_size == 20.0 and pl.predictor.model.n_velocity_bins == 4
-    dp = make_planner("dpgp", geo, dpgp_params={"track_effect": 0.0})
-    assert dp.predictor.model.track_effect == 0.0
+    dp = make_planner("dpgp", geo, dpgp_params={"kernel.track_effect": 0.0})
+    assert dp.predictor.model.kernel.track_effect == 0.0
     res = run_lockstep(MissionSettings("corridor", "markov", 2, planner_kwargs={
         "markov_cell_m": 20.0, "markov_velocity_bins": 4}))
     assert len(res[0]) == 2
@@ -133,7 +133,7 @@ def test_markov_resolution_and_track_effect_options_reach_the_planner(tmp_path, 
     assert json.loads(out.read_text())["planner"] == "markov"
     capsys.readouterr()
     for bad in (["--markov-cell", "0"], ["--markov-bins", "0"], ["--track-effect", "-1"],
-                ["--dpgp", "warp=1"], ["--dpgp", "min_speed=-2"]):
+                ["--dpgp", "warp=1"], ["--dpgp", "track_effect=-2"]):
         rc = lab_main(["mission", "--scenario", "corridor", "--planner", "markov",
                           "--episodes", "1", "--quiet", *bad])
         err = capsys.readouterr().err.strip()
@@ -142,7 +142,9 @@ def test_markov_resolution_and_track_effect_options_reach_the_planner(tmp_path, 
     # --dpgp reaches the DPGP planner's model and is recorded with the results
     out = tmp_path / "d.json"
     assert lab_main(["mission", "--scenario", "corridor", "--planner", "dpgp",
-                        "--episodes", "1", "--dpgp", "normalise_speed=1,track_effect=0",
+                        "--episodes", "1", "--dpgp", "history_points=2,track_effect=0",
                         "--json", str(out), "--quiet"]) == 0
-    assert json.loads(out.read_text())["planner_options"] == {"normalise_speed": True,
-                                                              "track_effect": 0.0}
+    doc = json.loads(out.read_text())
+    assert doc["planner_options"] == {"prediction.history_points": 2,
+                                      "kernel.track_effect": 0.0}
+    assert doc["dpgp_preset"] == "mission"

@@ -3,6 +3,7 @@
 ``ground mission --mavlink URL --scenario corridor|blocks|city|tracks:FILE --planner
 dpgp|markov|pursuit|naive --episodes N [--seed S] [--depth D] [--budget-ms B] [--branches K]
 [--info I] [--markov-cell M] [--markov-bins B] [--track-effect RHO] [--dpgp KEY=VALUE …]
+[--complete-tails]
 [--json OUT] [--plots DIR] [--window W] [--rrd-dir DIR] [--signing-key-file F] [--timeout S]
 [--state DIR]``: the planner loop flies a running ``firmware-sim heli`` in real time
 (:func:`ground.missions.runner.run_mavlink`), keeping its progress and learned model in
@@ -54,6 +55,10 @@ def add_mission_options(p: argparse.ArgumentParser) -> None:
                    help="DPGP planner: per-trajectory flow deviation (default: model's; "
                         "0 = thesis kernel)")
     add_dpgp_argument(p)
+    p.add_argument("--complete-tails", action="store_true",
+                   help="DPGP planner: Algorithm 2 also completes the unobserved head and tail "
+                        "of every partial track (the thesis as written; default: learn a "
+                        "track over its observed span)")
     p.add_argument("--info", choices=("full", "partial"), default=None,
                    help="override the scenario's observability")
     p.add_argument("--json", type=Path, default=None, help="results JSON")
@@ -154,6 +159,10 @@ def report_mission(args: argparse.Namespace, settings, runs: list, extra: dict,
         return 1
     summary = summarise(args.planner, args.scenario, runs)
     summary["planner_options"] = _planner_options(args.planner, settings.planner_kwargs)
+    if args.planner == "dpgp":
+        from ground.planner.policies import MISSION_DPGP_PRESET
+
+        summary["dpgp_preset"] = MISSION_DPGP_PRESET
     if extra:
         summary["mavlink"] = extra
     if args.json:
@@ -200,9 +209,11 @@ def _planner_kwargs(args: argparse.Namespace) -> dict:
     if args.track_effect is not None:
         if not args.track_effect >= 0:
             raise InputError("--track-effect must be >= 0")
-        params["track_effect"] = float(args.track_effect)
+        params["kernel.track_effect"] = float(args.track_effect)
     if params:
         kw["dpgp_params"] = params
+    if args.complete_tails:
+        kw["complete_tails"] = True
     return kw
 
 
@@ -210,8 +221,11 @@ def _planner_options(planner: str, kw: dict) -> dict:
     """The options that change this planner (recorded in the results JSON)."""
     if planner == "markov":
         return {"cell_m": kw.get("markov_cell_m"), "velocity_bins": kw["markov_velocity_bins"]}
-    if planner == "dpgp" and "dpgp_params" in kw:
-        return dict(kw["dpgp_params"])
+    if planner == "dpgp":
+        opts = dict(kw.get("dpgp_params", {}))
+        if kw.get("complete_tails"):
+            opts["complete_tails"] = True
+        return opts
     return {}
 
 
