@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from kestrel.mission.definition import MissionConfig
+from kestrel.mission.definition import MissionConfig
 
 _COMPASS = {(0, 1): "N", (1, 1): "NE", (1, 0): "E", (1, -1): "SE", (0, -1): "S",
             (-1, -1): "SW", (-1, 0): "W", (-1, 1): "NW"}
