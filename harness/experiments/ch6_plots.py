@@ -57,6 +57,11 @@ def plot_results(result: dict, out_dir: Path) -> list[Path]:
 
 
 def _save(fig, path: Path) -> Path:
+    for ax in fig.axes:
+        if ax.get_xscale() == "log":
+            ticks = sorted({int(x) for line in ax.get_lines() for x in line.get_xdata()})
+            ax.set_xticks(ticks, [str(t) for t in ticks])
+            ax.minorticks_off()
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
