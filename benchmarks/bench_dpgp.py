@@ -1,4 +1,4 @@
-"""DPGP benchmarks (issue 3): every number is printed next to a baseline measured in the
+"""DPGP benchmarks: every number is printed next to a baseline measured in the
 same run.
 
     .venv/bin/python benchmarks/bench_dpgp.py [--quick]
@@ -26,6 +26,7 @@ import numpy as np
 
 from firmware_sim.world.scenarios import get_scenario
 from ground.motion.dpgp import DPGP
+from ground.motion.dpgp.prediction import components
 from ground.motion.gp import FlowFieldGP, log_marginal_likelihood
 from ground.motion.gp_threads import blas_single_thread
 from ground.motion.moment_matching import mix_gaussians, propagate_pattern
@@ -83,9 +84,11 @@ def bench_hyperfit(trajs) -> None:
 
 
 def sweep_time(trajs, n_max: int, cap: int, seed: int = 0) -> tuple[float, int]:
-    m = DPGP(n_sweeps=0, n_max=n_max, max_cond_points=cap, random_state=seed).fit(trajs)
+    m = DPGP.from_preset("default", {"sampler.n_sweeps": 0, "approximations.n_max": n_max,
+                                     "approximations.max_cond_points": cap},
+                         random_state=seed).fit(trajs)
     with blas_single_thread():
-        t, _ = timeit(m._sweep)
+        t, _ = timeit(m.sweep)
     return t, m.n_patterns_
 
 
@@ -104,10 +107,11 @@ def main() -> None:
 
     print(f"\n[2] full Gibbs sweep over {n_big} trajectories (N_max = 10)")
     t0 = time.perf_counter()
-    m = DPGP(n_sweeps=0, random_state=0, refit_every=0).fit(train)
+    m = DPGP.from_preset("default", {"sampler.n_sweeps": 0, "sampler.refit_every": 0},
+                         random_state=0).fit(train)
     t_seq = time.perf_counter() - t0
     with blas_single_thread():
-        t_sweep, _ = timeit(m._sweep, key="sweep")
+        t_sweep, _ = timeit(m.sweep, key="sweep")
     print(f"  sequential (online) pass: {t_seq:.2f} s; one sweep: {t_sweep:.2f} s wall, "
           f"{CPU['sweep']:.2f} s CPU (target < 10 s); patterns {m.n_patterns_}")
 
@@ -135,7 +139,7 @@ def main() -> None:
 
     def per_pattern(w):
         """Baseline: the per-component loop (same maths, no stacking)."""
-        comps = m._components(w)
+        comps = components(m.settings(), m.state_, w)
         dts = np.full(20, m.dt_)
         e2 = (np.cumsum(dts) ** 2)[:, None, None]
         out = [propagate_pattern(x0, np.eye(2), s, dts, include_noise=False) for _, s in comps]
@@ -150,19 +154,15 @@ def main() -> None:
     with blas_single_thread():
         for name, w in rows:
             m.propagate(x0, np.eye(2), w, m.dt_, 20)            # warm the caches
-            nc = len(m._components(w))
+            nc = len(components(m.settings(), m.state_, w))
             timeit(lambda w=w: per_pattern(w), 20, "base")
             timeit(lambda w=w: m.propagate(x0, np.eye(2), w, m.dt_, 20), 20, "new")
             print(f"  {name:20s}  {nc:5d}   {CPU['base'] * 1e3:8.2f} ms  {CPU['new'] * 1e3:7.2f} ms"
                   f"  {CPU['base'] / CPU['new']:5.1f}x")
         timeit(lambda: m.predict(hist, hz), 5, "pred_near")
-        m.prediction_support = "pattern"
-        timeit(lambda: m.predict(hist, hz), 5, "pred")
         timeit(lambda: m.predict_samples(hist, hz, n_samples=200, random_state=0), 3, "samp")
-        m.prediction_support = "nearest"
-    print(f"  predict() incl. classification: {CPU['pred_near'] * 1e3:6.2f} ms (default "
-          f"prediction_support='nearest': supports of the N_max nearest members built per "
-          f"call); {CPU['pred'] * 1e3:6.2f} ms with the cached pattern supports")
+    print(f"  predict() incl. classification: {CPU['pred_near'] * 1e3:6.2f} ms (supports of "
+          f"the N_max nearest members built per call)")
     print(f"  sampling reference, 200 paths : {CPU['samp'] * 1e3:6.2f} ms")
 
     print("\n[5] cost growth of one sweep (N_max = 10 vs exact, no N_max / no thinning)")

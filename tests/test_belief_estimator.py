@@ -183,3 +183,21 @@ def test_dpgp_predictor_learns_gappy_tracks_through_algorithm_2():
     assert len(pred.model.track_ids_) == 4
     m, P = pred.open_loop(_line("q", n=4), np.array([150.0, 0.0]), np.eye(2), 10.0, 3)
     assert m[-1, 0] > 150.0 + 60.0  # the learned flow carries the belief downstream
+
+
+def test_mission_planner_uses_the_mission_preset_and_passes_complete_tails():
+    """make_planner("dpgp") builds its model from the named mission preset (ρ = 0.04, plain
+    Gibbs), overrides on top, and hands ``complete_tails`` to Algorithm 2's online step."""
+    from firmware_sim.world.mission_env import MissionEnv
+    from ground.planner.policies import MISSION_DPGP_PRESET, geometry_from_config, make_planner
+
+    assert MISSION_DPGP_PRESET == "mission"
+    geo = geometry_from_config(MissionEnv("corridor", seed=0).config)
+    pl = make_planner("dpgp", geo, seed=3, dpgp_params={"sampler.n_sweeps": 2},
+                      complete_tails=True)
+    m = pl.predictor.model
+    assert m.kernel.track_effect == 0.04 and m.sampler.n_split_merge == 0
+    assert m.sampler.n_sweeps == 2 and m.random_state == 3
+    assert pl.predictor.partial_learner.keywords == {"complete_tails": True}
+    assert make_planner("dpgp", geo).predictor.partial_learner.keywords == {
+        "complete_tails": False}

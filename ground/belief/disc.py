@@ -119,12 +119,6 @@ def split_by_disc(means: np.ndarray, covs: np.ndarray, centers: np.ndarray, radi
     return DiscSplit(p_in, m_in, P_in, m_out, P_out)
 
 
-def mass_in_disc(means: np.ndarray, covs: np.ndarray, centers: np.ndarray, radius: float,
-                 z: np.ndarray) -> np.ndarray:
-    """(N,) Gaussian mass inside the discs (see :func:`split_by_disc`)."""
-    return split_by_disc(means, covs, centers, radius, z, need_moments=False).p_in
-
-
 def mass_in_square(means: np.ndarray, covs: np.ndarray, centers: np.ndarray,
                    half_width: float) -> np.ndarray:
     """(N,) mass of N(means, covs) inside axis-aligned squares (a grid cell, §3.2.3).

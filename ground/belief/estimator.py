@@ -89,7 +89,6 @@ class TargetBelief:
         self._z = standard_normal_points(config.n_points, config.seed)
         self.t = 0.0
         self.intercepted = False
-        self.last_seen_t: float | None = None
         self.n_contradictions = 0
         self._hist_t: list[float] = []
         self._hist_xy: list[np.ndarray] = []
@@ -120,7 +119,6 @@ class TargetBelief:
         self.kf.P = self.config.alert_std**2 * np.eye(2)
         self.t = float(t)
         self.intercepted = False
-        self.last_seen_t = float(t)
         self._hist_t, self._hist_xy = [], []
         if velocity is not None and np.all(np.isfinite(velocity)):
             v = np.asarray(velocity, float).reshape(2)
@@ -140,7 +138,6 @@ class TargetBelief:
                                           t_now=self.t)
         self.kf.x = means[0].reshape(2, 1).copy()
         self.kf.P = 0.5 * (covs[0] + covs[0].T)
-        self.kf.x_prior, self.kf.P_prior = self.kf.x.copy(), self.kf.P.copy()
         self.t = float(t_new)
 
     # -- updates ----------------------------------------------------------------------------
@@ -150,7 +147,6 @@ class TargetBelief:
         z = np.asarray(xy, float).reshape(2)
         self.kf.update(z.reshape(2, 1))
         self.t = float(t)
-        self.last_seen_t = float(t)
         if self._hist_t and t <= self._hist_t[-1]:
             self._hist_t.pop()
             self._hist_xy.pop()

@@ -35,7 +35,6 @@ from ground.motion.gp_threads import single_threaded
 
 LOG_2PI = float(np.log(2.0 * np.pi))
 JITTER = 1e-8
-PARAM_NAMES = ("sigma_x", "sigma_n", "w_x", "w_y")
 
 
 # --------------------------------------------------------------------------------------------
@@ -509,11 +508,3 @@ class FlowFieldGP:
             vs.append(v)
         mean = np.column_stack(mus)
         return (mean, np.column_stack(vs)) if return_var else mean
-
-    @single_threaded
-    def log_predictive(self, Xq: np.ndarray, Yq: np.ndarray) -> float:
-        """Joint log predictive density of derivatives ``Yq (m, 2)`` at ``Xq (m, 2)`` (both
-        outputs; :func:`joint_log_predictive`)."""
-        return sum(joint_log_predictive(self.X_, self._fac[d], self.hyperparameters_[d],
-                                        np.asarray(Xq, float), np.asarray(Yq, float)[:, d])
-                   for d in range(2))

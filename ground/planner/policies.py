@@ -41,7 +41,7 @@ from ground.belief.predictor import (
     psd2,
 )
 from ground.planner.problem import PlanningProblem, RewardSpec
-from ground.planner.search import ForwardSearch, SearchResult
+from ground.planner.search import ForwardSearch
 
 PLANNERS = ("dpgp", "markov", "pursuit", "naive")
 
@@ -114,7 +114,6 @@ class SearchPlanner:
             r_obs=r_obs, negative_information=negative_information and not
             geometry.full_information, seed=seed))
         self.decision_ms: list[float] = []
-        self.last_result: SearchResult | None = None
         self.last_forecast: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self.active: dict[str, bool] = {}
 
@@ -209,7 +208,6 @@ class SearchPlanner:
         finally:
             self.search.budget_ms = budget
         self.decision_ms.append((time.perf_counter() - t0) * 1e3)
-        self.last_result = res
         return res.action
 
     @property

@@ -80,7 +80,6 @@ class PlanningProblem:
     full_information: bool = False
     negative_information: bool = True
     bounds: tuple[float, float, float, float] | None = None
-    snap_to_cells: bool = False
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:

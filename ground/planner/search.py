@@ -173,7 +173,7 @@ class SearchResult:
     """Outcome of one decision.
 
     action : index into ``problem.actions``; q_values : (A,) root action values at ``depth``;
-    depth : deepest completed depth; nodes : belief nodes expanded; elapsed_ms : wall time.
+    depth : deepest completed depth; nodes : belief nodes expanded.
     """
 
     action: int
@@ -181,7 +181,6 @@ class SearchResult:
     q_values: np.ndarray
     depth: int
     nodes: int
-    elapsed_ms: float
 
 
 @dataclass
@@ -532,10 +531,9 @@ class ForwardSearch:
                 heli, m, P, q = hc, mc, Pc, qc
             last_cost = (self.clock() - ts) * 1e3
             a = int(np.argmax(qv))
-            best = SearchResult(a, float(qv[a]), qv, d + 1, nodes, 0.0)
+            best = SearchResult(a, float(qv[a]), qv, d + 1, nodes)
         assert best is not None
-        return SearchResult(best.action, best.value, best.q_values, best.depth, nodes,
-                            (self.clock() - t0) * 1e3)
+        return SearchResult(best.action, best.value, best.q_values, best.depth, nodes)
 
 
 def _moments(st: np.ndarray, mb: np.ndarray, Pb: np.ndarray, need_cov: bool

@@ -46,7 +46,6 @@ class KNNFlow:
     n_velocity_points : fixes used to estimate the current velocity (for the velocity key).
     """
 
-    uses_velocity_key = False
 
     def __init__(self, k: int = 10, power: float = 1.0, step_s: float | None = None,
                  max_distance_m: float | None = None, n_velocity_points: int = 3) -> None:
@@ -125,7 +124,6 @@ class KNNVelocityFlow(KNNFlow):
     points along a track).
     """
 
-    uses_velocity_key = True
 
     def __init__(self, k: int = 10, velocity_weight: float | None = None, power: float = 1.0,
                  step_s: float | None = None, max_distance_m: float | None = None,
