@@ -1,9 +1,8 @@
 """Run the GP linear algebra single-threaded.
 
 The matrices of a motion pattern are small (at most a few hundred rows). Multi-threaded
-OpenBLAS gains nothing on them and, on a loaded machine, loses badly: a 300 × 300 Cholesky
-measured here took 0.9 ms single-threaded and 115 ms with the default thread pool while
-other processes used the cores. Every public entry point of :mod:`ground.motion.gp` and
+OpenBLAS gains nothing on them and, on a loaded machine, loses badly: its threads wait for
+cores that other processes hold. Every public entry point of :mod:`ground.motion.gp` and
 :mod:`ground.motion.dpgp` therefore limits BLAS to one thread for its duration, using
 ``threadpoolctl`` when it is installed (it comes with scikit-learn); without it the calls run
 unchanged (set ``OPENBLAS_NUM_THREADS=1`` yourself in that case).

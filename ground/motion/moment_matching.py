@@ -300,7 +300,7 @@ class StackedSupports:
 
 
 # Exponents are floored at −700 before exp (e^−700 ≈ 1e-304): results below the normal
-# double range (e^−708) take a slow path in exp — 100× slower measured here — and are zero
+# double range (e^−708) take a slow path in exp, many times slower, and are zero
 # for every purpose (a term is then ≤ 1e-304 |M_ij|).
 _EXP_FLOOR = -700.0
 

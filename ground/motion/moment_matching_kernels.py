@@ -5,7 +5,7 @@ docstring of :mod:`ground.motion.moment_matching`, written as loops so that one 
 
 Why this split. With the supports DPGP predicts from (tens to a few hundred points per
 pattern) a step's arithmetic is small and the pure-numpy version spent most of its time in
-~70 small numpy calls (measured: ~190 µs of a ~390 µs step for a 3-pattern mixture). Here
+~70 small numpy calls on (K, 2, 2)-sized arrays, not in arithmetic. Here
 
 1. :func:`fill_step` does every O(K n) part (pruning, ``q``, ``m``, ``C``, the pair
    coefficients) and writes the pair exponents
