@@ -10,7 +10,7 @@ Measures, on decision problems recorded while flying BLOCKS (three targets, 17 g
 2. named baselines measured in the same run on the same problems:
 
    * ``reference`` — the same expectimax written node by node
-     (:func:`ground.planner.search.expectimax_reference`), depth 3, search only;
+     (:func:`ground.planner.reference.expectimax_reference`), depth 3, search only;
    * ``--baseline-rev REV`` (optional) — ``ground/planner/search.py`` as of git revision
      ``REV`` (read with ``git show``, never checked out), e.g. the search before the
      per-pair / shared-node / fringe rewrite; its Q-values are compared too;
@@ -38,7 +38,8 @@ from firmware_sim.world.mission_env import MissionEnv
 from firmware_sim.world.scenarios import get_scenario
 from ground.missions.runner import fly_episode
 from ground.planner.policies import geometry_from_config, make_planner
-from ground.planner.search import ForwardSearch, expectimax_reference
+from ground.planner.reference import expectimax_reference
+from ground.planner.search import ForwardSearch
 
 ROOT = Path(__file__).resolve().parents[1]
 

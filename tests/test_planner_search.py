@@ -9,9 +9,9 @@ import pytest
 
 from ground.planner.policies import reward_spec_from_model
 from ground.planner.problem import PlanningProblem, RewardSpec
+from ground.planner.reference import expectimax_reference
 from ground.planner.search import (
     ForwardSearch,
-    expectimax_reference,
     outcome_probs,
     outcome_table,
     step_reward,

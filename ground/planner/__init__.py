@@ -2,7 +2,8 @@
 moves against the targets' forecast beliefs.
 
 :mod:`~ground.planner.problem` states one planning problem (actions, rewards, observation
-model), :mod:`~ground.planner.search` solves it by depth-limited expectimax, and
+model), :mod:`~ground.planner.search` solves it by depth-limited expectimax
+(:mod:`~ground.planner.reference`: the same recursion node by node, for tests), and
 :mod:`~ground.planner.policies` builds the planners the thesis compares (DPGP, Markov,
 pursuit, naive pursuit) with :func:`~ground.planner.policies.make_planner`.
 """

@@ -45,8 +45,8 @@ is vectorised over the nodes of a level, and three exact reductions keep the wor
   target is either seen or unseen, so the expected fringe value of an action needs the
   heuristic only for the two states of each target (:meth:`ForwardSearch._expand_last`).
 
-:func:`expectimax_reference` is the same recursion written node by node (the brute-force
-reference for tests and the benchmark baseline).
+:func:`ground.planner.reference.expectimax_reference` is the same recursion written node by
+node (the brute-force reference for tests and the benchmark baseline).
 """
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ground.belief.disc import MIN_VAR, chol2, split_by_disc, standard_normal_points
+from ground.belief.disc import MIN_VAR, chol2, standard_normal_points
 from ground.planner.problem import PlanningProblem, RewardSpec
 
 # --------------------------------------------------------------------------------------------
@@ -556,76 +556,3 @@ def _moments(st: np.ndarray, mb: np.ndarray, Pb: np.ndarray, need_cov: bool
     c[..., 0, 1] = c[..., 1, 0] = sxy - mu[..., 0] * mu[..., 1]
     c[..., 1, 1] = syy - mu[..., 1] ** 2
     return mean, np.where(ok[..., None, None], c, Pb) + MIN_VAR * np.eye(2)
-
-
-# --------------------------------------------------------------------------------------------
-# Brute-force reference (node by node; also the "no caching, no vectorisation" baseline)
-# --------------------------------------------------------------------------------------------
-
-
-def expectimax_reference(problem: PlanningProblem, depth: int, *, max_branches: int = 1 << 30,
-                         gamma: float = 0.95, n_points: int = 32, heuristic_weight: float = 1.0,
-                         min_branch_prob: float = 1e-6, seed: int = 0,
-                         increments: Callable[[int, int, np.ndarray, np.ndarray],
-                                              tuple[np.ndarray, np.ndarray]] | None = None
-                         ) -> np.ndarray:
-    """Root Q-values (A,) by plain recursive expectimax over the same belief MDP.
-
-    ``increments(d, t, mean, cov) -> (dm, dP)`` recomputes a node's propagation (e.g. by
-    calling the motion model again); by default the problem's cached increments are used.
-    """
-    z = standard_normal_points(n_points, seed)
-    spec = problem.reward
-    T = len(problem.means)
-    full = problem.full_information or spec.kind == "cell"
-    table = outcome_table(T, full)
-
-    def value(d: int, h: np.ndarray, m: np.ndarray, P: np.ndarray, q: np.ndarray) -> float:
-        if d == depth:
-            return float(leaf_value(problem, h, m, q, heuristic_weight))
-        return float(np.max(qvals(d, h, m, P, q)))
-
-    def qvals(d: int, h: np.ndarray, m: np.ndarray, P: np.ndarray, q: np.ndarray) -> np.ndarray:
-        m1, P1 = m.copy(), P.copy()
-        for t in range(T):
-            if increments is None:
-                m1[t] += problem.dm[d, t]
-                P1[t] += problem.dP[d, t]
-            else:
-                a, b = increments(d, t, m[t], P[t])
-                m1[t] += a
-                P1[t] += b
-        out = np.empty(len(problem.actions))
-        for ai in range(len(problem.actions)):
-            h1 = problem.move(h, problem.actions[ai:ai + 1])[0]
-            splits = [split_by_disc(m1[t][None], P1[t][None], h1[None], spec.r_obs, z)
-                      for t in range(T)] if spec.kind == "intercept" else []
-            ints = [split_by_disc(m1[t][None], P1[t][None], h1[None], spec.r_int, z,
-                                  need_moments=False).p_in[0]
-                    for t in range(T)] if spec.kind == "intercept" else []
-            p_obs = (np.array([s.p_in[0] for s in splits]) if splits else np.ones(T))
-            p_int = np.array(ints) if ints else np.zeros(T)
-            r = problem.action_costs[ai] + float(step_reward(spec, h1, m1, P1, q, p_obs, p_int))
-            probs = outcome_probs(p_obs, table, full)
-            idx, w = select_branches(probs, max_branches, min_branch_prob)
-            ev = 0.0
-            for c, wc in zip(idx, w, strict=True):
-                if wc <= 0:
-                    continue
-                if full:
-                    mc, Pc, qc = m1, P1, q * (1.0 - p_int)
-                else:
-                    mc, Pc, qc = m1.copy(), P1.copy(), q.copy()
-                    for t in range(T):
-                        s = splits[t]
-                        if table[c, t]:
-                            mc[t], Pc[t] = s.mean_in[0], s.cov_in[0]
-                            ratio = p_int[t] / p_obs[t] if p_obs[t] > 0 else 0.0
-                            qc[t] = q[t] * (1.0 - ratio)
-                        elif problem.negative_information:
-                            mc[t], Pc[t] = s.mean_out[0], s.cov_out[0]
-                ev += wc * value(d + 1, h1, mc, Pc, qc)
-            out[ai] = r + gamma * ev
-        return out
-
-    return qvals(0, problem.heli, problem.means.copy(), problem.covs.copy(), problem.q.copy())
