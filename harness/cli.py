@@ -10,6 +10,7 @@ from kestrel.cli import build_dispatcher, run_main
 # Each module registers its sub-commands with ``register(subparsers)``.
 MODULES: tuple[str, ...] = (
     "harness.missions.cli",
+    "harness.experiments.ch5_cli",
     "harness.experiments.ch6_srm",
 )
 

@@ -95,3 +95,12 @@ def test_registered_envs_follow_the_gymnasium_api_and_seed(env_id, kwargs):
     np.testing.assert_array_equal(runs[0], runs[1])
     with pytest.raises(ValueError):
         gym.make("kestrel/MountainCarRock-v0", rock_c=-1.0)
+
+
+def test_constant_wind_pushes_away_from_upright_by_f_over_m_p():
+    s = np.array([[0.0, 0.05, 0.0, 0.0], [0.0, -0.05, 0.0, 0.0]])
+    base = cp.step_batch(cp.CartPoleParams(noise_psi=0.0), s, np.array([1, 1]), None)[0]
+    p = cp.CartPoleParams(wind_f=0.6, wind_form="constant", noise_psi=0.0)
+    windy = cp.step_batch(p, s, np.array([1, 1]), None)[0]
+    denom = 1.0 * (4.0 / 3.0 - 1.0 * np.cos(0.05) ** 2 / 2.0)
+    np.testing.assert_allclose(windy[:, 3] - base[:, 3], 0.02 * 0.6 / denom * np.array([1, -1]))

@@ -14,8 +14,11 @@ gravity::
 
 Choices where the thesis gives no value: g = 9.8, dt = 0.02 s, explicit Euler (x and ψ move
 with the old velocities, as in Gymnasium); the wind is a force f on the pole's mass along
-gravity, so its torque grows with sin ψ like gravity's: g' = g + f / m_p. The cart's track is
-unbounded (the thesis's value grid leaves x out).
+gravity, so its torque grows with sin ψ like gravity's: g' = g + f / m_p (``wind_form=
+"gravity"``, the default). Because that form can be absorbed by the model class (a heavier or
+shorter pole), ``wind_form="constant"`` is offered as a second reading: a push of constant
+size f / m_p away from upright, g sin ψ → g sin ψ + (f / m_p) sign ψ, which no (m_c, m_p, l)
+reproduces. The cart's track is unbounded (the thesis's value grid leaves x out).
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ class CartPoleParams:
     """The rig's constants (thesis §5.3.2; g, dt and the wind form are our choices)."""
 
     wind_f: float = 0.0
+    wind_form: str = "gravity"
     m_c: float = 1.0
     m_p: float = 1.0
     length: float = 1.0
@@ -69,8 +73,17 @@ def step_batch(p: CartPoleParams, state: np.ndarray, action: np.ndarray,
     """One step for states (n, 4) = (x, ψ, ẋ, ψ̇) and action labels (n,): 0 = -F, 1 = +F."""
     x, psi, v, w = state.T
     force = np.where(np.asarray(action) == 1, p.force, -p.force)
-    # wind along gravity: g' = g + f / m_p
-    x_acc, psi_acc = accelerations(p, psi, w, force, p.g + p.wind_f / p.m_p)
+    if p.wind_form == "gravity":
+        # wind along gravity: g' = g + f / m_p
+        x_acc, psi_acc = accelerations(p, psi, w, force, p.g + p.wind_f / p.m_p)
+    else:
+        # constant push away from upright: g sin ψ + (f / m_p) sign ψ
+        x_acc, psi_acc = accelerations(p, psi, w, force, p.g)
+        total = p.m_c + p.m_p
+        cos = np.cos(psi)
+        d_psi = p.wind_f / p.m_p * np.sign(psi) / (p.length * (4.0 / 3.0 - p.m_p * cos**2 / total))
+        psi_acc = psi_acc + d_psi
+        x_acc = x_acc - p.m_p * p.length * d_psi * cos / total
     psi_new = psi + p.dt * w
     if rng is not None and p.noise_psi > 0:
         psi_new = psi_new + rng.normal(0.0, p.noise_psi, psi.shape)
@@ -91,10 +104,12 @@ class CartPoleWindEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, wind_f: float = 0.0) -> None:
+    def __init__(self, wind_f: float = 0.0, wind_form: str = "gravity") -> None:
         if not np.isfinite(wind_f):
             raise ValueError(f"wind_f must be finite, got {wind_f}")
-        self.params = CartPoleParams(wind_f=float(wind_f))
+        if wind_form not in ("gravity", "constant"):
+            raise ValueError(f"wind_form must be 'gravity' or 'constant', got {wind_form!r}")
+        self.params = CartPoleParams(wind_f=float(wind_f), wind_form=wind_form)
         big = np.full(4, np.inf)
         self.observation_space = gym.spaces.Box(-big, big, dtype=np.float64)
         self.action_space = gym.spaces.Discrete(2)

@@ -45,7 +45,7 @@ def fit_mountain_car(data: Transitions, *, seed: int = 0,
 
     Uses the transitions whose velocity was not clipped and that did not hit the wall. θ1 has a
     closed form given θ2; θ2 is found by a grid search over ``theta2_range`` on a random subset
-    of 20,000 rows (seeded) and refined on all rows by bounded scalar minimisation.
+    of 5,000 rows (seeded) and refined on all rows by bounded scalar minimisation.
     """
     if data.state_dim != 2 or not data.discrete:
         raise InputError("fit_mountain_car: needs (x, ẋ) states and discrete actions")
@@ -64,9 +64,12 @@ def fit_mountain_car(data: Transitions, *, seed: int = 0,
         return float(np.sum((ys - t1 * c) ** 2)), t1
 
     rng = np.random.default_rng(seed)
-    sub = rng.choice(y.size, min(y.size, 20_000), replace=False)
+    sub = rng.choice(y.size, min(y.size, 5_000), replace=False)
+    xs, ys = x[sub], y[sub]
     grid = np.linspace(*theta2_range, 552)
-    best = grid[int(np.argmin([sse(t, x[sub], y[sub])[0] for t in grid]))]
+    c = np.cos(np.outer(grid, xs))  # all θ2 at once: (552, n)
+    t1 = (c @ ys) / np.maximum(np.einsum("ij,ij->i", c, c), 1e-300)
+    best = grid[int(np.argmin(np.sum((ys[None, :] - t1[:, None] * c) ** 2, axis=1)))]
     width = grid[1] - grid[0]
     res = optimize.minimize_scalar(lambda t: sse(t, x, y)[0], bounds=(best - width, best + width),
                                    method="bounded")

@@ -11,8 +11,9 @@ enters as :class:`Task`. Backups (eq. 2.7 with γ = 1)::
 P is built from the multilinear interpolation weights of the successor state over the grid,
 one sparse matrix per action, so a backup is |A| sparse mat-vecs. The returned policy is the
 greedy, time-invariant policy of the last backup (the thesis plans time-invariant policies,
-§5.1 footnote 3). Our choice: stop before T when the greedy policy has not changed for
-``patience`` backups (``patience=0`` runs all T).
+§5.1 footnote 3). Our choice: stop before T when the greedy policy has changed on at most a
+fraction ``tolerance`` (default 0.001) of the nodes for ``patience`` backups in a row (near-ties
+can flip forever); ``patience=0`` runs all T backups.
 """
 
 from __future__ import annotations
@@ -91,7 +92,8 @@ class GridPolicy:
         return np.asarray(self.actions)[k][:, None]
 
 
-def value_iteration(task: Task, mdp: MDPMatrices, *, patience: int = 30) -> GridPolicy:
+def value_iteration(task: Task, mdp: MDPMatrices, *, patience: int = 30,
+                    tolerance: float = 1e-3) -> GridPolicy:
     """Finite-horizon undiscounted value iteration (see the module docstring)."""
     n = task.grid.size
     if mdp.rewards.shape != (len(task.actions), n):
@@ -105,7 +107,8 @@ def value_iteration(task: Task, mdp: MDPMatrices, *, patience: int = 30) -> Grid
         q = (stacked @ values).reshape(n_act, n) + mdp.rewards
         new_table = np.argmax(q, axis=0)
         values = q[new_table, np.arange(n)]
-        unchanged = unchanged + 1 if np.array_equal(new_table, table) else 0
+        changed = np.count_nonzero(new_table != table)
+        unchanged = unchanged + 1 if changed <= tolerance * n else 0
         table = new_table
         if patience and unchanged >= patience:
             break

@@ -1,0 +1,129 @@
+"""``kestrel-lab rbms``: the chapter-5 experiments (RBMS against ML, tabular and true models).
+
+``kestrel-lab rbms mountain-car|cartpole|hydro [--quick] --seed S --json out.json --plots dir/``
+runs panel a (return against the misspecification knob) and panel b (return against data
+size) of the thesis's Figs. 5-3 and 5-4, or the data-size panel of Fig. 5-5 for the hydro
+stand-in, with 95 % confidence intervals over seeds (and ± one standard error in the plots,
+as in the thesis). ``--quick`` is a reduced size that finishes in minutes on two cores; the
+default is the thesis's size. All settings and our choices are written into the JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import sys
+from dataclasses import dataclass, field
+from functools import partial
+from pathlib import Path
+
+from harness.experiments import ch5_problems as problems
+from harness.experiments.ch5_plots import plot_panel
+from harness.experiments.ch5_run import METHODS, Settings
+from harness.experiments.ch5_sweep import Sweep, knob_sweep, size_sweep
+from kestrel.atomic import write_json_atomic
+from kestrel.cli import InputError, common_options
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Sizes of one experiment at one scale (all our choices unless the thesis gives them)."""
+
+    grid: tuple[int, ...]
+    knobs: tuple[float, ...]
+    n_episodes: int
+    sizes: tuple[int, ...]
+    knob_b: float
+    n_seeds: int
+    settings: Settings = field(default_factory=Settings)
+
+
+PRESETS = {
+    ("mountain-car", True): Preset((150, 75), (0.0, 0.005, 0.01, 0.02), 500, (100, 500, 2000),
+                                   0.005, 3, Settings(n_rollouts=300, restarts=2, halvings=4)),
+    ("mountain-car", False): Preset((500, 250), (0.0, 0.0025, 0.005, 0.0075, 0.01, 0.015, 0.02),
+                                    2500, (100, 250, 500, 1000, 2500, 5000), 0.005, 5),
+    ("cartpole", True): Preset((25, 15, 15), (0.0, 0.3, 1.0, 3.0, 10.0), 2000, (100, 500, 2000),
+                               0.2, 3, Settings(n_rollouts=300, restarts=1, halvings=4)),
+    ("cartpole", False): Preset((50, 30, 30), (0.0, 0.1, 0.2, 0.3, 0.5, 1.0, 3.0, 10.0), 10_000,
+                                (100, 500, 1000, 5000, 10_000), 0.2, 5),
+    ("hydro", True): Preset((7, 11, 11, 11), (), 316, (100, 316), 1.0, 2,
+                            Settings(n_rollouts=10, restarts=1, halvings=3)),
+    ("hydro", False): Preset((7, 11, 11, 11), (), 316, (50, 100, 200, 316), 1.0, 5,
+                             Settings(n_rollouts=10)),
+}
+
+THESIS = {"mountain-car": "§5.3.1, Fig. 5-3", "cartpole": "§5.3.2, Fig. 5-4",
+          "hydro": "§5.3.3, Fig. 5-5 (simulated stand-in)"}
+
+
+def _builder(name: str, preset: Preset, args: argparse.Namespace, seed: int = 0):
+    if name == "mountain-car":
+        return partial(problems.mountain_car, grid=preset.grid)
+    if name == "cartpole":
+        return partial(problems.cartpole, grid=preset.grid, wind_form=args.wind_form)
+    return lambda _x: problems.hydro(preset.grid, seed)
+
+
+def _run(args: argparse.Namespace) -> int:
+    preset = PRESETS[(args.experiment, args.quick)]
+    n_seeds = preset.n_seeds if args.n_seeds is None else args.n_seeds
+    if n_seeds < 1:
+        raise InputError("--n-seeds must be >= 1")
+    seeds = tuple(range(args.seed, args.seed + n_seeds))
+    methods = tuple(args.methods.split(",")) if args.methods else METHODS
+    bad = set(methods) - set(METHODS)
+    if bad:
+        raise InputError(f"unknown methods {sorted(bad)}; choose from {', '.join(METHODS)}")
+    build = _builder(args.experiment, preset, args, args.seed)
+    probe = build(preset.knob_b)
+    metric = "length" if args.experiment == "hydro" else "return"
+    result = {"experiment": args.experiment, "thesis": THESIS[args.experiment],
+              "quick": args.quick, "seeds": list(seeds), "command": " ".join(sys.argv),
+              "date": dt.date.today().isoformat(), "grid": list(preset.grid),
+              "settings": preset.settings.as_dict(), "choices": probe.choices,
+              "knob": probe.knob, "metric": metric, "panels": {}}
+    if args.panel in ("a", "both") and preset.knobs:
+        result["panels"]["a"] = knob_sweep(
+            build, preset.n_episodes, Sweep("a", probe.knob, preset.knobs, seeds, metric),
+            preset.settings, methods, args.quiet)
+    if args.panel in ("b", "both"):
+        result["panels"]["b"] = size_sweep(
+            probe, Sweep("b", "episodes", tuple(float(s) for s in preset.sizes), seeds, metric),
+            preset.settings, methods, args.quiet)
+        result["panels"]["b"][probe.knob] = preset.knob_b
+    if args.json:
+        write_json_atomic(Path(args.json), result)
+    if args.plots:
+        for key, panel in result["panels"].items():
+            plot_panel(panel, Path(args.plots) / f"ch5-{args.experiment}-{key}.png",
+                       f"{args.experiment} ({THESIS[args.experiment]}) panel {key}")
+    _print(result)
+    return 0
+
+
+def _print(result: dict) -> None:
+    for key, panel in result["panels"].items():
+        print(f"# {result['experiment']} panel {key}: mean {panel['metric']} "
+              f"[95% CI] over {len(result['seeds'])} seeds")
+        print(" | ".join([panel["x_label"]] + [str(x) for x in panel["xs"]]))
+        for m, cis in panel["summary"].items():
+            cells = [f"{c['mean']:.1f} [{c['lo']:.1f}, {c['hi']:.1f}]" for c in cis]
+            print(" | ".join([m] + cells))
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("rbms", parents=[common_options()],
+                       help="chapter-5 experiments: RBMS vs ML, tabular and true models",
+                       description=__doc__.split("\n\n")[1])
+    p.add_argument("experiment", choices=["mountain-car", "cartpole", "hydro"])
+    p.add_argument("--quick", action="store_true", help="reduced sizes (minutes)")
+    p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
+    p.add_argument("--n-seeds", type=int, default=None, help="seeds (default: the preset's)")
+    p.add_argument("--panel", choices=["a", "b", "both"], default="both")
+    p.add_argument("--methods", default=None, help=f"comma list from {','.join(METHODS)}")
+    p.add_argument("--wind-form", choices=["gravity", "constant"], default="gravity",
+                   help="cart-pole wind reading (see firmware_sim.rigs.cartpole_wind)")
+    p.add_argument("--json", default=None, help="write results here")
+    p.add_argument("--plots", default=None, help="write PNG plots into this directory")
+    p.set_defaults(func=_run)

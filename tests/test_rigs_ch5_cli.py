@@ -1,0 +1,32 @@
+"""``kestrel-lab rbms``: bad input is one line on stderr and exit 2."""
+
+from __future__ import annotations
+
+import pytest
+
+from harness.cli import main
+
+
+def _run(capsys, *args: str) -> tuple[int, str, str]:
+    try:
+        rc = main(["rbms", *args])
+    except SystemExit as exc:
+        rc = int(exc.code)
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+@pytest.mark.parametrize("args", [
+    ("mountain-car", "--quick", "--n-seeds", "0"),
+    ("cartpole", "--quick", "--methods", "ml,nope"),
+    ("no-such-rig",),
+])
+def test_bad_input_is_one_line_and_exit_2(capsys, args):
+    rc, _, err = _run(capsys, *args)
+    assert rc == 2
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_help_lists_the_experiments(capsys):
+    rc, out, _ = _run(capsys, "--help")
+    assert rc == 0 and "mountain-car" in out and "--quick" in out
