@@ -19,11 +19,14 @@ import argparse
 import importlib
 import importlib.metadata
 import importlib.util
+import io
 import socket
 import subprocess
 import sys
 import time
 import traceback
+from collections.abc import Callable
+from contextlib import redirect_stderr, redirect_stdout
 from pathlib import Path
 
 DIST = "kestrel"
@@ -33,7 +36,8 @@ EXTRAS = {"tracktable_data": "ais", "MAVProxy": "mavproxy"}
 TIMEOUT_S = 300
 
 # The documented pipelines on a small input, in order; {w} is the work directory. Small sizes:
-# 3 packs aged 10x faster, 6 trajectories, a few Gibbs sweeps, 2 mission episodes.
+# 3 packs aged 10x faster, 6 trajectories, a few Gibbs sweeps, 2 mission episodes, SRM
+# on 10 episodes.
 RUNS: tuple[tuple[str, ...], ...] = (
     ("firmware-sim", "charger", "--packs", "3", "--seed", "0", "--out-dir", "{w}/stand",
      "--ageing-acceleration", "10"),
@@ -56,9 +60,11 @@ RUNS: tuple[tuple[str, ...], ...] = (
      "--cuts", "1", "--json", "{w}/predict.json"),
     ("ground", "clusters", "--tracks", "{w}/train.csv", "--labels", "{w}/labels.csv",
      "--sweeps", "2", "--json", "{w}/clusters.json"),
-    ("ground", "mission", "--scenario", "corridor", "--planner", "pursuit", "--episodes", "2",
-     "--runs", "1", "--json", "{w}/mission.json"),
+    ("kestrel-lab", "mission", "--scenario", "corridor", "--planner", "pursuit",
+     "--episodes", "2", "--runs", "1", "--json", "{w}/mission.json"),
     ("ground", "mission-compare", "--json", "{w}/mission.json", "--out", "{w}/compare.json"),
+    ("kestrel-lab", "srm", "toy1d", "--sizes", "10", "--trials", "2", "--sign-draws", "5",
+     "--json", "{w}/srm.json"),
 )
 
 # Bad input: one line on stderr, exit 2.
@@ -128,27 +134,41 @@ def _subcommands(parser: argparse.ArgumentParser, prefix: tuple[str, ...] = ()):
                     yield from _subcommands(sub, (*prefix, name))
 
 
-def console_commands() -> list[tuple[str, ...]]:
-    """Every console script of the distribution and each of its sub-commands, as argv."""
-    commands = []
-    for ep in importlib.metadata.distribution(DIST).entry_points:
-        if ep.group != "console_scripts":
-            continue
-        parser = importlib.import_module(ep.module).build_parser()
-        commands.append((ep.name,))
-        commands.extend((ep.name, *path) for path in _subcommands(parser))
-    return commands
+def _help_in_process(main: Callable[[list[str]], int], path: tuple[str, ...]
+                     ) -> tuple[object, str, str]:
+    """(exit code, stdout, stderr) of ``main([*path, "--help"])`` run in this process."""
+    out, err = io.StringIO(), io.StringIO()
+    with redirect_stdout(out), redirect_stderr(err):
+        try:
+            code: object = main([*path, "--help"])
+        except SystemExit as exc:
+            code = exc.code
+        except Exception:  # any failure is the finding
+            code = "exception"
+            traceback.print_exc(file=err)
+    return code, out.getvalue(), err.getvalue()
 
 
 def check_help() -> tuple[list[str], int]:
-    failures = []
-    commands = console_commands()
-    for argv in commands:
-        proc = _run([*argv, "--help"])
+    """Each console script of the distribution answers ``--help`` as a process (its installed
+    wrapper), each of its sub-commands through the same entry point in this process (a process
+    each would cost seconds of imports)."""
+    failures, n = [], 0
+    for ep in importlib.metadata.distribution(DIST).entry_points:
+        if ep.group != "console_scripts":
+            continue
+        n += 1
+        proc = _run([ep.name, "--help"])
         if proc.returncode != 0 or "usage:" not in proc.stdout:
-            failures.append(f"{' '.join(argv)} --help: exit {proc.returncode}\n"
-                            f"{_tail(proc.stderr)}")
-    return failures, len(commands)
+            failures.append(f"{ep.name} --help: exit {proc.returncode}\n{_tail(proc.stderr)}")
+            continue
+        main = ep.load()
+        for path in _subcommands(importlib.import_module(ep.module).build_parser()):
+            n += 1
+            code, out, err = _help_in_process(main, path)
+            if code not in (0, None) or "usage:" not in out:
+                failures.append(f"{ep.name} {' '.join(path)} --help: exit {code}\n{_tail(err)}")
+    return failures, n
 
 
 def check_runs(work: Path) -> list[str]:
