@@ -20,16 +20,6 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("kestrel", "firmware_sim", "onboard", "ground", "harness")
 LINT_IMPORTS = Path(sys.executable).parent / "lint-imports"
 MAX_LINES = 600
-# TEMPORARY, while these files are being split: delete each entry once its file is short.
-LONG_FILES_BEING_SPLIT = {
-    "firmware_sim/heli/sim.py",
-    "firmware_sim/world/mission_env.py",
-    "ground/link/link.py",
-    "ground/link/remote_env.py",
-    "ground/motion/dpgp.py",
-    "ground/planner/search.py",
-    "onboard/health/dpmixture.py",
-}
 
 
 @pytest.fixture(scope="module")
@@ -105,6 +95,5 @@ def product_files() -> list[Path]:
 
 def test_no_product_file_over_600_lines() -> None:
     long = [f"{p.relative_to(ROOT)}: {n} lines" for p in product_files()
-            if (n := len(p.read_text().splitlines())) > MAX_LINES
-            and p.relative_to(ROOT).as_posix() not in LONG_FILES_BEING_SPLIT]
+            if (n := len(p.read_text().splitlines())) > MAX_LINES]
     assert not long, "split these files by job:\n" + "\n".join(long)
