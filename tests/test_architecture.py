@@ -1,4 +1,5 @@
-"""The architecture rules of ``make lint`` have teeth, and product files stay small.
+"""The architecture rules of ``make lint`` have teeth; product files stay small; an extra is
+imported only where its absence gives a message naming it.
 
 The import-linter contracts in ``pyproject.toml`` are checked here against a copy of the
 packages with one forbidden import added: if a contract were lost or loosened, ``make lint``
@@ -7,6 +8,7 @@ would still pass on a clean tree, but these tests would fail.
 
 from __future__ import annotations
 
+import ast
 import shutil
 import subprocess
 import sys
@@ -97,3 +99,57 @@ def test_no_product_file_over_600_lines() -> None:
     long = [f"{p.relative_to(ROOT)}: {n} lines" for p in product_files()
             if (n := len(p.read_text().splitlines())) > MAX_LINES]
     assert not long, "split these files by job:\n" + "\n".join(long)
+
+
+# import name -> the extra that installs it (pyproject.toml [project.optional-dependencies])
+EXTRAS = {"tracktable_data": "ais", "MAVProxy": "mavproxy"}
+
+
+def _catches_import_error(handler: ast.ExceptHandler) -> bool:
+    caught = ast.unparse(handler.type) if handler.type is not None else ""
+    return "ImportError" in caught or "ModuleNotFoundError" in caught
+
+
+def _import_handlers(tree: ast.AST) -> dict[int, str]:
+    """id of each node inside a ``try`` body -> the text of its ImportError handlers."""
+    handlers: dict[int, str] = {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Try):
+            text = " ".join(ast.unparse(h) for h in node.handlers if _catches_import_error(h))
+            for stmt in node.body:
+                for inner in ast.walk(stmt):
+                    handlers[id(inner)] = handlers.get(id(inner), "") + " " + text
+    return handlers
+
+
+def unguarded_extra_imports(source: str) -> list[str]:
+    """Imports of an extra's module that are not inside ``try: … except ImportError`` (or
+    ``ModuleNotFoundError``) whose handler names that extra in quotes, so that a base install
+    without the extra fails with a one-line message naming it rather than a traceback."""
+    tree = ast.parse(source)
+    handlers = _import_handlers(tree)
+    found = []
+    for node in ast.walk(tree):
+        names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                 else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+        for name in names:
+            extra = EXTRAS.get(name.split(".")[0])
+            text = handlers.get(id(node), "")
+            if extra and f"'{extra}'" not in text and f'"{extra}"' not in text:
+                found.append(f"line {node.lineno}: import {name} (extra '{extra}')")
+    return found
+
+
+def test_extras_are_imported_only_behind_a_message_naming_them() -> None:
+    bad = [f"{p.relative_to(ROOT)} {f}" for p in product_files()
+           for f in unguarded_extra_imports(p.read_text())]
+    assert not bad, "\n".join(bad)
+
+
+def test_the_extras_check_tells_guarded_from_unguarded_imports() -> None:
+    assert unguarded_extra_imports("def f():\n    import tracktable_data\n")
+    assert unguarded_extra_imports("try:\n    import MAVProxy\nexcept ImportError:\n    pass\n")
+    guarded = ("try:\n    import tracktable_data\nexcept ImportError as exc:\n"
+               "    raise InputError(\"install the 'ais' extra\") from exc\n")
+    assert not unguarded_extra_imports(guarded)
+    assert unguarded_extra_imports(guarded.replace("tracktable_data", "MAVProxy"))
