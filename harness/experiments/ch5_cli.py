@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 
+from harness.experiments import ch5_mfmc_check
 from harness.experiments import ch5_problems as problems
 from harness.experiments.ch5_plots import plot_panel
 from harness.experiments.ch5_run import METHODS, Settings
@@ -43,8 +44,8 @@ PRESETS = {
                                    0.005, 3, Settings(n_rollouts=300, restarts=2, halvings=4)),
     ("mountain-car", False): Preset((500, 250), (0.0, 0.0025, 0.005, 0.0075, 0.01, 0.015, 0.02),
                                     2500, (100, 250, 500, 1000, 2500, 5000), 0.005, 5),
-    ("cartpole", True): Preset((25, 15, 15), (0.0, 0.3, 1.0, 3.0, 10.0), 2000, (100, 500, 2000),
-                               0.2, 3, Settings(n_rollouts=300, restarts=1, halvings=4)),
+    ("cartpole", True): Preset((25, 15, 15), (0.0, 1.0, 3.0, 10.0), 2000, (100, 500, 2000),
+                               0.2, 3, Settings(n_rollouts=300, restarts=1, halvings=3)),
     ("cartpole", False): Preset((50, 30, 30), (0.0, 0.1, 0.2, 0.3, 0.5, 1.0, 3.0, 10.0), 10_000,
                                 (100, 500, 1000, 5000, 10_000), 0.2, 5),
     ("hydro", True): Preset((7, 11, 11, 11), (), 316, (100, 316), 1.0, 2,
@@ -127,3 +128,4 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", default=None, help="write results here")
     p.add_argument("--plots", default=None, help="write PNG plots into this directory")
     p.set_defaults(func=_run)
+    ch5_mfmc_check.register(sub)
