@@ -11,6 +11,20 @@ Malformed input is counted, never raised: each BAD_DATA frame under the key its
 ``bad_key`` gives (:func:`bad_data_kind` by default: ``bad_crc``, ``rejected_signature``,
 ``bad_packets``), a frame cut off at the end of a datagram as ``bad_packets``, a failing
 socket read or parse as ``recv_errors``, a handler that raised as ``handler_errors``.
+
+Duplicated datagrams (a network that delivers one datagram twice) are dropped and counted
+as ``duplicates``: a datagram identical to one of the last :data:`DEDUP_WINDOW` received
+within :data:`DEDUP_AGE_S` seconds. No two frames a sender means to send differ in nothing:
+every frame carries its sender's sequence number, which repeats only after 256 frames, and
+the window is shorter than that. A deliberate repetition (the vehicle sends SYSTEM_TIME
+twice at an episode boundary) has its own sequence number and is kept.
+
+Signing (MAVLink 2). pymavlink rejects a signed frame whose timestamp is not newer than the
+last one of its stream (link id, system, component): a replayed frame is rejected. But it
+records the frame's timestamp *before* it checks the signature, so one forged frame with a
+far-future timestamp would make every later genuine frame look like a replay.
+:func:`parse_datagram` puts back the stream timestamps that frames without a valid signature
+moved, so only a genuinely signed frame advances its stream.
 """
 
 from __future__ import annotations
@@ -18,7 +32,7 @@ from __future__ import annotations
 import logging
 import select
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -26,6 +40,8 @@ from typing import Any
 from kestrel.mavlink.dialect import mavutil
 
 log = logging.getLogger(__name__)
+DEDUP_WINDOW = 64
+DEDUP_AGE_S = 0.5
 
 
 @dataclass
@@ -44,6 +60,7 @@ def parse_datagram(data: bytes, mav: Any) -> ParsedDatagram:
     parser = type(mav)(None, mav.srcSystem, mav.srcComponent)
     parser.signing = mav.signing
     parser.robust_parsing = True
+    streams = dict(mav.signing.stream_timestamps)
     out = ParsedDatagram()
     try:
         msgs = parser.parse_buffer(data) or []
@@ -56,7 +73,23 @@ def parse_datagram(data: bytes, mav: Any) -> ParsedDatagram:
         else:
             out.messages.append(m)
     out.truncated = parser.buf_len() > 0
+    _keep_genuine_timestamps(mav.signing, streams, out.messages)
     return out
+
+
+def _keep_genuine_timestamps(signing: Any, before: dict[Any, int], msgs: list[Any]) -> None:
+    """Undo the stream-timestamp updates of frames that were not validly signed (module
+    docstring): a stream keeps a new timestamp only if a genuine frame of it came."""
+    now = signing.stream_timestamps
+    if now == before:
+        return
+    genuine = {(m.get_link_id(), m.get_srcSystem(), m.get_srcComponent())
+               for m in msgs if m.get_signed()}
+    for key in [k for k in now if k not in genuine and now[k] != before.get(k)]:
+        if key in before:
+            now[key] = before[key]
+        else:
+            del now[key]
 
 
 def bad_data_kind(reason: str) -> str:
@@ -88,6 +121,7 @@ class Receiver:
         self.handle = handle
         self.bad_key = bad_key
         self.max_reads = int(max_reads)
+        self._recent: deque[tuple[float, bytes]] = deque(maxlen=DEDUP_WINDOW)
 
     def poll(self, conn: Any, wait_s: float = 0.0) -> bool:
         """Read what has arrived on ``conn`` (waiting up to ``wait_s`` for the first byte);
@@ -109,7 +143,21 @@ class Receiver:
                 self._stream(conn, bytes(data))
         return False
 
+    def _duplicate(self, data: bytes) -> bool:
+        """Whether ``data`` repeats a datagram just received (module docstring)."""
+        now = time.monotonic()
+        recent = self._recent
+        while recent and now - recent[0][0] > DEDUP_AGE_S:
+            recent.popleft()
+        if any(d == data for _t, d in recent):
+            return True
+        recent.append((now, data))
+        return False
+
     def _datagram(self, conn: Any, data: bytes) -> None:
+        if self._duplicate(data):
+            self.stats["duplicates"] += 1
+            return
         parsed = parse_datagram(data, conn.mav)
         for reason in parsed.bad:
             self._count("recv_errors" if reason.startswith("parse error")
