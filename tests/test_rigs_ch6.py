@@ -83,6 +83,7 @@ def test_intruder_cost_and_drift():
     np.testing.assert_allclose(r, -intruder.monitoring_cost(nxt[:, :2], nxt[:, 2:]))
 
 
+@pytest.mark.filterwarnings("ignore:.*symmetric and normalized")
 @pytest.mark.parametrize("env_id", ["kestrel/Toy1D-v0", "kestrel/LPPendulum-v0",
                                     "kestrel/IntruderMonitoring-v0"])
 def test_registered_envs_pass_gymnasium_checks(env_id):
