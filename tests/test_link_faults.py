@@ -219,7 +219,11 @@ def test_sigkill_and_restart_with_same_state_resumes(tmp_path):
     res = json.loads(out.read_text())
     mav = res["mavlink"]
     # continued, did not restart: episode 0 is the first run's, episode 1 was re-joined with
-    # the rewards it had, and the learned model was reloaded
+    # the rewards it had, and the learned model was reloaded. On a loss-free link the ground's
+    # reckoning of episode 0 equals the vehicle's own total (each world step arrives whole in
+    # one datagram with the helicopter's position at the step: nothing to guess, also when the
+    # vehicle is descheduled in the middle of a step under load)
+    assert saved["vehicle_totals"] == {"0": saved["totals"][0]}, saved
     assert len(res["runs"][0]) == 2 and res["runs"][0][0] == saved["totals"][0]
     assert mav["resumed_episodes"] == 1 and mav["model_loaded"] is True
     assert mav["env_stats"]["resumed"] == 1 and mav["env_stats"]["joined_mid_episode"] == 1

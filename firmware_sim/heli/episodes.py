@@ -1,12 +1,17 @@
 """The simulated world behind the endpoint: episodes, world steps, rewards and what the
 camera reports (thesis §3.3.1).
 
-Every world step (the scenario's ``dt_s`` of simulated time) starts with SYSTEM_TIME
-(``time_boot_ms`` = the step's simulated time); then each target the camera sees (exactly,
-iff within r_obs) is reported as ADSB_VEHICLE (:mod:`kestrel.mavlink.targets`: emitter
-ADSB_EMITTER_TYPE_POINT_OBSTACLE, ICAO from the track id, callsign ``TGT01``…, squawk 0, no
-velocity flags: the camera measures position only) immediately followed by
-CAMERA_TRACKING_GEO_STATUS (velocities NaN = unknown). At each episode start, when the
+Every world step (the scenario's ``dt_s`` of simulated time) is one UDP datagram
+(:func:`kestrel.mavlink.connection.one_datagram`), so a ground station receives a step whole
+or not at all: SYSTEM_TIME (``time_boot_ms`` = the step's simulated time); then each target
+the camera sees (exactly, iff within r_obs) as ADSB_VEHICLE (:mod:`kestrel.mavlink.targets`:
+emitter ADSB_EMITTER_TYPE_POINT_OBSTACLE, ICAO from the track id, callsign ``TGT01``…,
+squawk 0, no velocity flags: the camera measures position only) immediately followed by
+CAMERA_TRACKING_GEO_STATUS (velocities NaN = unknown); last the helicopter's position at the
+step instant, LOCAL_POSITION_NED (GLOBAL_POSITION_INT at an episode's first step, whose
+position is the start cell: a LOCAL_POSITION_NED there would carry the same time as the
+previous episode's last step but the position after the teleport). The closing message tells
+the ground station the step's reports are complete. At each episode start, when the
 scenario has a ground alert network (§3.3.3), every target is announced once as ADSB_VEHICLE
 with squawk 1 and valid velocity/heading flags (true initial position and velocity).
 Episode boundaries and interceptions are STATUSTEXT (:mod:`kestrel.mavlink.events`:
@@ -29,6 +34,7 @@ from firmware_sim.heli.context import HeliContext
 from firmware_sim.heli.telemetry import Telemetry
 from firmware_sim.world.world import Camera, World
 from kestrel.mavlink import events
+from kestrel.mavlink.connection import one_datagram
 from kestrel.mavlink.dialect import mavlink
 from kestrel.mavlink.targets import (
     ALERT_SQUAWK,
@@ -115,11 +121,12 @@ class Episodes:
         ctx.texts.put(events.EPISODE_START(episode=self.episode, n_targets=world.n_targets))
         for text in world.roster(self.episode).texts():  # which targets, when (no positions)
             ctx.texts.put(text)
-        if cfg.alert_network:
-            for i, tr in enumerate(world.tracks):
-                v = (tr.xy[1] - tr.xy[0]) / (tr.t[1] - tr.t[0])
-                self._send_adsb(i, tr.xy[0], v)
-        self._report_targets()
+        with one_datagram(ctx.conn):
+            if cfg.alert_network:
+                for i, tr in enumerate(world.tracks):
+                    v = (tr.xy[1] - tr.xy[0]) / (tr.t[1] - tr.t[0])
+                    self._send_adsb(i, tr.xy[0], v)
+            self._report_targets()
 
     def _step(self) -> None:
         """One world step: reward (§3.3.2), interceptions, reports; the episode's end."""
@@ -145,16 +152,19 @@ class Episodes:
             self.new_episode()
 
     def _report_targets(self) -> None:
-        """One world step's camera output: SYSTEM_TIME (the step's simulated time), then
-        ADSB_VEHICLE + CAMERA_TRACKING_GEO_STATUS per target in view."""
-        self.telemetry.send("SYSTEM_TIME")
+        """One world step's datagram: SYSTEM_TIME (the step's simulated time), ADSB_VEHICLE +
+        CAMERA_TRACKING_GEO_STATUS per target in view, the closing position (module
+        docstring)."""
         w = self.world
         assert w is not None
         xy, act = w.positions[self.k], w.active[self.k]
         seen = self.camera.seen_mask(self.ctx.vehicle.heli.xy, xy, act)
-        for i in np.flatnonzero(seen):
-            self._send_adsb(i, xy[i])
-            self._send_tracking(xy[i])
+        with one_datagram(self.ctx.conn):
+            self.telemetry.send("SYSTEM_TIME")
+            for i in np.flatnonzero(seen):
+                self._send_adsb(i, xy[i])
+                self._send_tracking(xy[i])
+            self.telemetry.send("LOCAL_POSITION_NED" if self.k > 0 else "GLOBAL_POSITION_INT")
         self.ctx.stats["targets_reported"] += int(seen.sum())
 
     def _send_adsb(self, i: int, xy: np.ndarray, v: np.ndarray | None = None) -> None:

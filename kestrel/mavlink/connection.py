@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 from kestrel.cli import InputError
@@ -44,3 +46,33 @@ def close_quietly(conn: Any) -> None:
         conn.close()
     except Exception:  # noqa: BLE001 - closing a broken socket
         pass
+
+
+class _Collect:
+    """Stands in for a connection's file while :func:`one_datagram` collects frames."""
+
+    def __init__(self) -> None:
+        self.parts: list[bytes] = []
+
+    def write(self, buf: bytes) -> None:
+        self.parts.append(bytes(buf))
+
+
+@contextmanager
+def one_datagram(conn: Any) -> Iterator[None]:
+    """Send every message sent on ``conn`` inside the block in one write — over UDP one
+    datagram, so the receiver gets all of them or none, never a part. Signing, sequence
+    numbers and the send callback (the ``.tlog``) work as for single messages. Nested blocks
+    join the outer one. For the connection's sending thread only."""
+    mav = conn.mav
+    if isinstance(mav.file, _Collect):
+        yield
+        return
+    real, sink = mav.file, _Collect()
+    mav.file = sink
+    try:
+        yield
+    finally:
+        mav.file = real
+        if sink.parts:
+            real.write(b"".join(sink.parts))
