@@ -18,7 +18,13 @@ Episode boundaries and interceptions are STATUSTEXT (:mod:`kestrel.mavlink.event
 ``EPISODE n start (k targets)``, ``EPISODE n end reward R``, ``TGT02 intercepted``); each
 episode start also announces the episode's roster — its targets' ids and the steps each is in
 the world, never their positions (:mod:`kestrel.mission.roster`) — so the ground station
-learns the targets from the vehicle. The reward is the scenario's reward model (§3.3.2) on
+learns the targets from the vehicle. STATUSTEXT is never acknowledged, so each of these
+mission event texts is sent :data:`MISSION_TEXT_COPIES` times, all of an event's texts then
+all again, before the next world step (the ground's handling of them is idempotent: a copy
+changes nothing): on a link losing 20 % of its datagrams a four-text roster then arrives
+whole with probability 0.96⁴ ≈ 0.85 instead of 0.8⁴ ≈ 0.41. The number of copies is chosen
+here (the thesis has no link); a ground station that prints texts shows each twice.
+The reward is the scenario's reward model (§3.3.2) on
 the true world.
 """
 
@@ -43,6 +49,9 @@ from kestrel.mavlink.targets import (
     encode_velocity,
     icao_for,
 )
+
+#: how many times each mission event STATUSTEXT is sent (module docstring)
+MISSION_TEXT_COPIES = 2
 
 
 class Episodes:
@@ -118,9 +127,8 @@ class Episodes:
             if self.reset_position and self.episode > 0:
                 ctx.vehicle.teleport(self.start_xy())
         self._last_xy = ctx.vehicle.heli.xy.copy()
-        ctx.texts.put(events.EPISODE_START(episode=self.episode, n_targets=world.n_targets))
-        for text in world.roster(self.episode).texts():  # which targets, when (no positions)
-            ctx.texts.put(text)
+        self._announce([events.EPISODE_START(episode=self.episode, n_targets=world.n_targets),
+                        *world.roster(self.episode).texts()])  # which targets, when
         with one_datagram(ctx.conn):
             if cfg.alert_network:
                 for i, tr in enumerate(world.tracks):
@@ -138,8 +146,8 @@ class Episodes:
         self._last_xy = heli
         r, after = cfg.reward.evaluate(heli, w.positions[k], self.intercepted, w.active[k],
                                        moved)
-        for i in np.flatnonzero(after & ~self.intercepted):
-            self.ctx.texts.put(events.INTERCEPT(callsign=self.callsigns[i]))
+        self._announce([events.INTERCEPT(callsign=self.callsigns[i])
+                        for i in np.flatnonzero(after & ~self.intercepted)])
         self.intercepted = after
         self.ep_reward += float(r)
         self._report_targets()
@@ -148,8 +156,14 @@ class Episodes:
                 or (cfg.reward.ends_when_all_intercepted and all_caught))
         if done:
             self.episode_rewards.append(self.ep_reward)
-            self.ctx.texts.put(events.EPISODE_END(episode=self.episode, reward=self.ep_reward))
+            self._announce([events.EPISODE_END(episode=self.episode, reward=self.ep_reward)])
             self.new_episode()
+
+    def _announce(self, texts: list[str]) -> None:
+        """Queue mission event texts :data:`MISSION_TEXT_COPIES` times (module docstring)."""
+        for _ in range(MISSION_TEXT_COPIES):
+            for text in texts:
+                self.ctx.texts.put(text)
 
     def _report_targets(self) -> None:
         """One world step's datagram: SYSTEM_TIME (the step's simulated time), ADSB_VEHICLE +
