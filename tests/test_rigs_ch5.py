@@ -104,3 +104,19 @@ def test_constant_wind_pushes_away_from_upright_by_f_over_m_p():
     windy = cp.step_batch(p, s, np.array([1, 1]), None)[0]
     denom = 1.0 * (4.0 / 3.0 - 1.0 * np.cos(0.05) ** 2 / 2.0)
     np.testing.assert_allclose(windy[:, 3] - base[:, 3], 0.02 * 0.6 / denom * np.array([1, -1]))
+
+
+def test_ice_concrete_moves_slides_pits_and_goal():
+    from firmware_sim.rigs import ice_concrete as ic
+
+    p = ic.IceParams()
+    s = np.array([[0.05, 0.05], [0.05, 0.5], [0.3, 0.05], [0.85, 0.05], [0.05, 0.02]])
+    nxt, rew, done = ic.step_batch(p, s, np.array([1, 1, 0, 1, 1]))
+    np.testing.assert_allclose(nxt[0], [0.15, 0.05])  # concrete: exactly right
+    np.testing.assert_allclose(nxt[1], [0.15, 0.45])  # ice: right and a slide south
+    assert rew[2] == -100 and done[2]  # up from the strip into the pit field
+    assert rew[3] == -1 and done[3]  # goal
+    assert not done[4] and rew[4] == -1
+    env = gym.make("kestrel/IceConcrete-v0")
+    obs, _ = env.reset(seed=0)
+    np.testing.assert_allclose(obs, [0.05, 0.05])

@@ -78,3 +78,32 @@ def hydro_task(shape: tuple[int, int, int, int] = (7, 11, 11, 11), horizon: int 
                 tuple(shape))
     actions = tuple(np.round(np.linspace(-1.0, 1.0, 21), 10))
     return Task(grid, actions, _upright_reward(True, 1, terminal), terminal, horizon, False, 0.0)
+
+
+#: ice and concrete (§5.4.2): the learner's copy of the layout (our choice; see the rig)
+ICE_STEP = 0.1
+ICE_GOAL_X1 = 0.95
+ICE_PIT_X1 = (0.2, 0.8)
+ICE_PIT_X2 = 0.12
+
+
+def ice_pit(s: np.ndarray) -> np.ndarray:
+    """The pits: south of the world, and the field on the ice above the concrete strip."""
+    field = (s[:, 0] >= ICE_PIT_X1[0]) & (s[:, 0] <= ICE_PIT_X1[1]) & (s[:, 1] >= ICE_PIT_X2)
+    return (s[:, 1] < 0.0) | field
+
+
+def ice_task(shape: tuple[int, int] = (41, 45), horizon: int = 100) -> Task:
+    """§5.4.2: -1 per action, -100 in a pit, the episode ends in a pit or at x1 ≥ 0.95.
+
+    Grid (ours): x1 ∈ [0, 1], x2 ∈ [-0.1, 1]; actions 0 = up, 1 = right; horizon 100.
+    """
+
+    def reward(s: np.ndarray, s_next: np.ndarray) -> np.ndarray:
+        return np.where(ice_pit(s_next), -100.0, -1.0)
+
+    def terminal(s_next: np.ndarray) -> np.ndarray:
+        return ice_pit(s_next) | (s_next[:, 0] >= ICE_GOAL_X1 - 1e-9)
+
+    grid = Grid((0.0, -0.1), (1.0, 1.0), tuple(shape))
+    return Task(grid, (0.0, 1.0), reward, terminal, horizon, True, -100.0)

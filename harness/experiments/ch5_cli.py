@@ -1,11 +1,12 @@
 """``kestrel-lab rbms``: the chapter-5 experiments (RBMS against ML, tabular and true models).
 
-``kestrel-lab rbms mountain-car|cartpole|hydro [--quick] --seed S --json out.json --plots dir/``
-runs panel a (return against the misspecification knob) and panel b (return against data
-size) of the thesis's Figs. 5-3 and 5-4, or the data-size panel of Fig. 5-5 for the hydro
-stand-in, with 95 % confidence intervals over seeds (and ± one standard error in the plots,
-as in the thesis). ``--quick`` is a reduced size that finishes in minutes on two cores; the
-default is the thesis's size. All settings and our choices are written into the JSON.
+``kestrel-lab rbms mountain-car|cartpole|hydro|ice [--quick] --seed S --json out.json
+--plots dir/`` runs panel a (return against the misspecification knob) and panel b (return
+against data size) of the thesis's Figs. 5-3 and 5-4, the data-size panel of Fig. 5-5 for the
+hydro stand-in, or MAP against RBMS by data removal on ice and concrete (§5.4), with 95 %
+confidence intervals over seeds (and ± one standard error in the plots, as in the thesis).
+``--quick`` is a reduced size that finishes in minutes on two cores; the default is the
+thesis's size. All settings and our choices are written into the JSON.
 """
 
 from __future__ import annotations
@@ -17,8 +18,11 @@ from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 
+from threadpoolctl import threadpool_limits
+
 from harness.experiments import ch5_mfmc_check
 from harness.experiments import ch5_problems as problems
+from harness.experiments.ch5_ice import plot_ice, run_ice
 from harness.experiments.ch5_plots import plot_panel
 from harness.experiments.ch5_run import METHODS, Settings
 from harness.experiments.ch5_sweep import Sweep, knob_sweep, size_sweep
@@ -55,7 +59,23 @@ PRESETS = {
 }
 
 THESIS = {"mountain-car": "§5.3.1, Fig. 5-3", "cartpole": "§5.3.2, Fig. 5-4",
-          "hydro": "§5.3.3, Fig. 5-5 (simulated stand-in)"}
+          "hydro": "§5.3.3, Fig. 5-5 (simulated stand-in)", "ice": "§5.4.2, Figs. 5-6 to 5-8"}
+
+
+def _run_ice(args: argparse.Namespace, seeds: tuple[int, ...]) -> int:
+    res = run_ice(seeds, 15 if args.quick else 40)
+    models = res.pop("_models")
+    res.update({"experiment": "ice", "thesis": THESIS["ice"], "quick": args.quick,
+                "seeds": list(seeds), "command": " ".join(sys.argv),
+                "date": dt.date.today().isoformat()})
+    if args.json:
+        write_json_atomic(Path(args.json), res)
+    if args.plots:
+        plot_ice(models, Path(args.plots))
+    print(f"# ice: true return from the start [95% CI] over {len(seeds)} seeds")
+    for m, c in res["summary"].items():
+        print(f"{m} | {c['mean']:.1f} [{c['lo']:.1f}, {c['hi']:.1f}]")
+    return 0
 
 
 def _builder(name: str, preset: Preset, args: argparse.Namespace, seed: int = 0):
@@ -67,11 +87,16 @@ def _builder(name: str, preset: Preset, args: argparse.Namespace, seed: int = 0)
 
 
 def _run(args: argparse.Namespace) -> int:
-    preset = PRESETS[(args.experiment, args.quick)]
-    n_seeds = preset.n_seeds if args.n_seeds is None else args.n_seeds
+    default_seeds = 5 if args.experiment == "ice" else PRESETS[(args.experiment, args.quick)
+                                                                ].n_seeds
+    n_seeds = default_seeds if args.n_seeds is None else args.n_seeds
     if n_seeds < 1:
         raise InputError("--n-seeds must be >= 1")
     seeds = tuple(range(args.seed, args.seed + n_seeds))
+    threadpool_limits(1)  # one BLAS thread: the machine is shared, and GP fits oversubscribe
+    if args.experiment == "ice":
+        return _run_ice(args, seeds)
+    preset = PRESETS[(args.experiment, args.quick)]
     methods = tuple(args.methods.split(",")) if args.methods else METHODS
     bad = set(methods) - set(METHODS)
     if bad:
@@ -117,7 +142,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("rbms", parents=[common_options()],
                        help="chapter-5 experiments: RBMS vs ML, tabular and true models",
                        description=__doc__.split("\n\n")[1])
-    p.add_argument("experiment", choices=["mountain-car", "cartpole", "hydro"])
+    p.add_argument("experiment", choices=["mountain-car", "cartpole", "hydro", "ice"])
     p.add_argument("--quick", action="store_true", help="reduced sizes (minutes)")
     p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
     p.add_argument("--n-seeds", type=int, default=None, help="seeds (default: the preset's)")

@@ -32,8 +32,8 @@ POLICIES = {
     "hydro": ("PD a = clip(20 psi + 3 psi_dot)", lambda s: np.clip(20 * s[:, 1] + 3 * s[:, 3],
                                                                    -1, 1)[:, None]),
 }
-SIZES = {"mountain-car": (100, 500, 2500), "cartpole": (100, 1000, 10_000),
-         "hydro": (50, 316, 1000)}
+SIZES = {"mountain-car": (100, 500, 2500), "cartpole": (200, 1000, 10_000),
+         "hydro": (100, 316, 1000)}
 
 
 def _problem(name: str):
