@@ -30,3 +30,25 @@ def test_bad_input_is_one_line_and_exit_2(capsys, args):
 def test_help_lists_the_experiments(capsys):
     rc, out, _ = _run(capsys, "--help")
     assert rc == 0 and "mountain-car" in out and "--quick" in out
+
+
+def test_rbms_data_writes_a_minari_dataset_the_learner_reads(capsys, tmp_path):
+    from ground.batch.transitions import load_minari
+
+    rc, out, err = _run_data(capsys, "mountain-car", "--episodes", "3", "--seed", "2",
+                             "--root", str(tmp_path))
+    assert rc == 0, err
+    data = load_minari("kestrel/mountain-car-seed2-v0", root=tmp_path)
+    assert data.n_episodes == 3 and data.state_dim == 2 and data.discrete
+    rc, _, err = _run_data(capsys, "mountain-car", "--episodes", "3", "--seed", "2",
+                           "--root", str(tmp_path))
+    assert rc == 2 and "already exists" in err and len(err.strip().splitlines()) == 1
+
+
+def _run_data(capsys, *args: str) -> tuple[int, str, str]:
+    try:
+        rc = main(["rbms-data", *args])
+    except SystemExit as exc:
+        rc = int(exc.code)
+    out = capsys.readouterr()
+    return rc, out.out, out.err

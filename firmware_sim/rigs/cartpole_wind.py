@@ -116,7 +116,7 @@ class CartPoleWindEnv(gym.Env):
         self._state = np.zeros(4)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
+        super().reset(seed=seed, options=options)
         self._state = np.zeros(4)
         return self._state.copy(), {}
 

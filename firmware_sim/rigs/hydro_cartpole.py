@@ -127,7 +127,7 @@ class HydroCartPoleEnv(gym.Env):
         self._state = np.zeros(7)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
+        super().reset(seed=seed, options=options)
         self._state = reset_batch(self.params, 1, self.np_random)[0]
         return observe(self.params, self._state[None], self.np_random)[0], {}
 

@@ -91,7 +91,7 @@ class IceConcreteEnv(gym.Env):
         self._state = np.zeros(2)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
+        super().reset(seed=seed, options=options)
         self._state = reset_batch(self.params, 1, self.np_random, self.start)[0]
         return self._state.copy(), {}
 

@@ -109,7 +109,7 @@ class MountainCarRockEnv(gym.Env):
         self._state = np.zeros(2)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
+        super().reset(seed=seed, options=options)
         self._state = reset_batch(self.params, 1, self.np_random, self.start)[0]
         return self._state.copy(), {}
 

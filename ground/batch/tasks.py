@@ -81,7 +81,6 @@ def hydro_task(shape: tuple[int, int, int, int] = (7, 11, 11, 11), horizon: int 
 
 
 #: ice and concrete (§5.4.2): the learner's copy of the layout (our choice; see the rig)
-ICE_STEP = 0.1
 ICE_GOAL_X1 = 0.95
 ICE_PIT_X1 = (0.2, 0.8)
 ICE_PIT_X2 = 0.12

@@ -22,6 +22,7 @@ from threadpoolctl import threadpool_limits
 
 from harness.experiments import ch5_mfmc_check
 from harness.experiments import ch5_problems as problems
+from harness.experiments.ch5_data import save_minari
 from harness.experiments.ch5_ice import plot_ice, run_ice
 from harness.experiments.ch5_plots import plot_panel
 from harness.experiments.ch5_run import METHODS, Settings
@@ -48,11 +49,11 @@ PRESETS = {
                                    0.005, 3, Settings(n_rollouts=300, restarts=2, halvings=4)),
     ("mountain-car", False): Preset((500, 250), (0.0, 0.0025, 0.005, 0.0075, 0.01, 0.015, 0.02),
                                     2500, (100, 250, 500, 1000, 2500, 5000), 0.005, 5),
-    ("cartpole", True): Preset((25, 15, 15), (0.0, 1.0, 3.0, 10.0), 2000, (100, 500, 2000),
+    ("cartpole", True): Preset((25, 15, 15), (0.0, 3.0, 10.0), 2000, (100, 2000),
                                0.2, 3, Settings(n_rollouts=300, restarts=1, halvings=3)),
     ("cartpole", False): Preset((50, 30, 30), (0.0, 0.1, 0.2, 0.3, 0.5, 1.0, 3.0, 10.0), 10_000,
                                 (100, 500, 1000, 5000, 10_000), 0.2, 5),
-    ("hydro", True): Preset((7, 11, 11, 11), (), 316, (100, 316), 1.0, 2,
+    ("hydro", True): Preset((7, 11, 11, 11), (), 316, (316,), 1.0, 2,
                             Settings(n_rollouts=10, restarts=1, halvings=3)),
     ("hydro", False): Preset((7, 11, 11, 11), (), 316, (50, 100, 200, 316), 1.0, 5,
                              Settings(n_rollouts=10)),
@@ -138,7 +139,29 @@ def _print(result: dict) -> None:
             print(" | ".join([m] + cells))
 
 
+def _save_data(args: argparse.Namespace) -> int:
+    if args.episodes < 1:
+        raise InputError("--episodes must be >= 1")
+    preset = PRESETS[(args.experiment, True)]
+    problem = _builder(args.experiment, preset, args, args.seed)(args.knob)
+    data = problem.collect(args.episodes, args.seed)
+    dataset_id = args.dataset_id or f"kestrel/{args.experiment}-seed{args.seed}-v0"
+    save_minari(data, dataset_id, problem.env_id, Path(args.root) if args.root else None)
+    print(f"{dataset_id}: {data.n_episodes} episodes, {len(data)} transitions")
+    return 0
+
+
 def register(sub: argparse._SubParsersAction) -> None:
+    d = sub.add_parser("rbms-data", parents=[common_options()],
+                       help="log a chapter-5 rig's batch data as a Minari dataset")
+    d.add_argument("experiment", choices=["mountain-car", "cartpole", "hydro"])
+    d.add_argument("--knob", type=float, default=0.0, help="rock c / wind f (default 0)")
+    d.add_argument("--episodes", type=int, default=100)
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--wind-form", choices=["gravity", "constant"], default="gravity")
+    d.add_argument("--dataset-id", default=None, help="default kestrel/<rig>-seed<S>-v0")
+    d.add_argument("--root", default=None, help="Minari datasets directory (default Minari's)")
+    d.set_defaults(func=_save_data)
     p = sub.add_parser("rbms", parents=[common_options()],
                        help="chapter-5 experiments: RBMS vs ML, tabular and true models",
                        description=__doc__.split("\n\n")[1])
