@@ -15,7 +15,8 @@ fault sequence per direction whatever the other direction does:
   (MAVLink's CRC-16 rejects the frame at the receiver);
 * **duplication** — the datagram is sent twice;
 * **reordering** — the datagram is held back and sent after the next datagram in the same
-  direction (or after ``hold_s`` when none follows).
+  direction (or after ``hold_s`` when none follows); the datagram after a held one is never
+  held itself, so every reordered datagram swaps places with exactly one other.
 
 Every datagram's fate is counted by direction, MAVLink message type and fate in
 :attr:`FaultProxy.tally` (the type read from the frame header before any corruption;
@@ -221,13 +222,17 @@ class FaultProxy(threading.Thread):
         d = self._dirs[direction]
         name, command = frame_kind(data)
         fates, copies = d.fates(data)
+        held, d.held = d.held, None
+        if "reordered" in fates and (held is not None or not copies):
+            # the datagram after a held one goes straight out (then the held one): one
+            # datagram at a time is out of order
+            fates = [f for f in fates if f != "reordered"] or ["relayed"]
         with self._lock:
             for fate in fates:
                 self.tally[(direction, name, fate)] += 1
                 if command is not None:
                     self.tally[(direction, f"{name}/{command}", fate)] += 1
-        held, d.held = d.held, None
-        if "reordered" in fates and copies:
+        if "reordered" in fates:
             for extra in copies[1:]:
                 self._send(direction, extra)
             d.held = (copies[0], time.monotonic() + self.profile.hold_s)
