@@ -175,12 +175,12 @@ class FaultProxy(threading.Thread):
         """Datagrams of ``msg`` going ``direction`` their receiver never got intact."""
         return self.count(direction, msg, *UNDELIVERED)
 
-    def totals(self) -> dict[str, int]:
-        """Datagrams per fate over both directions and all types."""
+    def totals(self, direction: str | None = None) -> dict[str, int]:
+        """Datagrams per fate over all message types, in ``direction`` (None: both)."""
         out: Counter[str] = Counter()
         with self._lock:
-            for (_d, msg, fate), n in self.tally.items():
-                if "/" not in msg:
+            for (d, msg, fate), n in self.tally.items():
+                if "/" not in msg and direction in (None, d):
                     out[fate] += n
         return dict(out)
 
