@@ -9,10 +9,3 @@ _.metadata  # Gymnasium reads `Env.metadata` (render modes, fps)
 _.secret_key  # pymavlink's MAVLinkSigning reads these three to sign and check messages
 _.sign_outgoing
 _.link_id
-# Gymnasium builds these from the entry-point strings in firmware_sim.rigs.RIGS.
-MountainCarRockEnv
-CartPoleWindEnv
-HydroCartPoleEnv
-Toy1DEnv
-PendulumEnv
-IntruderEnv
