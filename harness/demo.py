@@ -37,6 +37,7 @@ from pathlib import Path
 
 from kestrel.atomic import write_json_atomic
 from kestrel.can import FrameCodec, open_bus
+from kestrel.can.bus import remote_server_command
 from kestrel.cli import OneLineParser
 
 HELI_PACK_ID = 7
@@ -219,8 +220,7 @@ def main(argv: list[str] | None = None) -> int:
     channel = f"ws://127.0.0.1:{can_port}/"
     mav_port = _free_port(socket.SOCK_DGRAM)
     battery_file = run_dir / "heli-battery.json"
-    server = Step("can-server", [sys.executable, "-m", "can_remote", "-i", "virtual", "-c",
-                                 "kestrel", "-H", "127.0.0.1", "-p", str(can_port)], run_dir)
+    server = Step("can-server", remote_server_command(can_port, "kestrel"), run_dir)
     children: list[Step] = [server]
     gateway: BatteryGateway | None = None
     try:

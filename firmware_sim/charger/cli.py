@@ -124,7 +124,8 @@ def _run_stream(args: argparse.Namespace) -> int:
     design = _design(args)
     if args.log is not None:  # validate the log format before the bus is opened
         open_can_logger(args.log).stop()
-    with open_bus(args.can_interface, args.can_channel) as bus:
+    with open_bus(args.can_interface, args.can_channel,
+                  allow_non_loopback=args.allow_non_loopback) as bus:
         summary = stream_pack(bus, args.pack_seed, args.pack_id, args.cycles, rate=args.rate,
                               realtime=args.realtime, log_path=args.log, design=design)
     print(summary.line(), file=sys.stdout)

@@ -18,6 +18,7 @@ import signal
 import sys
 
 from kestrel.cli import InputError, common_options
+from kestrel.loopback import add_allow_argument
 from kestrel.mavlink import DEFAULT_VEHICLE_URL
 
 
@@ -33,6 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="world seed (default 0)")
     p.add_argument("--mavlink", default=DEFAULT_VEHICLE_URL,
                    help=f"pymavlink connection (default {DEFAULT_VEHICLE_URL})")
+    add_allow_argument(p)
     p.add_argument("--signing-key-file", help="MAVLink 2 signing key (64 hex digits or 32 bytes)")
     p.add_argument("--tlog", help="record the link to this .tlog")
     p.add_argument("--speedup", type=float, default=1.0,
@@ -77,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
                                     duration_s=args.duration),
                   flight=FlightConfig(airborne=args.start == "airborne",
                                       gcs_timeout_s=args.gcs_timeout),
-                  link=LinkConfig(signing_key=key, tlog=args.tlog),
+                  link=LinkConfig(signing_key=key, tlog=args.tlog,
+                                  allow_non_loopback=args.allow_non_loopback),
                   telemetry=TelemetryConfig(battery_file=args.battery_file))
     if args.quiet:
         logging.getLogger("firmware_sim").setLevel(logging.ERROR)

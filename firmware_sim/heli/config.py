@@ -73,12 +73,15 @@ class LinkConfig:
 
     signing_key : 32-byte MAVLink 2 signing key, or None (no signing);
     tlog : path of a .tlog recording of the link (both directions), or None;
-    sysid, compid : MAVLink ids of the vehicle (1, 1)."""
+    sysid, compid : MAVLink ids of the vehicle (1, 1);
+    allow_non_loopback : accept a connection string off the loopback interface
+        (:func:`kestrel.mavlink.connection.check_url`; ``--allow-non-loopback``)."""
 
     signing_key: bytes | None = None
     tlog: str | os.PathLike[str] | None = None
     sysid: int = 1
     compid: int = 1
+    allow_non_loopback: bool = False
 
     def __post_init__(self) -> None:
         check_signing_key(self.signing_key)

@@ -79,7 +79,8 @@ class Endpoint:
     def open(self) -> None:
         """Open the connection (and the tlog). :class:`InputError` for a bad URL."""
         conn = open_connection(self.url, self.ctx.sysid, self.ctx.compid,
-                               signing_key=self.link.signing_key, accept_unsigned=True)
+                               signing_key=self.link.signing_key, accept_unsigned=True,
+                               allow_non_loopback=self.link.allow_non_loopback)
         if self.link.tlog is not None:
             self._tlog = TlogWriter(self.link.tlog)
             conn.mav.set_send_callback(self._record)

@@ -13,6 +13,7 @@ import json
 import sys
 
 from kestrel.cli import InputError, common_options
+from kestrel.loopback import add_allow_argument
 from kestrel.mavlink import DEFAULT_GCS_URL
 
 
@@ -28,6 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--signing-key-file", default=None,
                    help="MAVLink 2 signing key (64 hex digits or 32 raw bytes)")
     s.add_argument("--json", action="store_true", help="print the state as JSON")
+    add_allow_argument(s)
     s.set_defaults(func=run_status)
 
 
@@ -42,7 +44,8 @@ def run_status(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.timeout) and args.timeout > 0):
         raise InputError(f"--timeout must be > 0, got {args.timeout}")
     key = read_signing_key(args.signing_key_file) if args.signing_key_file else None
-    with MavLink(args.mavlink, signing_key=key) as link:
+    with MavLink(args.mavlink, signing_key=key,
+                 allow_non_loopback=args.allow_non_loopback) as link:
         if link.wait_vehicle(args.timeout) is None:
             sys.stderr.write(f"ground status: no vehicle heartbeat on {args.mavlink} within "
                              f"{args.timeout:g} s\n")

@@ -63,12 +63,14 @@ class MavLink:
     ----------
     url : pymavlink connection string (default ``udpin:127.0.0.1:14550``)
     signing_key : 32-byte MAVLink 2 signing key or None
-    sysid, compid : our ids (255, 190 = MAV_COMP_ID_MISSIONPLANNER)
+    ids : our (system, component) ids (255, 190 = MAV_COMP_ID_MISSIONPLANNER)
     heartbeat_hz : our HEARTBEAT rate (wall clock)
     heartbeat_timeout_s : vehicle HEARTBEAT silence that counts as a link drop (reopen)
     target_system : vehicle system id (None = the first vehicle heard)
     step_dt_ms : the world step in ms when known (used to time a step whose SYSTEM_TIME
         was lost); None = not inferred
+    allow_non_loopback : accept a ``url`` off the loopback interface
+        (:func:`kestrel.mavlink.connection.check_url`; ``--allow-non-loopback``)
 
     Attributes
     ----------
@@ -77,15 +79,15 @@ class MavLink:
     """
 
     def __init__(self, url: str = DEFAULT_GCS_URL, *, signing_key: bytes | None = None,
-                 sysid: int = GCS_SYSID, compid: int = GCS_COMPID, heartbeat_hz: float = 1.0,
+                 ids: tuple[int, int] = (GCS_SYSID, GCS_COMPID), heartbeat_hz: float = 1.0,
                  heartbeat_timeout_s: float = 5.0, target_system: int | None = None,
-                 step_dt_ms: int | None = None) -> None:
+                 step_dt_ms: int | None = None, allow_non_loopback: bool = False) -> None:
         check_signing_key(signing_key)
         if not heartbeat_hz > 0 or not heartbeat_timeout_s > 0:
             raise InputError("heartbeat rate and timeout must be > 0")
         self.url = url
         self.signing_key = signing_key
-        self.sysid, self.compid = int(sysid), int(compid)
+        self.sysid, self.compid = int(ids[0]), int(ids[1])
         self.heartbeat_period_s = 1.0 / heartbeat_hz
         self.heartbeat_timeout_s = float(heartbeat_timeout_s)
         self.target_system = target_system
@@ -99,7 +101,8 @@ class MavLink:
         self.on_message: Callable[[Any], None] | None = None
         self._cond = threading.Condition(threading.RLock())
         self._stop = threading.Event()
-        self.transport = Transport(url, self.sysid, self.compid, signing_key, self.stats)
+        self.transport = Transport(url, self.sysid, self.compid, signing_key, self.stats,
+                                   allow_non_loopback)
         self.commands = Commander(self.transport, self.state, self._cond, self._target,
                                   self.stats)
         self._reader = StateReader(self.state, self.stats)

@@ -25,11 +25,13 @@ REOPEN_TRIES, REOPEN_PAUSE_S = 50, 0.1
 class Transport:
     """The connection on ``url`` as system ``sysid`` / component ``compid``; ``conn`` is the
     current pymavlink connection. Raises :class:`InputError` for a URL pymavlink cannot
-    open."""
+    open, or one off the loopback interface unless ``allow_non_loopback``
+    (:func:`kestrel.mavlink.connection.check_url`)."""
 
     def __init__(self, url: str, sysid: int, compid: int, signing_key: bytes | None,
-                 stats: Counter[str]) -> None:
+                 stats: Counter[str], allow_non_loopback: bool = False) -> None:
         self.url = url
+        self.allow_non_loopback = allow_non_loopback
         self.sysid, self.compid = int(sysid), int(compid)
         self.signing_key = signing_key
         self.stats = stats
@@ -37,7 +39,8 @@ class Transport:
         self.conn: Any = self._open()
 
     def _open(self) -> Any:
-        return open_connection(self.url, self.sysid, self.compid, signing_key=self.signing_key)
+        return open_connection(self.url, self.sysid, self.compid, signing_key=self.signing_key,
+                               allow_non_loopback=self.allow_non_loopback)
 
     def send(self, fn: Callable[[Any], None]) -> None:
         """Call ``fn(mav)`` to send; a send that fails (link down) is counted

@@ -28,6 +28,12 @@ Back-ends kestrel supports and tests:
     it and the factory refuses with that reason otherwise.
 
 python-can's ``udp_multicast`` interface is refused: it sends to multicast addresses.
+
+Loopback only (:mod:`kestrel.loopback`): a channel or ``host`` naming a network address off
+the loopback interface (``ws://0.0.0.0:54701/``, ``socket://10.0.0.2:3333``) is refused
+unless ``allow_non_loopback`` (``--allow-non-loopback``). python-can-remote's server listens
+on every interface (0.0.0.0) unless told otherwise: start it with
+:func:`remote_server_command`, which always names the host.
 """
 
 from __future__ import annotations
@@ -35,11 +41,14 @@ from __future__ import annotations
 import argparse
 import os
 import socket
+import sys
 from typing import Any
+from urllib.parse import urlsplit
 
 import can
 
 from kestrel.cli import InputError
+from kestrel.loopback import LOOPBACK_HOST, add_allow_argument, check_host
 
 DEFAULT_INTERFACE = "virtual"
 DEFAULT_CHANNEL = "kestrel"
@@ -86,18 +95,44 @@ def resolve_config(interface: str | None = None, channel: str | None = None) -> 
     return cfg
 
 
+def check_channel(cfg: dict[str, Any], allow_non_loopback: bool = False) -> None:
+    """:class:`~kestrel.cli.InputError` when the resolved bus ``cfg`` names a network host
+    off the loopback interface (a ``scheme://host`` channel or a ``host`` option)."""
+    chan = str(cfg.get("channel", ""))
+    hosts = [urlsplit(chan).hostname or ""] if "://" in chan else []
+    if cfg.get("host") is not None:
+        hosts.append(str(cfg["host"]))
+    for host in hosts:
+        check_host(host, f"CAN bus {cfg['interface']}:{chan}", allow_non_loopback)
+
+
+def remote_server_command(port: int, channel: str = "0", host: str = LOOPBACK_HOST,
+                          allow_non_loopback: bool = False) -> list[str]:
+    """The command starting a python-can-remote server on ``host:port`` over a ``virtual``
+    bus ``channel``; the host is always given (the server's own default is 0.0.0.0)."""
+    check_host(host, f"python-can-remote server on {host}:{port}", allow_non_loopback)
+    return [sys.executable, "-m", "can_remote", "-i", "virtual", "-c", channel, "-H", host,
+            "-p", str(int(port))]
+
+
 def open_bus(
     interface: str | None = None,
     channel: str | None = None,
     *,
     receive_own_messages: bool = False,
+    allow_non_loopback: bool = False,
     **kwargs: Any,
 ) -> can.BusABC:
     """Open the configured bus; use it as a context manager.
 
-    Raises :class:`BusConfigError` with a one-line reason if it cannot be opened.
+    Raises :class:`BusConfigError` with a one-line reason if it cannot be opened, or if it
+    names a host off the loopback interface unless ``allow_non_loopback``.
     """
     cfg = resolve_config(interface, channel)
+    try:
+        check_channel({**cfg, **kwargs}, allow_non_loopback)
+    except InputError as exc:
+        raise BusConfigError(str(exc)) from None
     name = str(cfg["interface"])
     if name in REFUSED_INTERFACES:
         raise BusConfigError(f"CAN interface {name!r} is not allowed: {REFUSED_INTERFACES[name]}")
@@ -134,3 +169,4 @@ def add_can_arguments(parser: argparse.ArgumentParser) -> None:
         help="channel: virtual name (default 'kestrel'), ws://127.0.0.1:PORT/ for remote, "
         "vcan0 for socketcan",
     )
+    add_allow_argument(g)

@@ -103,7 +103,8 @@ def main(args: argparse.Namespace) -> int:
     def on_alert(ev: Any) -> None:
         print(ev.line(), flush=True)
 
-    bus = open_bus(args.can_interface, args.can_channel) if use_bus else None
+    bus = (open_bus(args.can_interface, args.can_channel,
+                    allow_non_loopback=args.allow_non_loopback) if use_bus else None)
     try:
         try:
             mon = Monitor(
