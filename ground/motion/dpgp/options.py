@@ -65,19 +65,21 @@ class KernelOptions:
         most of their path. ρ enters every likelihood (eqs. 3.3, 3.9), the leave-one-out
         cache, the hyperparameter fits and split–merge. Prediction propagates the target's
         own flow ``f + g_*`` (prior variance (1 + ρ) σ²); Algorithm-2 gap filling uses the
-        population flow ``f``.
+        population flow ``f``. The thesis's kernel is ρ = 0; the default 0.01 is kestrel's
+        choice (docs/results/ch3.md compares values).
     shared_noise : bool
         One σ_n per output for all patterns, pooled over the trajectory set after each
         sweep's fits (§3.2.3: "the noise parameter σ_n … was fit from the current trajectory
         set"); False gives every pattern its own.
     min_noise_rel : float
-        Lower bound of σ_n relative to the derivative RMS (numerical conditioning).
+        Lower bound of σ_n relative to the derivative RMS (numerical conditioning; the
+        thesis gives no bounds, 0.01 is kestrel's choice).
     min_length_resolution : float
         Length scales are bounded below by this multiple of the data's resolution, the
         median nearest-neighbour distance between flow-tuple positions
         (:class:`~ground.motion.dpgp_prior.DataScale`); 0 keeps only the 10⁻³ × extent bound.
         Kestrel deviation: a length scale below the spacing of the inputs makes ``K ≈ σ² I``,
-        a signal ML-II can use as per-pattern extra noise when σ_n is shared.
+        a signal ML-II can use as per-pattern extra noise when σ_n is shared. Default 1.
     """
 
     track_effect: float = 0.01
@@ -117,6 +119,7 @@ class SamplerOptions:
         scan of the assignments (:func:`ground.motion.dpgp.sampler.split_merge`); 0 is the
         thesis's plain Gibbs sampler. Single-trajectory Gibbs moves rarely undo a pattern
         that mixes two flows; a split–merge move proposes the whole reassignment at once.
+        Split–merge is not in the thesis; 10 per sweep is kestrel's choice.
     n_mc : int
         Monte Carlo draws of the hyperparameter prior for the new-pattern integral of
         eq. 3.9 (the thesis gives no number; 20 is kestrel's choice).
@@ -149,11 +152,12 @@ class ApproximationOptions:
     """What bounds the cost of one likelihood (§3.2.2, footnote 7).
 
     n_max : int
-        N_max: at most this many trajectories of a pattern, the nearest to the query, are
-        conditioned on.
+        N_max (§3.2.2, footnote 7): at most this many trajectories of a pattern, the
+        nearest to the query, are conditioned on. The thesis gives no number; 10 is
+        kestrel's choice.
     max_cond_points : int
         Cap on conditioning points per likelihood; above it each conditioning trajectory is
-        thinned to every k-th point (kestrel deviation, a cost bound on long tracks).
+        thinned to every k-th point (kestrel deviation, a cost bound on long tracks; 200).
     max_fit_points : int
         Cap on points used to fit one pattern's hyperparameters (random members, thinned).
     likelihood : "joint" or "marginal"
