@@ -248,3 +248,12 @@ def test_observed_span_and_learning_without_tails() -> None:
     assert len(m.state_.X) == before + 1 and len(m.state_.X[-1]) == n - 6
     add_partial(m, pt, complete_tails=True)
     assert len(m.state_.X[-1]) == n - 1
+
+
+def test_every_state_field_declares_how_it_is_stored() -> None:
+    """The model file and DPGPState.copy iterate the fields by their storage kind: a field
+    without one would be missed, so each must declare a known kind."""
+    from ground.motion.dpgp.state import IO_KINDS
+
+    for f in dataclasses.fields(DPGPState):
+        assert f.metadata.get("io") in IO_KINDS, f.name
