@@ -423,3 +423,34 @@ def test_replayed_tracks_world_steps_report_time(tmp_path):
     finally:
         sim.stop()
         link.close()
+
+
+def test_each_world_step_is_one_datagram_with_its_events_and_closing_position():
+    from kestrel.mavlink.datagram import parse_datagram
+    from kestrel.mavlink.dialect import mavlink as dialect
+
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.settimeout(2.0)
+    sim = HeliSim("blocks", 0, f"udpout:127.0.0.1:{rx.getsockname()[1]}", speedup=50.0).start()
+    steps = []
+    try:
+        while len(steps) < 4:
+            msgs = parse_datagram(rx.recv(65535), dialect.MAVLink(None, 255, 190)).messages
+            if msgs and msgs[0].get_type() == "SYSTEM_TIME":
+                steps.append(msgs)
+    finally:
+        sim.stop()
+        rx.close()
+    first, later = steps[0], steps[1:]
+    types = [m.get_type() for m in first]
+    # the episode's first step: alerts none (BLOCKS), three targets in view, its announcements
+    assert types[:7] == ["SYSTEM_TIME"] + ["ADSB_VEHICLE", "CAMERA_TRACKING_GEO_STATUS"] * 3
+    texts = [m.text for m in first if m.get_type() == "STATUSTEXT"]
+    assert texts[0] == "EPISODE 0 start (3 targets)" and texts[1].startswith("ROSTER 0 ")
+    assert types[-1] == "GLOBAL_POSITION_INT"
+    for msgs in later:  # every later step closes with the helicopter's position at the step
+        assert msgs[-1].get_type() == "LOCAL_POSITION_NED"
+        assert msgs[-1].time_boot_ms == msgs[0].time_boot_ms
+        assert {m.get_type() for m in msgs[1:-1]} <= {"ADSB_VEHICLE", "CAMERA_TRACKING_GEO_STATUS",
+                                                    "STATUSTEXT"}

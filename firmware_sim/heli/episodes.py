@@ -18,12 +18,19 @@ Episode boundaries and interceptions are STATUSTEXT (:mod:`kestrel.mavlink.event
 ``EPISODE n start (k targets)``, ``EPISODE n end reward R``, ``TGT02 intercepted``); each
 episode start also announces the episode's roster — its targets' ids and the steps each is in
 the world, never their positions (:mod:`kestrel.mission.roster`) — so the ground station
-learns the targets from the vehicle. STATUSTEXT is never acknowledged, so each of these
-mission event texts is sent :data:`MISSION_TEXT_COPIES` times, all of an event's texts then
-all again, before the next world step (the ground's handling of them is idempotent: a copy
-changes nothing): on a link losing 20 % of its datagrams a four-text roster then arrives
-whole with probability 0.96⁴ ≈ 0.85 instead of 0.8⁴ ≈ 0.41. The number of copies is chosen
-here (the thesis has no link); a ground station that prints texts shows each twice.
+learns the targets from the vehicle.
+
+A ground station dates a text by the world step it arrived after, so the texts of a step's
+events (episode start and roster, interceptions) travel inside that step's datagram, after
+the reports and before the closing position: reordering on the network cannot move them to
+another step. STATUSTEXT is never acknowledged, so each mission event text is sent
+:data:`MISSION_TEXT_COPIES` times: in the step's datagram, then each copy as its own
+datagram right after it (dated by the same step unless the step's datagram was lost or the
+two swapped places). The ground's handling of them is idempotent (a copy changes nothing);
+on a link losing 20 % of its datagrams a four-text roster then arrives whole with
+probability 0.96⁴ ≈ 0.85 instead of 0.8⁴ ≈ 0.41. The number of copies is chosen here (the
+thesis has no link); a ground station that prints texts shows each twice. The episode end
+text goes out with the next episode's first step (after the last episode: at once).
 The reward is the scenario's reward model (§3.3.2) on
 the true world.
 """
@@ -78,6 +85,7 @@ class Episodes:
         self.callsigns: list[str] = []
         self._t0 = 0.0
         self._last_xy = np.zeros(2)
+        self._step_texts: list[str] = []
 
     @property
     def finished(self) -> bool:
@@ -112,7 +120,10 @@ class Episodes:
         """Start the next episode: its world, the start position, its announcements."""
         cfg, ctx = self.config, self.ctx
         self.episode += 1
-        if self.finished:
+        if self.finished:  # the last episode's end text: no step follows
+            for _ in range(MISSION_TEXT_COPIES):
+                self._send_texts()
+            self._step_texts = []
             return
         tracks = self.source.tracks(self.episode)
         t_end = max(float(tr.t[-1]) for tr in tracks)
@@ -129,12 +140,11 @@ class Episodes:
         self._last_xy = ctx.vehicle.heli.xy.copy()
         self._announce([events.EPISODE_START(episode=self.episode, n_targets=world.n_targets),
                         *world.roster(self.episode).texts()])  # which targets, when
-        with one_datagram(ctx.conn):
-            if cfg.alert_network:
-                for i, tr in enumerate(world.tracks):
-                    v = (tr.xy[1] - tr.xy[0]) / (tr.t[1] - tr.t[0])
-                    self._send_adsb(i, tr.xy[0], v)
-            self._report_targets()
+        alerts = []
+        if cfg.alert_network:
+            for i, tr in enumerate(world.tracks):
+                alerts.append((i, tr.xy[0], (tr.xy[1] - tr.xy[0]) / (tr.t[1] - tr.t[0])))
+        self._report_targets(alerts)
 
     def _step(self) -> None:
         """One world step: reward (§3.3.2), interceptions, reports; the episode's end."""
@@ -160,26 +170,35 @@ class Episodes:
             self.new_episode()
 
     def _announce(self, texts: list[str]) -> None:
-        """Queue mission event texts :data:`MISSION_TEXT_COPIES` times (module docstring)."""
-        for _ in range(MISSION_TEXT_COPIES):
-            for text in texts:
-                self.ctx.texts.put(text)
+        """Mission event texts for the next step datagram (module docstring)."""
+        self._step_texts.extend(texts)
 
-    def _report_targets(self) -> None:
+    def _report_targets(self, alerts: list[tuple[int, np.ndarray, np.ndarray]] = ()) -> None:
         """One world step's datagram: SYSTEM_TIME (the step's simulated time), ADSB_VEHICLE +
-        CAMERA_TRACKING_GEO_STATUS per target in view, the closing position (module
-        docstring)."""
+        CAMERA_TRACKING_GEO_STATUS per target in view, the step's event texts, the closing
+        position (module docstring); an episode's first step starts with its ``alerts``
+        (target index, position, velocity)."""
         w = self.world
         assert w is not None
         xy, act = w.positions[self.k], w.active[self.k]
         seen = self.camera.seen_mask(self.ctx.vehicle.heli.xy, xy, act)
         with one_datagram(self.ctx.conn):
+            for i, xy0, v in alerts:  # alert-network announcements precede the step
+                self._send_adsb(i, xy0, v)
             self.telemetry.send("SYSTEM_TIME")
             for i in np.flatnonzero(seen):
                 self._send_adsb(i, xy[i])
                 self._send_tracking(xy[i])
+            self._send_texts()
             self.telemetry.send("LOCAL_POSITION_NED" if self.k > 0 else "GLOBAL_POSITION_INT")
+        for _ in range(MISSION_TEXT_COPIES - 1):  # each its own datagram, dated by this step
+            self._send_texts()
+        self._step_texts = []
         self.ctx.stats["targets_reported"] += int(seen.sum())
+
+    def _send_texts(self) -> None:
+        for text in self._step_texts:
+            self.ctx.mav.statustext_send(mavlink.MAV_SEVERITY_INFO, text.encode())
 
     def _send_adsb(self, i: int, xy: np.ndarray, v: np.ndarray | None = None) -> None:
         """Target ``i`` at ``xy``; with its velocity ``v`` an alert-network announcement."""
