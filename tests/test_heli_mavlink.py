@@ -433,15 +433,20 @@ def test_each_world_step_is_one_datagram_with_its_events_and_closing_position():
     rx.bind(("127.0.0.1", 0))
     rx.settimeout(2.0)
     sim = HeliSim("blocks", 0, f"udpout:127.0.0.1:{rx.getsockname()[1]}", speedup=50.0).start()
-    steps = []
+    steps, raw = [], []
     try:
-        while len(steps) < 4:
-            msgs = parse_datagram(rx.recv(65535), dialect.MAVLink(None, 255, 190)).messages
+        while len(raw) < 8:
+            data = rx.recv(65535)
+            msgs = parse_datagram(data, dialect.MAVLink(None, 255, 190)).messages
             if msgs and msgs[0].get_type() == "SYSTEM_TIME":
-                steps.append(msgs)
+                raw.append(data)
+                if raw.count(data) == 1:
+                    steps.append(msgs)
     finally:
         sim.stop()
         rx.close()
+    # every step datagram is sent twice, the very same bytes (a receiver drops the copy)
+    assert raw[0::2] == raw[1::2] and len(set(raw)) == 4
     first, later = steps[0], steps[1:]
     types = [m.get_type() for m in first]
     # the episode's first step: alerts none (BLOCKS), three targets in view, its announcements

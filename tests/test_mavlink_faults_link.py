@@ -33,13 +33,15 @@ def free_udp_port() -> int:
 @contextlib.contextmanager
 def through_proxy(profile: FaultProfile, seed: int, speedup: float = 20.0
                   ) -> Iterator[tuple[MavLink, HeliSim, FaultProxy]]:
-    """A ground link and a vehicle joined by the fault proxy."""
+    """A ground link and a vehicle joined by the fault proxy (the vehicle sends each world
+    step once, so every duplicate the ground drops is the network's)."""
     gport = free_udp_port()
     link = MavLink(f"udpin:127.0.0.1:{gport}")
     proxy = FaultProxy(gport, profile, seed)
     proxy.start()
     sim = HeliSim("blocks", 0, f"udpout:127.0.0.1:{proxy.vehicle_port}", speedup=speedup,
-                  telemetry=TelemetryConfig(rates_hz={"HEARTBEAT": 5.0})).start()
+                  telemetry=TelemetryConfig(rates_hz={"HEARTBEAT": 5.0}),
+                  link=LinkConfig(step_copies=1)).start()
     try:
         yield link, sim, proxy
     finally:

@@ -22,6 +22,10 @@ DEFAULT_RATES_HZ: Mapping[str, float] = MappingProxyType({
     "HOME_POSITION": 0.2, "GPS_GLOBAL_ORIGIN": 0.2,
 })
 
+#: how many times each world step's datagram is sent by default
+#: (:mod:`firmware_sim.heli.episodes`; a value chosen here, the thesis has no link)
+STEP_COPIES = 2
+
 
 @dataclass(frozen=True)
 class WorldConfig:
@@ -75,16 +79,21 @@ class LinkConfig:
     tlog : path of a .tlog recording of the link (both directions), or None;
     sysid, compid : MAVLink ids of the vehicle (1, 1);
     allow_non_loopback : accept a connection string off the loopback interface
-        (:func:`kestrel.mavlink.connection.check_url`; ``--allow-non-loopback``)."""
+        (:func:`kestrel.mavlink.connection.check_url`; ``--allow-non-loopback``);
+    step_copies : how many times each world step's datagram is sent
+        (:mod:`firmware_sim.heli.episodes`; 1 = once)."""
 
     signing_key: bytes | None = None
     tlog: str | os.PathLike[str] | None = None
     sysid: int = 1
     compid: int = 1
     allow_non_loopback: bool = False
+    step_copies: int = STEP_COPIES
 
     def __post_init__(self) -> None:
         check_signing_key(self.signing_key)
+        if not 1 <= self.step_copies <= 5:
+            raise InputError(f"step copies must be within 1..5, got {self.step_copies}")
 
 
 @dataclass(frozen=True)

@@ -23,14 +23,16 @@ learns the targets from the vehicle.
 A ground station dates a text by the world step it arrived after, so the texts of a step's
 events (episode start and roster, interceptions) travel inside that step's datagram, after
 the reports and before the closing position: reordering on the network cannot move them to
-another step. STATUSTEXT is never acknowledged, so each mission event text is sent
-:data:`MISSION_TEXT_COPIES` times: in the step's datagram, then each copy as its own
-datagram right after it (dated by the same step unless the step's datagram was lost or the
-two swapped places). The ground's handling of them is idempotent (a copy changes nothing);
-on a link losing 20 % of its datagrams a four-text roster then arrives whole with
-probability 0.96⁴ ≈ 0.85 instead of 0.8⁴ ≈ 0.41. The number of copies is chosen here (the
-thesis has no link); a ground station that prints texts shows each twice. The episode end
-text goes out with the next episode's first step (after the last episode: at once).
+another step. The episode end text goes out with the next episode's first step (after the
+last episode: on its own).
+
+Nothing of a world step is acknowledged, so each step datagram is sent ``step_copies`` times
+(default :data:`STEP_COPIES`): the very same bytes again one pass of the vehicle's loop later
+(about 10 ms), which a ground station that got the first drops as a duplicate
+(:mod:`kestrel.mavlink.datagram`) and one that lost it reads instead. On a link losing 30 %
+of its datagrams a step is then lost with probability 0.09 instead of 0.3, and a four-text
+roster arrives whole with probability 0.91⁴ ≈ 0.69 instead of 0.7⁴ ≈ 0.24. The number of
+copies is chosen here (the thesis has no link); a ``.tlog`` records each message once.
 The reward is the scenario's reward model (§3.3.2) on
 the true world.
 """
@@ -42,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from firmware_sim.heli.config import WorldConfig
+from firmware_sim.heli.config import STEP_COPIES, WorldConfig
 from firmware_sim.heli.context import HeliContext
 from firmware_sim.heli.telemetry import Telemetry
 from firmware_sim.world.world import Camera, World
@@ -57,9 +59,6 @@ from kestrel.mavlink.targets import (
     icao_for,
 )
 
-#: how many times each mission event STATUSTEXT is sent (module docstring)
-MISSION_TEXT_COPIES = 2
-
 
 class Episodes:
     """Steps the world of mission ``config`` (targets from ``source.tracks(e)``) on its time
@@ -67,8 +66,9 @@ class Episodes:
     first), ``episode_rewards`` the totals of the finished ones."""
 
     def __init__(self, ctx: HeliContext, config: Any, source: Any, world: WorldConfig,
-                 telemetry: Telemetry) -> None:
+                 telemetry: Telemetry, step_copies: int = STEP_COPIES) -> None:
         self.ctx = ctx
+        self.step_copies = int(step_copies)
         self.config = config
         self.source = source
         self.max_episodes = world.episodes
@@ -86,6 +86,7 @@ class Episodes:
         self._t0 = 0.0
         self._last_xy = np.zeros(2)
         self._step_texts: list[str] = []
+        self._echoes: list[bytes] = []
 
     @property
     def finished(self) -> bool:
@@ -121,7 +122,7 @@ class Episodes:
         cfg, ctx = self.config, self.ctx
         self.episode += 1
         if self.finished:  # the last episode's end text: no step follows
-            for _ in range(MISSION_TEXT_COPIES):
+            for _ in range(self.step_copies):
                 self._send_texts()
             self._step_texts = []
             return
@@ -182,7 +183,7 @@ class Episodes:
         assert w is not None
         xy, act = w.positions[self.k], w.active[self.k]
         seen = self.camera.seen_mask(self.ctx.vehicle.heli.xy, xy, act)
-        with one_datagram(self.ctx.conn):
+        with one_datagram(self.ctx.conn) as sent:
             for i, xy0, v in alerts:  # alert-network announcements precede the step
                 self._send_adsb(i, xy0, v)
             self.telemetry.send("SYSTEM_TIME")
@@ -191,10 +192,17 @@ class Episodes:
                 self._send_tracking(xy[i])
             self._send_texts()
             self.telemetry.send("LOCAL_POSITION_NED" if self.k > 0 else "GLOBAL_POSITION_INT")
-        for _ in range(MISSION_TEXT_COPIES - 1):  # each its own datagram, dated by this step
-            self._send_texts()
         self._step_texts = []
+        self._echoes.extend([sent.data] * (self.step_copies - 1))
+        self.ctx.stats["step_copies_queued"] += self.step_copies - 1
         self.ctx.stats["targets_reported"] += int(seen.sum())
+
+    def send_echoes(self) -> None:
+        """Send the copies of the step datagrams sent since the last call (module
+        docstring)."""
+        echoes, self._echoes = self._echoes, []
+        for data in echoes:
+            self.ctx.conn.write(data)
 
     def _send_texts(self) -> None:
         for text in self._step_texts:

@@ -102,7 +102,8 @@ class HeliSim:
                                    **Microservices(ctx).handlers()})
         self.endpoint = Endpoint(ctx, mavlink_url, link)
         self.endpoint.bind(self._handle, self.commands.on_rejected)
-        self.episodes = Episodes(ctx, cfg, self.source, world, self.telemetry)
+        self.episodes = Episodes(ctx, cfg, self.source, world, self.telemetry,
+                                 link.step_copies)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.running = False
@@ -224,6 +225,7 @@ class HeliSim:
         finally:
             self.running = False
             try:
+                self.episodes.send_echoes()
                 self.telemetry.flush_text()
             except Exception:  # noqa: BLE001 - link may be gone on shutdown
                 pass
@@ -231,6 +233,7 @@ class HeliSim:
 
     def _tick(self, wall0: float, sim0: float) -> bool:
         """One pass of the loop; False once the run's duration or episodes are reached."""
+        self.episodes.send_echoes()  # the previous pass's step datagrams, once more
         self.endpoint.poll()
         now = time.monotonic()
         target = sim0 + (now - wall0) * self.speedup

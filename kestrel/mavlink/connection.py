@@ -110,26 +110,30 @@ class _Collect:
 
     def __init__(self) -> None:
         self.parts: list[bytes] = []
+        self.data = b""  # what went out, once the block is left
 
     def write(self, buf: bytes) -> None:
         self.parts.append(bytes(buf))
 
 
 @contextmanager
-def one_datagram(conn: Any) -> Iterator[None]:
+def one_datagram(conn: Any) -> Iterator[_Collect]:
     """Send every message sent on ``conn`` inside the block in one write — over UDP one
     datagram, so the receiver gets all of them or none, never a part. Signing, sequence
     numbers and the send callback (the ``.tlog``) work as for single messages. Nested blocks
-    join the outer one. For the connection's sending thread only."""
+    join the outer one. For the connection's sending thread only. The object it yields has
+    the bytes sent in ``data`` once the block is left (to send the very same datagram again:
+    a receiver drops the copy as a duplicate, :mod:`kestrel.mavlink.datagram`)."""
     mav = conn.mav
     if isinstance(mav.file, _Collect):
-        yield
+        yield mav.file
         return
     real, sink = mav.file, _Collect()
     mav.file = sink
     try:
-        yield
+        yield sink
     finally:
         mav.file = real
         if sink.parts:
-            real.write(b"".join(sink.parts))
+            sink.data = b"".join(sink.parts)
+            real.write(sink.data)
