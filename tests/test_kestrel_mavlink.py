@@ -138,3 +138,13 @@ def test_target_ids_and_velocity():
     v = np.array([3.0, -4.0])
     hv, hdg = encode_velocity(v)
     assert hv == 500 and np.allclose(decode_velocity(hv, hdg), v, atol=0.01)
+
+
+def test_a_corrupted_message_id_is_malformed_not_a_message():
+    from kestrel.mavlink.datagram import UNKNOWN_ID
+
+    frame = bytearray(_frames(_mav(), 1)[0])
+    frame[7] ^= 0x5A  # the message id's low byte: now an id outside the dialect, no CRC check
+    got = parse_datagram(bytes(frame), _mav())
+    assert got.messages == [] and got.bad == [UNKNOWN_ID]
+    assert bad_data_kind(UNKNOWN_ID) == "bad_packets"

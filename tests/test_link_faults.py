@@ -1,6 +1,7 @@
 """Fault tests of ``ground mission --mavlink`` against a real ``firmware-sim heli`` subprocess
-over UDP loopback: 20 % datagram loss + byte corruption (seeded proxy), SIGKILL and restart of
-the ground station mid-mission with the same ``--state DIR``, and MAVLink 2 signing."""
+over UDP loopback: 20 % datagram loss + byte corruption (the seeded fault proxy,
+:mod:`kestrel.mavlink.faultproxy`), SIGKILL and restart of the ground station mid-mission
+with the same ``--state DIR``, and MAVLink 2 signing."""
 
 from __future__ import annotations
 
@@ -9,23 +10,25 @@ import json
 import math
 import os
 import re
-import select
 import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from kestrel.mavlink.faultproxy import FaultProfile, FaultProxy
+
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 BIN = Path(sys.executable).parent
 KEY = bytes(range(32))
+#: reward margin against the loss-free run (as in tests/test_mavlink_faults_missions.py)
+MARGIN = 100.0
 
 
 def free_udp_port() -> int:
@@ -46,64 +49,6 @@ def wait_bound(port: int, proc: subprocess.Popen, timeout: float = 30.0) -> None
                 return
         time.sleep(0.05)
     raise AssertionError(f"nothing bound UDP {port} within {timeout} s")
-
-
-class LossyProxy(threading.Thread):
-    """Seeded UDP relay vehicle ⇄ ground on 127.0.0.1: drops ``drop`` of the datagrams and
-    flips 1–3 random bytes in ``corrupt`` of the others, both directions."""
-
-    def __init__(self, ground_port: int, seed: int, drop: float = 0.2,
-                 corrupt: float = 0.1) -> None:
-        super().__init__(daemon=True)
-        self.ground = ("127.0.0.1", ground_port)
-        self.vside = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.vside.bind(("127.0.0.1", 0))
-        self.vehicle_port = self.vside.getsockname()[1]
-        self.gside = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.gside.bind(("127.0.0.1", 0))
-        self.rng = np.random.default_rng(seed)
-        self.drop, self.corrupt = drop, corrupt
-        self.vehicle_addr: tuple[str, int] | None = None
-        self.counts = {"relayed": 0, "dropped": 0, "corrupted": 0, "to_vehicle": 0}
-        self._halt = threading.Event()
-
-    def run(self) -> None:
-        while not self._halt.is_set():
-            r, _, _ = select.select([self.vside, self.gside], [], [], 0.05)
-            for s in r:
-                try:
-                    data, addr = s.recvfrom(65535)
-                except OSError:  # ICMP port unreachable from a ground not yet listening
-                    continue
-                if s is self.vside:
-                    self.vehicle_addr = addr
-                    out, dest = self.gside, self.ground
-                else:
-                    if self.vehicle_addr is None:
-                        continue
-                    out, dest = self.vside, self.vehicle_addr
-                u = self.rng.random()
-                if u < self.drop:
-                    self.counts["dropped"] += 1
-                    continue
-                if u < self.drop + self.corrupt:
-                    b = bytearray(data)
-                    for pos in self.rng.integers(0, len(b), size=int(self.rng.integers(1, 4))):
-                        b[pos] ^= int(self.rng.integers(1, 256))
-                    data = bytes(b)
-                    self.counts["corrupted"] += 1
-                try:
-                    out.sendto(data, dest)
-                except OSError:
-                    continue
-                self.counts["relayed"] += 1
-                self.counts["to_vehicle"] += s is self.gside
-
-    def stop(self) -> None:
-        self._halt.set()
-        self.join(2)
-        self.vside.close()
-        self.gside.close()
 
 
 def heli(port: int, *extra: str, speedup: float = 50.0) -> subprocess.Popen:
@@ -136,26 +81,44 @@ def stop(p: subprocess.Popen) -> None:
             p.wait()
 
 
-def mission(port: int, episodes: int, *extra: str, planner: str = "pursuit") -> list[str]:
+def mission(port: int, episodes: int, *extra: str, planner: str = "pursuit",
+            budget_ms: str = "20") -> list[str]:
     return [str(BIN / "ground"), "mission", "--scenario", "blocks", "--seed", "0",
             "--planner", planner, "--episodes", str(episodes), "--depth", "2",
-            "--budget-ms", "20", "--branches", "2", "--mavlink", f"udpin:127.0.0.1:{port}",
-            "--quiet", *extra]
+            "--budget-ms", budget_ms, "--branches", "2", "--mavlink",
+            f"udpin:127.0.0.1:{port}", "--quiet", *extra]
+
+
+def _lockstep_rewards(seed: int, episodes: int) -> list[float]:
+    """The loss-free reference: the same world seed and planner in lockstep (no link)."""
+    from firmware_sim.world.mission_env import MissionEnv
+    from ground.missions.runner import fly_episode
+    from ground.planner.policies import geometry_from_config, make_planner
+
+    env = MissionEnv("blocks", seed=seed)
+    planner = make_planner("pursuit", geometry_from_config(env.config), depth=2,
+                           budget_ms=None, max_branches=2, seed=seed)
+    return [fly_episode(env, planner, e).total for e in range(episodes)]
 
 
 @pytest.mark.slow
 def test_mission_completes_through_loss_and_corruption(tmp_path):
+    """``ground mission`` and ``firmware-sim heli`` as programs, 20 % loss and 10 %
+    corruption in both directions: the mission completes, every lost command try was
+    retried, corruption is counted on both ends, and the reward after the set-up episode is
+    within the margin of the loss-free run (tests/test_mavlink_faults_missions.py)."""
     gport = free_udp_port()
-    proxy = LossyProxy(gport, seed=7)
+    proxy = FaultProxy(gport, FaultProfile(loss=0.2, corrupt=0.1), seed=7)
     proxy.start()
     out = tmp_path / "m.json"
-    g = subprocess.Popen(mission(gport, 2, "--json", str(out), "--timeout", "30"),
+    g = subprocess.Popen(mission(gport, 2, "--json", str(out), "--timeout", "30",
+                                 budget_ms="0"),
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     v = None
     try:
         wait_bound(gport, g)
-        v = heli(proxy.vehicle_port, "--episodes", "2", speedup=100.0)
-        _, gerr = g.communicate(timeout=60)
+        v = heli(proxy.vehicle_port, "--episodes", "2")
+        _, gerr = g.communicate(timeout=90)
         assert g.returncode == 0, gerr
         n_done, vstats = heli_report(v)
     finally:
@@ -164,22 +127,29 @@ def test_mission_completes_through_loss_and_corruption(tmp_path):
             stop(v)
         proxy.stop()
     res = json.loads(out.read_text())
-    rewards = res["runs"][0]
-    assert len(rewards) == 2 and all(math.isfinite(r) for r in rewards)
-    assert n_done == 2
-    assert proxy.counts["dropped"] > 100 and proxy.counts["corrupted"] > 30
-    link = res["mavlink"]["link_stats"]
+    mav, link = res["mavlink"], res["mavlink"]["link_stats"]
+    assert n_done == 2 and len(res["runs"][0]) == 2 and mav["missed_episodes"] == []
+    faults = proxy.totals()
+    assert faults["dropped"] > 100 and faults["corrupted"] > 30
     # corruption was detected and counted on both ends, never fatal
-    assert link.get("bad_crc", 0) + link.get("bad_packets", 0) > 10
+    corrupt_in = proxy.totals("to_ground")["corrupted"]
+    assert link.get("bad_crc", 0) + link.get("bad_packets", 0) >= 0.8 * corrupt_in
     assert vstats.get("bad_packets", 0) + vstats.get("recv_errors", 0) > 0
+    # every command try the link lost was retried; nothing was left unanswered
+    lost = sum(proxy.undelivered(d, m) for d, m in (("to_vehicle", "COMMAND_LONG"),
+                                                     ("to_ground", "COMMAND_ACK")))
+    lost_retried = lost - proxy.undelivered("to_vehicle", "COMMAND_LONG/512") \
+        - proxy.undelivered("to_ground", "COMMAND_ACK/512")
+    assert lost_retried <= link.get("command_retries", 0) <= lost
+    assert link.get("commands_unanswered", 0) == 0
     # the helicopter flew the ground's setpoints (GUIDED) despite the losses
     assert vstats["setpoint_accepted"] > 20
     # episode totals: the vehicle's own (true world) where its STATUSTEXT got through, else
-    # the ground's reckoning (which misses what the lossy link lost: it is not compared)
-    mav = res["mavlink"]
-    for r, vr, gr, src in zip(rewards, mav["vehicle_rewards"], mav["ground_rewards"],
+    # the ground's reckoning; after the set-up episode within the margin of the loss-free run
+    for r, vr, gr, src in zip(res["runs"][0], mav["vehicle_rewards"], mav["ground_rewards"],
                               mav["reward_source"], strict=True):
         assert r == (vr if src == "vehicle" else gr) and math.isfinite(gr)
+    assert abs(res["runs"][0][1] - _lockstep_rewards(0, 2)[1]) <= MARGIN
 
 
 @pytest.mark.slow

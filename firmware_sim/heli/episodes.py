@@ -28,7 +28,9 @@ last episode: on its own).
 
 Nothing of a world step is acknowledged, so each step datagram is sent ``step_copies`` times
 (default :data:`STEP_COPIES`): the very same bytes again one pass of the vehicle's loop later
-(about 10 ms), which a ground station that got the first drops as a duplicate
+(about 10 ms), or just before the next step's datagram when that comes first (at an episode's
+end: a copy of the last step after the next episode's first would date the last step's
+texts by the new episode), which a ground station that got the first drops as a duplicate
 (:mod:`kestrel.mavlink.datagram`) and one that lost it reads instead. On a link losing 30 %
 of its datagrams a step is then lost with probability 0.09 instead of 0.3, and a four-text
 roster arrives whole with probability 0.91⁴ ≈ 0.69 instead of 0.7⁴ ≈ 0.24. The number of
@@ -183,6 +185,7 @@ class Episodes:
         assert w is not None
         xy, act = w.positions[self.k], w.active[self.k]
         seen = self.camera.seen_mask(self.ctx.vehicle.heli.xy, xy, act)
+        self.send_echoes()  # a step's copy never comes after the next step
         with one_datagram(self.ctx.conn) as sent:
             for i, xy0, v in alerts:  # alert-network announcements precede the step
                 self._send_adsb(i, xy0, v)

@@ -9,6 +9,7 @@ parser, which keeps partial frames across reads, as they should be.
 
 Malformed input is counted, never raised: each BAD_DATA frame under the key its
 ``bad_key`` gives (:func:`bad_data_kind` by default: ``bad_crc``, ``rejected_signature``,
+``bad_packets``; a frame of a message id outside the dialect, :data:`UNKNOWN_ID`, as
 ``bad_packets``), a frame cut off at the end of a datagram as ``bad_packets``, a failing
 socket read or parse as ``recv_errors``, a handler that raised as ``handler_errors``.
 
@@ -40,6 +41,10 @@ from typing import Any
 from kestrel.mavlink.dialect import mavutil
 
 log = logging.getLogger(__name__)
+#: why a frame of a message id outside the dialect is counted as malformed: pymavlink decodes
+#: such a frame as ``UNKNOWN_<id>`` without a CRC check (it has no CRC_EXTRA for it), which
+#: is what a corrupted message id byte gives
+UNKNOWN_ID = "unknown message id (corrupted?)"
 DEDUP_WINDOW = 64
 DEDUP_AGE_S = 0.5
 
@@ -70,6 +75,8 @@ def parse_datagram(data: bytes, mav: Any) -> ParsedDatagram:
     for m in msgs:
         if m.get_type() == "BAD_DATA":
             out.bad.append(str(getattr(m, "reason", "")))
+        elif m.get_type().startswith("UNKNOWN_"):
+            out.bad.append(UNKNOWN_ID)
         else:
             out.messages.append(m)
     out.truncated = parser.buf_len() > 0
