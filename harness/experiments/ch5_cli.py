@@ -49,10 +49,10 @@ PRESETS = {
                                    0.005, 3, Settings(n_rollouts=300, restarts=2, halvings=4)),
     ("mountain-car", False): Preset((500, 250), (0.0, 0.0025, 0.005, 0.0075, 0.01, 0.015, 0.02),
                                     2500, (100, 250, 500, 1000, 2500, 5000), 0.005, 5),
-    ("cartpole", True): Preset((25, 15, 15), (0.0, 3.0, 10.0), 2000, (100, 2000),
+    ("cartpole", True): Preset((25, 15, 15), (0.0, 3.0, 10.0), 2000, (200, 2000),
                                0.2, 3, Settings(n_rollouts=300, restarts=1, halvings=3)),
     ("cartpole", False): Preset((50, 30, 30), (0.0, 0.1, 0.2, 0.3, 0.5, 1.0, 3.0, 10.0), 10_000,
-                                (100, 500, 1000, 5000, 10_000), 0.2, 5),
+                                (200, 500, 1000, 5000, 10_000), 0.2, 5),
     ("hydro", True): Preset((7, 11, 11, 11), (), 316, (316,), 1.0, 2,
                             Settings(n_rollouts=10, restarts=1, halvings=3)),
     ("hydro", False): Preset((7, 11, 11, 11), (), 316, (50, 100, 200, 316), 1.0, 5,
@@ -110,14 +110,22 @@ def _run(args: argparse.Namespace) -> int:
               "date": dt.date.today().isoformat(), "grid": list(preset.grid),
               "settings": preset.settings.as_dict(), "choices": probe.choices,
               "knob": probe.knob, "metric": metric, "panels": {}}
+
+    def partial(key: str):
+        def save(runs: list) -> None:
+            if args.json:
+                result["panels"][key] = {"partial": True, "runs": runs}
+                write_json_atomic(Path(args.json), result)
+        return save
+
     if args.panel in ("a", "both") and preset.knobs:
         result["panels"]["a"] = knob_sweep(
             build, preset.n_episodes, Sweep("a", probe.knob, preset.knobs, seeds, metric),
-            preset.settings, methods, args.quiet)
+            preset.settings, methods, args.quiet, partial("a"))
     if args.panel in ("b", "both"):
         result["panels"]["b"] = size_sweep(
             probe, Sweep("b", "episodes", tuple(float(s) for s in preset.sizes), seeds, metric),
-            preset.settings, methods, args.quiet)
+            preset.settings, methods, args.quiet, partial("b"))
         result["panels"]["b"][probe.knob] = preset.knob_b
     if args.json:
         write_json_atomic(Path(args.json), result)
