@@ -503,12 +503,11 @@ class ForwardSearch:
         levels: list[_Level] = []
         best: SearchResult | None = None
         nodes = 0
-        last_cost = 0.0
+        costs: list[tuple[int, float]] = []     # (nodes expanded, ms) of each level
         for d in range(D):
             now = self.clock()
             if best is not None and self.budget_ms is not None:
-                growth = max(1.0, len(m) * A * self.max_branches / max(nodes, 1))
-                if (now - t0) * 1e3 + last_cost * growth > self.budget_ms:
+                if (now - t0) * 1e3 + _next_level_ms(costs, len(m)) > self.budget_ms:
                     break
             ts = self.clock()
             if d == D - 1:
@@ -529,11 +528,32 @@ class ForwardSearch:
                 v_leaf = leaf_value(problem, hc, mc, qc, self.heuristic_weight)
                 qv = self._backup(levels, v_leaf, A)
                 heli, m, P, q = hc, mc, Pc, qc
-            last_cost = (self.clock() - ts) * 1e3
+            costs.append((len(m) if d == D - 1 else levels[-1].n, (self.clock() - ts) * 1e3))
             a = int(np.argmax(qv))
             best = SearchResult(a, float(qv[a]), qv, d + 1, nodes)
         assert best is not None
         return SearchResult(best.action, best.value, best.q_values, best.depth, nodes)
+
+
+def _next_level_ms(costs: list[tuple[int, float]], n_next: int) -> float:
+    """Predicted ms of expanding ``n_next`` nodes, from the levels done so far.
+
+    Vectorised levels cost less than linearly in their node count while fixed overheads
+    dominate, and linearly once the arrays are large, so the cost is modelled as
+    :math:`c_d (N_{d+1}/N_d)^{\alpha}` with :math:`\alpha` fitted on the last two levels,
+    clipped to [0.5, 1] (kestrel's choice; 0.75 before two levels exist). A cost model that
+    multiplied by the branching factor again (the node count already includes it) stopped
+    the search at depth 1 under every budget below a second.
+    """
+    if not costs:
+        return 0.0
+    n_last, c_last = costs[-1]
+    alpha = 0.75
+    if len(costs) >= 2:
+        (n0, c0), (n1, c1) = costs[-2], costs[-1]
+        if n1 > n0 and c0 > 0 and c1 > 0:
+            alpha = float(np.clip(np.log(c1 / c0) / np.log(n1 / n0), 0.5, 1.0))
+    return c_last * max(1.0, n_next / max(n_last, 1)) ** alpha
 
 
 def _moments(st: np.ndarray, mb: np.ndarray, Pb: np.ndarray, need_cov: bool

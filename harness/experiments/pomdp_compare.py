@@ -166,7 +166,8 @@ def summarise(result: dict) -> list[dict]:
     """Per (budget, solver): reward mean ± 95 % CI over runs (each run's mean episode
     reward), decision and search latency p50 / p95, nodes or simulations per decision."""
     rows = result["rows"]
-    keys = sorted({(str(r["budget_ms"]), r["solver"]) for r in rows})
+    keys = sorted({(str(r["budget_ms"]), r["solver"]) for r in rows},
+                  key=lambda k: (k[0] == "None", float(k[0]) if k[0] != "None" else 0.0, k[1]))
     out = []
     for bk, solver in keys:
         sel = [r for r in rows if str(r["budget_ms"]) == bk and r["solver"] == solver]
