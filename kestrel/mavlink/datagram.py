@@ -18,7 +18,11 @@ as ``duplicates``: a datagram identical to one of the last :data:`DEDUP_WINDOW` 
 within :data:`DEDUP_AGE_S` seconds. No two frames a sender means to send differ in nothing:
 every frame carries its sender's sequence number, which repeats only after 256 frames, and
 the window is shorter than that. A deliberate repetition (the vehicle sends SYSTEM_TIME
-twice at an episode boundary) has its own sequence number and is kept.
+twice at an episode boundary) has its own sequence number and is kept. The same holds frame
+by frame: a valid frame identical to one of the last :data:`DEDUP_FRAMES` delivered within
+:data:`DEDUP_AGE_S` is dropped and counted as ``duplicate_frames`` (two copies of one
+datagram of several frames, one of them corrupted in another frame, differ as datagrams but
+repeat their intact frames).
 
 Signing (MAVLink 2). pymavlink rejects a signed frame whose timestamp is not newer than the
 last one of its stream (link id, system, component): a replayed frame is rejected. But it
@@ -46,6 +50,7 @@ log = logging.getLogger(__name__)
 #: is what a corrupted message id byte gives
 UNKNOWN_ID = "unknown message id (corrupted?)"
 DEDUP_WINDOW = 64
+DEDUP_FRAMES = 128
 DEDUP_AGE_S = 0.5
 
 
@@ -129,6 +134,7 @@ class Receiver:
         self.bad_key = bad_key
         self.max_reads = int(max_reads)
         self._recent: deque[tuple[float, bytes]] = deque(maxlen=DEDUP_WINDOW)
+        self._recent_frames: deque[tuple[float, bytes]] = deque(maxlen=DEDUP_FRAMES)
 
     def poll(self, conn: Any, wait_s: float = 0.0) -> bool:
         """Read what has arrived on ``conn`` (waiting up to ``wait_s`` for the first byte);
@@ -150,10 +156,12 @@ class Receiver:
                 self._stream(conn, bytes(data))
         return False
 
-    def _duplicate(self, data: bytes) -> bool:
-        """Whether ``data`` repeats a datagram just received (module docstring)."""
+    def _duplicate(self, data: bytes, recent: deque[tuple[float, bytes]] | None = None
+                   ) -> bool:
+        """Whether ``data`` repeats a datagram (or, with ``recent`` the frame window, a
+        frame) just received (module docstring)."""
+        recent = self._recent if recent is None else recent
         now = time.monotonic()
-        recent = self._recent
         while recent and now - recent[0][0] > DEDUP_AGE_S:
             recent.popleft()
         if any(d == data for _t, d in recent):
@@ -172,6 +180,9 @@ class Receiver:
         if parsed.truncated:
             self._count("bad_packets", "frame cut off at the end of a datagram")
         for m in parsed.messages:
+            if self._duplicate(bytes(m.get_msgbuf()), self._recent_frames):
+                self.stats["duplicate_frames"] += 1
+                continue
             self._deliver(conn, m)
 
     def _stream(self, conn: Any, data: bytes) -> None:
