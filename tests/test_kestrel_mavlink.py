@@ -148,3 +148,19 @@ def test_a_corrupted_message_id_is_malformed_not_a_message():
     got = parse_datagram(bytes(frame), _mav())
     assert got.messages == [] and got.bad == [UNKNOWN_ID]
     assert bad_data_kind(UNKNOWN_ID) == "bad_packets"
+
+
+def test_intact_frames_of_a_corrupted_copy_are_not_delivered_twice():
+    tx = _mav()
+    step = _frames(tx, 1)[0] + bytes(tx.heartbeat_encode(6, 8, 0, 0, 4).pack(tx))
+    copy = bytearray(step)
+    copy[-5] ^= 0x01  # the copy's second frame is corrupted, its SYSTEM_TIME intact
+    conn = _FakeConn([])
+    stats: Counter[str] = Counter()
+    seen: list[str] = []
+    rx = Receiver(stats, lambda m: seen.append(m.get_type()))
+    for data in (step, bytes(copy), step):
+        rx._datagram(conn, data)  # as over UDP, one datagram at a time
+    # one SYSTEM_TIME (a second would read as "an episode ended here"), one HEARTBEAT
+    assert seen == ["SYSTEM_TIME", "HEARTBEAT"]
+    assert stats["bad_crc"] == 1 and stats["duplicate_frames"] == 1 and stats["duplicates"] == 1
