@@ -64,14 +64,14 @@ def _brute_force(jump, value, term, horizon):
 def test_value_iteration_matches_brute_force_over_action_sequences(seed):
     task, successor, jump, value, term = _random_task(seed)
     pol = plan(task, successor, patience=0)
-    np.testing.assert_allclose(pol.values, _brute_force(jump, value, term, 5))
+    np.testing.assert_allclose(pol.values, _brute_force(jump, value, term, 5), rtol=1e-5)
     # the greedy first action achieves the optimum
     nodes = task.grid.nodes()
     first = pol(nodes)
     for i in range(9):
         s = jump[first[i], i]
         assert value[s] + (0 if term[s] else _brute_force(jump, value, term, 4)[s]) == \
-            pytest.approx(pol.values[i])
+            pytest.approx(pol.values[i], rel=1e-5)
 
 
 def test_tabular_model_counts_match_hand_computation():

@@ -12,8 +12,8 @@ P is built from the multilinear interpolation weights of the successor state ove
 one sparse matrix per action, so a backup is |A| sparse mat-vecs. The returned policy is the
 greedy, time-invariant policy of the last backup (the thesis plans time-invariant policies,
 §5.1 footnote 3). Our choice: stop before T when the greedy policy has changed on at most a
-fraction ``tolerance`` (default 0.001) of the nodes for ``patience`` backups in a row (near-ties
-can flip forever); ``patience=0`` runs all T backups.
+fraction ``tolerance`` (default 0.001) of the nodes for ``patience`` backups in a row (checked
+every 5 backups; near-ties can flip forever); ``patience=0`` runs all T backups.
 """
 
 from __future__ import annotations
@@ -94,25 +94,36 @@ class GridPolicy:
 
 def value_iteration(task: Task, mdp: MDPMatrices, *, patience: int = 30,
                     tolerance: float = 1e-3) -> GridPolicy:
-    """Finite-horizon undiscounted value iteration (see the module docstring)."""
+    """Finite-horizon undiscounted value iteration (see the module docstring).
+
+    Backups run in float32 (values are sums of at most T rewards; 7 digits suffice) with the
+    A matrices stacked into one, so a backup is one sparse mat-vec and a max; the greedy
+    table is read every 5 backups for the stopping rule and once at the end.
+    """
     n = task.grid.size
-    if mdp.rewards.shape != (len(task.actions), n):
-        raise InputError("planning: rewards must be (A, S)")
     n_act = len(task.actions)
-    stacked = sparse.vstack(mdp.transitions, format="csr")  # (A·S, S): one mat-vec a backup
-    values = np.zeros(n)
+    if mdp.rewards.shape != (n_act, n):
+        raise InputError("planning: rewards must be (A, S)")
+    stacked = sparse.vstack(mdp.transitions, format="csr").astype(np.float32)
+    rewards = mdp.rewards.astype(np.float32)
+    values = np.zeros(n, dtype=np.float32)
     table = np.zeros(n, dtype=np.int64)
-    unchanged = 0
-    for _ in range(task.horizon):
-        q = (stacked @ values).reshape(n_act, n) + mdp.rewards
-        new_table = np.argmax(q, axis=0)
-        values = q[new_table, np.arange(n)]
-        changed = np.count_nonzero(new_table != table)
-        unchanged = unchanged + 1 if changed <= tolerance * n else 0
-        table = new_table
-        if patience and unchanged >= patience:
+    stable = 0
+    check = 5
+    for k in range(1, task.horizon + 1):
+        # Q_k(s, a) = Σ_s' P(s'|s, a) [r + (1 - terminal(s')) V_{k-1}(s')]
+        q = (stacked @ values).reshape(n_act, n)
+        q += rewards
+        if patience and k % check == 0:
+            new_table = np.argmax(q, axis=0)
+            changed = np.count_nonzero(new_table != table)
+            stable = stable + check if changed <= tolerance * n else 0
+            table = new_table
+        values = q.max(axis=0)
+        if patience and stable >= patience:
             break
-    return GridPolicy(task.grid, table, task.actions, task.discrete, values)
+    table = np.argmax(q, axis=0)
+    return GridPolicy(task.grid, table, task.actions, task.discrete, values.astype(float))
 
 
 def plan(task: Task, successor: Successor, *, patience: int = 30) -> GridPolicy:
