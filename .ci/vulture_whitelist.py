@@ -9,3 +9,7 @@ _.metadata  # Gymnasium reads `Env.metadata` (render modes, fps)
 _.secret_key  # pymavlink's MAVLinkSigning reads these three to sign and check messages
 _.sign_outgoing
 _.link_id
+memo  # the `__deepcopy__(self, memo)` protocol names the argument
+_.get_all_actions  # pomdp_py's solvers call these on a rollout policy and a belief
+_.rollout
+_.mpe
