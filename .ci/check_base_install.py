@@ -32,7 +32,7 @@ from pathlib import Path
 DIST = "kestrel"
 PACKAGES = ("kestrel", "firmware_sim", "onboard", "ground", "harness")
 # import name -> the extra that installs it
-EXTRAS = {"tracktable_data": "ais", "MAVProxy": "mavproxy"}
+EXTRAS = {"tracktable_data": "ais", "MAVProxy": "mavproxy", "pomdp_py": "pomdp"}
 TIMEOUT_S = 300
 
 # The documented pipelines on a small input, in order; {w} is the work directory. Small sizes:

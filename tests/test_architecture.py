@@ -102,7 +102,7 @@ def test_no_product_file_over_600_lines() -> None:
 
 
 # import name -> the extra that installs it (pyproject.toml [project.optional-dependencies])
-EXTRAS = {"tracktable_data": "ais", "MAVProxy": "mavproxy"}
+EXTRAS = {"tracktable_data": "ais", "MAVProxy": "mavproxy", "pomdp_py": "pomdp"}
 
 
 def _catches_import_error(handler: ast.ExceptHandler) -> bool:
