@@ -2,19 +2,23 @@
 against the loss-free run of the same world seeds, per fault kind and level.
 
 Each run flies ``--episodes`` BLOCKS episodes with the pursuit planner (depth 2, 2 branches,
-no time budget: its decisions depend only on what it observed) on an in-process
-``HeliSim`` (speedup ``--speedup``) and an in-process ground station (``run_mavlink``) joined
-by :class:`kestrel.mavlink.faultproxy.FaultProxy` on 127.0.0.1. World seed = proxy seed = s for
+no time budget: its decisions depend only on what it observed) on an in-process ``HeliSim``
+(speedup ``--speedup``) and an in-process ground station (``run_mavlink``) joined by
+:class:`kestrel.mavlink.faultproxy.FaultProxy` on 127.0.0.1. World seed = proxy seed = s for
 s in 0..``--seeds``-1; every faulty run is paired with the loss-free run of the same world
-seed (the proxy with no faults), so the reward difference is the link's doing. Rewards are the
-vehicle's own episode totals (true world, read from the simulator object), not the ground's
-reckoning.
+seed (the proxy with no faults), so the reward difference is the link's doing; the lockstep
+run of the same seed (no link at all) is a second reference, and the loss-free row's
+difference from it is the noise of flying in real time on a loaded machine. Rewards are the
+vehicle's own episode totals (true world, read from the simulator object), of the episodes
+after the first: the first also pays for the link's set-up (the ground station joins it once
+GUIDED is acknowledged; each lost command try costs it 0.4 s of wall time, 10 s of simulated
+time at speedup 25), reported separately as ``episode0_diff``.
 
 Margin (chosen here; the thesis studies no link faults): a fault level passes when every run
 completes all its episodes with no unanswered command, and the mean reward over its seeds is
 within ``--margin`` (default 100, one interception's bonus in BLOCKS) of the loss-free mean.
 
-The baseline of the ratio column is the loss-free run in the same invocation.
+The baseline of the ``wall_ratio`` column is the loss-free run in the same invocation.
 
 Run: cd /work/main && nice -n 10 .venv/bin/python benchmarks/bench_link_faults.py
 (``--quick`` for a two-seed smoke run; ``--json FILE`` to keep the table.)
@@ -32,7 +36,9 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from firmware_sim.heli.sim import HeliSim, WorldConfig
-from ground.missions.runner import MissionSettings, run_mavlink
+from firmware_sim.world.mission_env import MissionEnv
+from ground.missions.runner import MissionSettings, fly_episode, run_mavlink
+from ground.planner.policies import geometry_from_config, make_planner
 from kestrel.mavlink.faultproxy import FaultProfile, FaultProxy
 
 #: the fault kinds and levels of the sweep: (kind, level label, profile)
@@ -119,6 +125,14 @@ def fly(kind: str, level: str, profile: FaultProfile, seed: int, args: argparse.
                      lost, st.get("bad_crc", 0), wall)
 
 
+def lockstep_rewards(seed: int, episodes: int) -> list[float]:
+    """The same world seed and planner in lockstep, no link: the ideal loss-free run."""
+    env = MissionEnv("blocks", seed=seed)
+    planner = make_planner("pursuit", geometry_from_config(env.config), depth=2,
+                           budget_ms=None, max_branches=2, seed=seed)
+    return [fly_episode(env, planner, e).total for e in range(episodes)]
+
+
 def _mean_reward(r: RunResult, episodes: int, first: int = 1) -> float:
     """Mean vehicle reward of episodes ``first``..``episodes``-1 of a run (NaN if none)."""
     got = r.vehicle_rewards[first:episodes]
@@ -127,7 +141,9 @@ def _mean_reward(r: RunResult, episodes: int, first: int = 1) -> float:
 
 def summarise(results: list[RunResult], episodes: int, margin: float) -> list[dict[str, Any]]:
     """One row per fault level: completion, retries, reward and its difference from the
-    loss-free runs of the same seeds."""
+    loss-free runs of the same seeds (and from the lockstep runs, no link at all)."""
+    lock = {s: statistics.fmean(lockstep_rewards(s, episodes)[1:])
+            for s in {r.seed for r in results}}
     base = {r.seed: _mean_reward(r, episodes) for r in results if r.kind == "none"}
     base0 = {r.seed: _mean_reward(r, 1, 0) for r in results if r.kind == "none"}
     base_mean = statistics.fmean(base.values())
@@ -147,6 +163,8 @@ def summarise(results: list[RunResult], episodes: int, margin: float) -> list[di
             "mean_reward": round(mean, 1),
             "diff_vs_loss_free": round(statistics.fmean(diffs), 1),
             "worst_seed_diff": round(min(diffs), 1),
+            "diff_vs_lockstep": round(statistics.fmean(
+                m - lock[r.seed] for m, r in zip(means, rs, strict=True)), 1),
             "episode0_diff": round(statistics.fmean(diffs0), 1),
             "retries_total": sum(r.command_retries for r in rs),
             "lost_command_frames": sum(r.lost_command_frames for r in rs),
@@ -161,9 +179,9 @@ def summarise(results: list[RunResult], episodes: int, margin: float) -> list[di
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--seeds", type=int, default=4)
     ap.add_argument("--episodes", type=int, default=2)
-    ap.add_argument("--speedup", type=float, default=50.0)
+    ap.add_argument("--speedup", type=float, default=25.0)
     ap.add_argument("--margin", type=float, default=100.0)
     ap.add_argument("--kinds", default=None, help="comma-separated fault kinds (default all)")
     ap.add_argument("--quick", action="store_true", help="2 seeds, 2 episodes")

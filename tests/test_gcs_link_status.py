@@ -53,7 +53,7 @@ def test_status_against_running_vehicle(vehicle_proc):
     r = status("--mavlink", url, "--timeout", "10", "--json")
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
-    assert d["mode"] == "GUIDED" or d["mode"] == "STABILIZE"
+    assert d["mode"] == "STABILIZE"  # how it starts; ground status commands no mode
     assert d["armed"] is True and d["battery_remaining_pct"] == 100
     n, e, down = d["local_ned_m"]
     assert d["world_xy_m"] == pytest.approx([e, n]) and down == pytest.approx(-50.0)
