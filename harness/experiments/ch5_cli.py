@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import partial
 from pathlib import Path
 
@@ -87,6 +87,23 @@ def _builder(name: str, preset: Preset, args: argparse.Namespace, seed: int = 0)
     return lambda _x: problems.hydro(preset.grid, seed)
 
 
+def _override(preset: Preset, args: argparse.Namespace) -> Preset:
+    """The preset with the sizes given on the command line."""
+    settings = preset.settings
+    if args.restarts is not None or args.halvings is not None:
+        if (args.restarts or 0) < 0 or (args.halvings is not None and args.halvings < 1):
+            raise InputError("--restarts must be >= 0 and --halvings >= 1")
+        settings = replace(settings, restarts=settings.restarts if args.restarts is None
+                           else args.restarts, halvings=settings.halvings
+                           if args.halvings is None else args.halvings)
+    knobs = preset.knobs if args.knobs is None else tuple(args.knobs)
+    sizes = preset.sizes if args.sizes is None else tuple(args.sizes)
+    if any(n < 1 for n in sizes) or (args.episodes is not None and args.episodes < 1):
+        raise InputError("--sizes and --episodes must be >= 1")
+    episodes = preset.n_episodes if args.episodes is None else args.episodes
+    return replace(preset, knobs=knobs, sizes=sizes, n_episodes=episodes, settings=settings)
+
+
 def _run(args: argparse.Namespace) -> int:
     default_seeds = 5 if args.experiment == "ice" else PRESETS[(args.experiment, args.quick)
                                                                 ].n_seeds
@@ -97,7 +114,7 @@ def _run(args: argparse.Namespace) -> int:
     threadpool_limits(1)  # one BLAS thread: the machine is shared, and GP fits oversubscribe
     if args.experiment == "ice":
         return _run_ice(args, seeds)
-    preset = PRESETS[(args.experiment, args.quick)]
+    preset = _override(PRESETS[(args.experiment, args.quick)], args)
     methods = tuple(args.methods.split(",")) if args.methods else METHODS
     bad = set(methods) - set(METHODS)
     if bad:
@@ -181,6 +198,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--methods", default=None, help=f"comma list from {','.join(METHODS)}")
     p.add_argument("--wind-form", choices=["gravity", "constant"], default="gravity",
                    help="cart-pole wind reading (see firmware_sim.rigs.cartpole_wind)")
+    p.add_argument("--knobs", type=float, nargs="+", default=None, help="panel a knob values")
+    p.add_argument("--sizes", type=int, nargs="+", default=None, help="panel b episode counts")
+    p.add_argument("--episodes", type=int, default=None, help="panel a episodes per data set")
+    p.add_argument("--restarts", type=int, default=None, help="RBMS random restarts")
+    p.add_argument("--halvings", type=int, default=None, help="RBMS step sizes")
     p.add_argument("--json", default=None, help="write results here")
     p.add_argument("--plots", default=None, help="write PNG plots into this directory")
     p.set_defaults(func=_run)
