@@ -161,7 +161,8 @@ def test_shared_nodes_and_fringe_shortcut_match_reference(negative_information):
 
 
 def test_unique_rows_and_dense_unique_are_exact():
-    from ground.planner.search import _dense_unique, _unique_rows
+    from ground.planner.search_arrays import dense_unique as _dense_unique
+    from ground.planner.search_arrays import unique_rows as _unique_rows
 
     rng = np.random.default_rng(0)
     x = rng.integers(0, 3, (500, 4)).astype(float)
@@ -193,3 +194,55 @@ def test_city_cell_reward_depth3_matches_reference():
     ref = expectimax_reference(pb, 3)
     assert np.allclose(res.q_values, ref, atol=1e-8)
     assert res.action == int(np.argmax(ref))
+
+
+@pytest.mark.parametrize("negative_information", [True, False])
+@pytest.mark.parametrize("spec", [
+    RewardSpec(r_obs=80.0, r_int=30.0, penalise_intercept_step=False),
+    RewardSpec(r_obs=80.0, r_int=30.0, penalise_intercept_step=True,
+               track_only_after_intercept=True)])
+def test_compiled_fringe_equals_numpy_fringe(negative_information, spec):
+    """The numba fringe level gives the numpy level's Q-values (three targets, one of them
+    intercepted, clipped moves, depths 1-3, K = 3) and both equal node-by-node expectimax."""
+    rng = np.random.default_rng(3)
+    T, D = 3, 3
+    pb = PlanningProblem(
+        heli=[10.0, 0.0], actions=ACTIONS5, means=rng.uniform(-100, 150, (T, 2)),
+        covs=np.array([np.eye(2) * s for s in (400.0, 2500.0, 9000.0)]), q=np.array([1, 0, 1.0]),
+        dm=rng.normal(0, 25, (D, T, 2)), dP=np.tile(np.eye(2) * 60.0, (D, T, 1, 1)),
+        reward=spec, action_costs=np.array([0.0, -1, -1, -1, -1]),
+        negative_information=negative_information, bounds=(0.0, -200.0, 300.0, 200.0))
+    for depth in (1, 2, 3):
+        fast = ForwardSearch(max_depth=depth, max_branches=3, budget_ms=None)
+        slow = ForwardSearch(max_depth=depth, max_branches=3, budget_ms=None)
+        slow.compiled_fringe = False
+        a, b = fast.plan(pb), slow.plan(pb)
+        assert np.allclose(a.q_values, b.q_values, rtol=0, atol=1e-9)
+        assert a.action == b.action and a.nodes == b.nodes
+        ref = expectimax_reference(pb, depth, max_branches=3)
+        assert np.allclose(a.q_values, ref, atol=1e-8)
+
+
+def test_anytime_search_goes_deeper_when_levels_are_cheap():
+    """A clock that advances 1 ms per read and a 60 ms budget: the level cost model lets
+    the search reach depth 3 (a model that multiplied the next level's node count by the
+    branching factor again stopped at depth 1), and the result is the depth-3 search's."""
+    ticks = itertools.count()
+    clock = lambda: next(ticks) * 0.001  # noqa: E731
+    res = ForwardSearch(max_depth=3, budget_ms=60.0, clock=clock).plan(tiny_problem(D=3))
+    assert res.depth == 3
+    full = ForwardSearch(max_depth=3, budget_ms=None).plan(tiny_problem(D=3))
+    assert np.allclose(res.q_values, full.q_values)
+
+
+def test_level_cost_model():
+    """Cost of the next level: 0.75 power of the node ratio after one level, the exponent
+    fitted on the last two levels (clipped to [0.5, 1]) after that."""
+    from ground.planner.search_arrays import next_level_ms
+
+    assert next_level_ms([], 10) == 0.0
+    assert next_level_ms([(1, 2.0)], 16) == pytest.approx(2.0 * 16**0.75)
+    # cost grew x4 for x16 nodes: alpha = 0.5
+    assert next_level_ms([(1, 1.0), (16, 4.0)], 256) == pytest.approx(4.0 * 16**0.5)
+    # cost grew x16 for x4 nodes: alpha clipped to 1
+    assert next_level_ms([(4, 1.0), (16, 16.0)], 64) == pytest.approx(16.0 * 4.0)

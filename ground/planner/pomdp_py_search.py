@@ -27,7 +27,6 @@ pomdp_py is the optional ``pomdp`` extra; building a :class:`PomdpPySearch` with
 from __future__ import annotations
 
 import random
-import time
 from typing import Any
 
 import numpy as np
@@ -39,11 +38,11 @@ from kestrel.cli import InputError
 
 try:
     import pomdp_py
-except ImportError:
+except ImportError:  # the one-line error PomdpPySearch raises without the extra
     pomdp_py = None
     MISSING = "pomdp_py is not installed: install the 'pomdp' extra (pip install 'kestrel[pomdp]')"
 else:
-    MISSING = ""
+    MISSING = "pomdp_py is not usable: reinstall the 'pomdp' extra (pip install 'kestrel[pomdp]')"
 
 SOLVERS = ("pouct", "pomcp")
 
@@ -192,9 +191,7 @@ class PomdpPySearch:
         planner = cls(max_depth=self.max_depth, discount_factor=self.gamma,
                       exploration_const=self.exploration_const(problem),
                       num_visits_init=0, value_init=0, rollout_policy=policy, **timing)
-        t0 = time.perf_counter()
         action = planner.plan(agent)
-        self.last_ms_ = (time.perf_counter() - t0) * 1e3
         self.last_sims_ = int(planner.last_num_sims)
         qv = np.full(A, -np.inf)
         for a in policy.all:

@@ -58,8 +58,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ground.belief.disc import MIN_VAR, chol2, standard_normal_points
+from ground.belief.disc import chol2, standard_normal_points
+from ground.planner.fringe_kernel import fringe_level
 from ground.planner.problem import PlanningProblem, RewardSpec
+from ground.planner.search_arrays import dense_unique, moments, next_level_ms, unique_rows
 
 # --------------------------------------------------------------------------------------------
 # Primitives shared by the vectorised search and the reference
@@ -192,44 +194,6 @@ class _Level:
     n: int               # N belief nodes at this level
 
 
-def _unique_rows(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(first index of each distinct row, inverse (N,)) of a 2-D float array, exact equality.
-
-    Rows are compared bit for bit (``-0.0`` is normalised to ``0.0`` first). Each row is
-    hashed to one 64-bit integer (multiply-add over its words) so a 1-D sort finds the
-    groups; the grouping is then verified word by word and, on a hash collision, redone by
-    sorting the raw rows — the result is exact either way.
-    """
-    x = np.ascontiguousarray(x, dtype=float) + 0.0
-    if x.shape[0] == 0:
-        return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
-    b = x.view(np.uint64)
-    h = np.full(len(b), 0x243F6A8885A308D3, dtype=np.uint64)
-    mult = np.uint64(0x9E3779B97F4A7C15)
-    for c in range(b.shape[1]):
-        h = (h ^ b[:, c]) * mult
-        h ^= h >> np.uint64(29)
-    _, first, inv = np.unique(h, return_index=True, return_inverse=True)
-    inv = inv.reshape(-1)
-    if np.array_equal(b[first][inv], b):
-        return first, inv
-    v = b.view(np.dtype((np.void, 8 * b.shape[1]))).ravel()
-    _, first, inv = np.unique(v, return_index=True, return_inverse=True)
-    return first, inv.reshape(-1)
-
-
-def _dense_unique(code: np.ndarray, n_codes: int) -> tuple[np.ndarray, np.ndarray]:
-    """``np.unique(code, return_inverse=True)`` for integers in ``[0, n_codes)``: a mark
-    table and its running count instead of a sort when the table is small."""
-    if n_codes > 8 * len(code) + 1024:
-        pc, inv = np.unique(code, return_inverse=True)
-        return pc, inv.reshape(-1)
-    mark = np.zeros(n_codes, dtype=bool)
-    mark[code] = True
-    rank = np.cumsum(mark) - 1
-    return np.flatnonzero(mark), rank[code]
-
-
 @dataclass
 class _DiscStats:
     """Per (node, action, target) disc statistics, each computed once per distinct
@@ -258,6 +222,10 @@ class ForwardSearch:
     seed : seeds the integration points (deterministic search).
     clock : time source for the budget (injectable for tests).
     """
+
+    #: partial-information fringe levels run compiled (:mod:`.fringe_kernel`); False = the
+    #: numpy version (same values up to float rounding; kept as the tests' reference)
+    compiled_fringe: bool = True
 
     def __init__(self, max_depth: int = 3, max_branches: int = 4,
                  budget_ms: float | None = 80.0, gamma: float = 0.95, n_points: int = 32,
@@ -303,7 +271,7 @@ class ForwardSearch:
         S = len(z)
         N, A = h1.shape[:2]
         T = m1.shape[1]
-        hfirst, hinv = _unique_rows(h1.reshape(-1, 2))
+        hfirst, hinv = unique_rows(h1.reshape(-1, 2))
         uh = h1.reshape(-1, 2)[hfirst]                             # (H, 2)
         H = len(uh)
         p_obs = np.empty((N, A, T))
@@ -314,11 +282,11 @@ class ForwardSearch:
         m_out: list = []
         C_out: list = []
         for t in range(T):
-            bfirst, binv = _unique_rows(np.concatenate(
+            bfirst, binv = unique_rows(np.concatenate(
                 [m1[:, t], P1[:, t].reshape(N, 4)], axis=1))
             mu_b, P_b = m1[bfirst, t], P1[bfirst, t]                # (U, 2), (U, 2, 2)
             code = (binv[:, None] * H + hinv.reshape(N, A)).reshape(-1)
-            pc, pinv = _dense_unique(code, (int(binv.max()) + 1) * H)
+            pc, pinv = dense_unique(code, (int(binv.max()) + 1) * H)
             pair[:, :, t] = pinv.reshape(N, A)
             ub, uhh = pc // H, pc % H                               # (Q,)
             xs = np.einsum("ude,se->usd", chol2(P_b), z)            # (U, S, 2) around m
@@ -344,11 +312,11 @@ class ForwardSearch:
                               axis=1)                               # (U, 3|6)
             p_obs[:, :, t] = (st_in[:, 0] / S)[pinv].reshape(N, A)
             mb, Pb = mu_b[ub], P_b[ub]
-            mi, ci = _moments(st_in, mb, Pb, need_cov)
+            mi, ci = moments(st_in, mb, Pb, need_cov)
             m_in.append(mi)
             C_in.append(ci)
             if pb.negative_information:
-                mo, co = _moments(st_tot[ub] - st_in, mb, Pb, need_cov)
+                mo, co = moments(st_tot[ub] - st_in, mb, Pb, need_cov)
             else:
                 mo, co = None, None
             m_out.append(mo)
@@ -453,6 +421,9 @@ class ForwardSearch:
         A = len(pb.actions)
         if T == 0:
             return np.broadcast_to(pb.action_costs, (N, A)).copy(), np.zeros((N, A))
+        if self.compiled_fringe and not (pb.full_information or pb.reward.kind == "cell"):
+            return fringe_level(pb, d, heli, m, P, q, self.z_, (
+                self.max_branches, self.min_branch_prob, self.heuristic_weight))
         b = self._branch(pb, d, heli, m, P, q, need_cov=False)
         m1, h1, st, w, idx = b["m1"], b["h1"], b["st"], b["w"], b["idx"]
         wt = self.heuristic_weight
@@ -507,7 +478,7 @@ class ForwardSearch:
         for d in range(D):
             now = self.clock()
             if best is not None and self.budget_ms is not None:
-                if (now - t0) * 1e3 + _next_level_ms(costs, len(m)) > self.budget_ms:
+                if (now - t0) * 1e3 + next_level_ms(costs, len(m)) > self.budget_ms:
                     break
             ts = self.clock()
             if d == D - 1:
@@ -521,7 +492,7 @@ class ForwardSearch:
                 # identical children (same position, beliefs, q) are one belief node:
                 # expanding them once is exact, a node's value being a function of its state
                 T = mc.shape[1]
-                first, inv = _unique_rows(np.concatenate(
+                first, inv = unique_rows(np.concatenate(
                     [hc, mc.reshape(-1, 2 * T), qc, Pc.reshape(-1, 4 * T)], axis=1))
                 hc, mc, Pc, qc = hc[first], mc[first], Pc[first], qc[first]
                 levels.append(_Level(R, parent, w, inv, len(m)))
@@ -533,46 +504,3 @@ class ForwardSearch:
             best = SearchResult(a, float(qv[a]), qv, d + 1, nodes)
         assert best is not None
         return SearchResult(best.action, best.value, best.q_values, best.depth, nodes)
-
-
-def _next_level_ms(costs: list[tuple[int, float]], n_next: int) -> float:
-    """Predicted ms of expanding ``n_next`` nodes, from the levels done so far.
-
-    Vectorised levels cost less than linearly in their node count while fixed overheads
-    dominate, and linearly once the arrays are large, so the cost is modelled as
-    :math:`c_d (N_{d+1}/N_d)^{\alpha}` with :math:`\alpha` fitted on the last two levels,
-    clipped to [0.5, 1] (kestrel's choice; 0.75 before two levels exist). A cost model that
-    multiplied by the branching factor again (the node count already includes it) stopped
-    the search at depth 1 under every budget below a second.
-    """
-    if not costs:
-        return 0.0
-    n_last, c_last = costs[-1]
-    alpha = 0.75
-    if len(costs) >= 2:
-        (n0, c0), (n1, c1) = costs[-2], costs[-1]
-        if n1 > n0 and c0 > 0 and c1 > 0:
-            alpha = float(np.clip(np.log(c1 / c0) / np.log(n1 / n0), 0.5, 1.0))
-    return c_last * max(1.0, n_next / max(n_last, 1)) ** alpha
-
-
-def _moments(st: np.ndarray, mb: np.ndarray, Pb: np.ndarray, need_cov: bool
-             ) -> tuple[np.ndarray, np.ndarray | None]:
-    """Mean (Q, 2) and covariance (Q, 2, 2) from sums ``st`` = (n, Σx, Σy[, Σxx, Σxy, Σyy])
-    of points relative to the belief mean ``mb``; parts with no points keep ``(mb, Pb)``.
-
-    .. math:: \\mu = \\bar x,\\qquad C = \\overline{x x^T} - \\mu \\mu^T + \\epsilon I
-    """
-    n = st[..., 0]
-    ok = n > 0
-    nn = np.where(ok, n, 1.0)
-    mu = st[..., 1:3] / nn[..., None]
-    mean = np.where(ok[..., None], mb + mu, mb)
-    if not need_cov:
-        return mean, None
-    sxx, sxy, syy = (st[..., k] / nn for k in (3, 4, 5))
-    c = np.empty(n.shape + (2, 2))
-    c[..., 0, 0] = sxx - mu[..., 0] ** 2
-    c[..., 0, 1] = c[..., 1, 0] = sxy - mu[..., 0] * mu[..., 1]
-    c[..., 1, 1] = syy - mu[..., 1] ** 2
-    return mean, np.where(ok[..., None, None], c, Pb) + MIN_VAR * np.eye(2)

@@ -1,0 +1,91 @@
+"""Array helpers of the vectorised forward search (:mod:`ground.planner.search`): exact
+deduplication of rows, means and covariances from point sums, and the cost model of the
+anytime loop."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ground.belief.disc import MIN_VAR
+
+
+def unique_rows(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(first index of each distinct row, inverse (N,)) of a 2-D float array, exact equality.
+
+    Rows are compared bit for bit (``-0.0`` is normalised to ``0.0`` first). Each row is
+    hashed to one 64-bit integer (multiply-add over its words) so a 1-D sort finds the
+    groups; the grouping is then verified word by word and, on a hash collision, redone by
+    sorting the raw rows — the result is exact either way.
+    """
+    x = np.ascontiguousarray(x, dtype=float) + 0.0
+    if x.shape[0] == 0:
+        return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
+    b = x.view(np.uint64)
+    h = np.full(len(b), 0x243F6A8885A308D3, dtype=np.uint64)
+    mult = np.uint64(0x9E3779B97F4A7C15)
+    for c in range(b.shape[1]):
+        h = (h ^ b[:, c]) * mult
+        h ^= h >> np.uint64(29)
+    _, first, inv = np.unique(h, return_index=True, return_inverse=True)
+    inv = inv.reshape(-1)
+    if np.array_equal(b[first][inv], b):
+        return first, inv
+    v = b.view(np.dtype((np.void, 8 * b.shape[1]))).ravel()
+    _, first, inv = np.unique(v, return_index=True, return_inverse=True)
+    return first, inv.reshape(-1)
+
+
+def dense_unique(code: np.ndarray, n_codes: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(code, return_inverse=True)`` for integers in ``[0, n_codes)``: a mark
+    table and its running count instead of a sort when the table is small."""
+    if n_codes > 8 * len(code) + 1024:
+        pc, inv = np.unique(code, return_inverse=True)
+        return pc, inv.reshape(-1)
+    mark = np.zeros(n_codes, dtype=bool)
+    mark[code] = True
+    rank = np.cumsum(mark) - 1
+    return np.flatnonzero(mark), rank[code]
+
+
+
+def next_level_ms(costs: list[tuple[int, float]], n_next: int) -> float:
+    """Predicted ms of expanding ``n_next`` nodes, from the levels done so far.
+
+    Vectorised levels cost less than linearly in their node count while fixed overheads
+    dominate, and linearly once the arrays are large, so the cost is modelled as
+    :math:`c_d (N_{d+1}/N_d)^{\alpha}` with :math:`\alpha` fitted on the last two levels,
+    clipped to [0.5, 1] (kestrel's choice; 0.75 before two levels exist). A cost model that
+    multiplied by the branching factor again (the node count already includes it) stopped
+    the search at depth 1 under every budget below a second.
+    """
+    if not costs:
+        return 0.0
+    n_last, c_last = costs[-1]
+    alpha = 0.75
+    if len(costs) >= 2:
+        (n0, c0), (n1, c1) = costs[-2], costs[-1]
+        if n1 > n0 and c0 > 0 and c1 > 0:
+            alpha = float(np.clip(np.log(c1 / c0) / np.log(n1 / n0), 0.5, 1.0))
+    return c_last * max(1.0, n_next / max(n_last, 1)) ** alpha
+
+
+def moments(st: np.ndarray, mb: np.ndarray, Pb: np.ndarray, need_cov: bool
+             ) -> tuple[np.ndarray, np.ndarray | None]:
+    """Mean (Q, 2) and covariance (Q, 2, 2) from sums ``st`` = (n, Σx, Σy[, Σxx, Σxy, Σyy])
+    of points relative to the belief mean ``mb``; parts with no points keep ``(mb, Pb)``.
+
+    .. math:: \\mu = \\bar x,\\qquad C = \\overline{x x^T} - \\mu \\mu^T + \\epsilon I
+    """
+    n = st[..., 0]
+    ok = n > 0
+    nn = np.where(ok, n, 1.0)
+    mu = st[..., 1:3] / nn[..., None]
+    mean = np.where(ok[..., None], mb + mu, mb)
+    if not need_cov:
+        return mean, None
+    sxx, sxy, syy = (st[..., k] / nn for k in (3, 4, 5))
+    c = np.empty(n.shape + (2, 2))
+    c[..., 0, 0] = sxx - mu[..., 0] ** 2
+    c[..., 0, 1] = c[..., 1, 0] = sxy - mu[..., 0] * mu[..., 1]
+    c[..., 1, 1] = syy - mu[..., 1] ** 2
+    return mean, np.where(ok[..., None, None], c, Pb) + MIN_VAR * np.eye(2)
