@@ -27,6 +27,7 @@ from onboard.monitor.segmenter import (
     SegmenterConfig,
     spike_mask,
 )
+from onboard.monitor.state import read_state
 from onboard.monitor.testsignals import interleave, pack_frames
 
 LIFE = 12
@@ -225,8 +226,8 @@ def test_state_resume_equals_uninterrupted_run(tmp_path) -> None:
         first.run(msgs[:cut])
         second = make_monitor(state_dir=d, on_alert=alerts.append)  # restart, replay from 0
         s = second.run(msgs)
-        got = json.loads((d / "pack_1.json").read_text())
-        want = json.loads((tmp_path / "ref" / "pack_1.json").read_text())
+        got = read_state(d)[1]
+        want = read_state(tmp_path / "ref")[1]
         assert got == want
         assert [a.cycle for a in alerts] == [6]
         assert s["packs"]["1"]["repeated"] == first.packs[1].cycles_processed
@@ -301,11 +302,11 @@ def test_exit_on_dead_stops_at_the_dead_sample() -> None:
 
 
 def test_state_files_are_replaced_atomically(tmp_path) -> None:
-    from onboard.monitor.state import atomic_write_json
+    from kestrel.atomic import write_json_atomic
 
     target = tmp_path / "pack_1.json"
-    atomic_write_json(target, {"a": 1})
-    atomic_write_json(target, {"a": 2})
+    write_json_atomic(target, {"a": 1}, sync_dir=True)
+    write_json_atomic(target, {"a": 2}, sync_dir=True)
     assert json.loads(target.read_text()) == {"a": 2}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["pack_1.json"]  # no temp left
 
@@ -380,7 +381,7 @@ def test_crash_at_every_output_frame_around_the_alert(tmp_path) -> None:
     msgs = frames(cycles=10)
     ref_bus = _CrashingBus(None)
     make_monitor(ref_bus, state_dir=tmp_path / "ref", heartbeat=False).run(msgs)
-    ref_state = json.loads((tmp_path / "ref" / "pack_1.json").read_text())
+    ref_state = read_state(tmp_path / "ref")[1]
     n_sent = len(ref_bus.sent)
     alert_at = [i for i, m in enumerate(ref_bus.sent) if _alert_cycles([m])][0]
     cases = [("send", k) for k in range(max(alert_at - 4, 0), min(alert_at + 3, n_sent))]
@@ -399,7 +400,7 @@ def test_crash_at_every_output_frame_around_the_alert(tmp_path) -> None:
         bus2 = _CrashingBus(None)
         events: list[Any] = []
         make_monitor(bus2, state_dir=d, heartbeat=False, on_alert=events.append).run(msgs)
-        assert json.loads((d / "pack_1.json").read_text()) == ref_state, (how, k)
+        assert read_state(d)[1] == ref_state, (how, k)
         alerts_on_bus = _alert_cycles(bus1.sent) + _alert_cycles(bus2.sent)
         assert set(alerts_on_bus) == {6}, (how, k)  # never dropped
         if how == "after_alert_sent":  # the one window where a second copy is unavoidable

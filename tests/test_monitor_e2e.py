@@ -30,6 +30,7 @@ from kestrel.can import FrameCodec, open_bus, socketcan_available
 from onboard.monitor.intake import bus_messages, log_messages
 from onboard.monitor.monitor import Monitor
 from onboard.monitor.outputs import HealthReport
+from onboard.monitor.state import read_state
 
 VENV_BIN = Path(sys.executable).parent
 ROOT = Path(__file__).resolve().parents[1]
@@ -193,7 +194,7 @@ def test_charger_and_monitor_across_processes_over_can_remote(tmp_path: Path) ->
     assert s["unpaired_telemetry"] <= s["frames"]["lost"] + s["frames"]["bad"]
     alert_lines = [ln for ln in out.splitlines() if ln.startswith("ALERT")]
     assert len(alert_lines) == len(s["alerts"]) <= 1
-    assert (tmp_path / "state" / "pack_1.json").is_file()
+    assert read_state(tmp_path / "state")[1]["last_cycle"] == pack["last_cycle"]
 
 
 def test_socketcan_vcan0() -> None:

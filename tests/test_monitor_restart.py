@@ -34,7 +34,7 @@ def _cmd(state: Path, w: float, summary: Path) -> list[str]:
 
 def _persisted_cycle(state: Path) -> int:
     try:
-        return int(json.loads((state / "pack_1.json").read_text())["last_cycle"])
+        return int(read_state(state)[1]["last_cycle"])
     except (OSError, ValueError):  # not there yet (a torn read is impossible: os.replace)
         return -1
 
@@ -53,7 +53,7 @@ def test_sigkill_at_random_instants_then_restart_matches_uninterrupted_run(tmp_p
     assert ref.returncode == 0, ref.stderr
     ref_alerts = _alert_lines(ref.stdout)
     assert len(ref_alerts) == 1
-    ref_state = json.loads((tmp_path / "ref" / "pack_1.json").read_text())
+    ref_state = read_state(tmp_path / "ref")[1]
 
     rng = np.random.default_rng(2026)
     state = tmp_path / "killed"
@@ -83,7 +83,7 @@ def test_sigkill_at_random_instants_then_restart_matches_uninterrupted_run(tmp_p
     assert final.returncode == 0, final.stderr
     outputs.append(final.stdout)
 
-    got = json.loads((state / "pack_1.json").read_text())
+    got = read_state(state)[1]
     assert got == ref_state  # no cycle lost, none applied twice, same alert record
     marker = " (after restart, may be a repeat)"
     lines = [ln for out in outputs for ln in _alert_lines(out)]

@@ -85,6 +85,8 @@ class PackRuntime:
     last_cycle: int = -1
     cycles_processed: int = 0
     cycles_this_run: int = 0
+    cycles_missed: int = 0  # cycle numbers never seen on the bus (e.g. while the monitor was down)
+    last_seen_cycle: int = -1  # last rest seen, accepted or rejected
     repeated: int = 0
     rejected: Counter[str] = field(default_factory=Counter)
     spikes_removed: int = 0
@@ -106,6 +108,7 @@ class PackRuntime:
             "pack_id": self.pack_id,
             "last_cycle": self.last_cycle,
             "cycles_processed": self.cycles_processed,
+            "cycles_missed": self.cycles_missed,
             "tracker": self.tracker.to_state(),
             "last_health": None if self.last_health is None else self.last_health.as_dict(),
             "alert": {"status": self.alert_status, "cycle": self.alert_cycle,
@@ -165,6 +168,7 @@ class Monitor:
         on_health: Callable[[HealthReport], None] | None = None,
         heartbeat: bool = True,
         codec: FrameCodec | None = None,
+        durability: str = "power",
     ) -> None:
         if not (math.isfinite(threshold_w) and threshold_w > 0):
             raise ValueError(f"threshold_w must be a finite number > 0, got {threshold_w}")
@@ -190,6 +194,7 @@ class Monitor:
         self.send_errors = 0
         self.uptime_s = 0.0
         self._next_hb = 0.0
+        self._alert_ts = 0.0
         self._bad_at_hb = 0
         self._settings = {
             "model_id": model_id,
@@ -210,7 +215,10 @@ class Monitor:
             tracker_loader = tracker_loader or _loader
         self._new_tracker = tracker_factory
         self._load_tracker = tracker_loader
-        self.store = StateStore(state_dir) if state_dir is not None else None
+        self.failpoint: Callable[[str, int, int], None] | None = None
+        self._out: list[can.Message] = []
+        self._alert_due: list[PackRuntime] = []
+        self.store = StateStore(state_dir, durability) if state_dir is not None else None
         self._rerun, self._own_rerun = _open_rerun(rrd, model)
         if self.store is not None:
             self._resume(self.store.load_all())
@@ -224,6 +232,9 @@ class Monitor:
 
     def close(self) -> None:
         """Flush the rerun recording (if the monitor opened it)."""
+        self.flush()
+        if self.store is not None:
+            self.store.close()
         if self._rerun is not None and self._own_rerun:
             self._rerun.close()
         self._rerun = None
@@ -232,7 +243,7 @@ class Monitor:
         from kestrel.cli import InputError
 
         for pid, st in states.items():
-            where = self.store.path(pid) if self.store else pid
+            where = self.store.where(pid) if self.store else pid
             for key, want in self._settings.items():
                 if key in st and st[key] != want:
                     raise InputError(f"{where}: state was written with {key}={st[key]!r}, "
@@ -244,6 +255,8 @@ class Monitor:
                 raise InputError(f"{where}: cannot restore tracker state: {exc}") from None
             pr.last_cycle = int(st["last_cycle"])
             pr.cycles_processed = int(st.get("cycles_processed", 0))
+            pr.cycles_missed = int(st.get("cycles_missed", 0))
+            pr.last_seen_cycle = pr.last_cycle
             lh = st.get("last_health")
             pr.last_health = HealthReport(**lh) if lh else None
             al = st["alert"]
@@ -256,11 +269,42 @@ class Monitor:
             if pr.last_health is not None:
                 self._send(health_frames(self.out_codec, pr.last_health, timestamp=0.0))
             if pr.alert_status == "pending":
-                self._send_alert(pr, timestamp=0.0, resent=True)
+                self._alert_due.append(pr)
+        self.flush(resent=True)
 
     # ------------------------------------------------------------------ per frame
     def process(self, msg: can.Message) -> None:
-        """Handle one received frame (never raises on bad bus input)."""
+        """Handle one received frame (never raises on bad bus input); its state is durable
+        and its frames sent when this returns."""
+        self._process_one(msg)
+        self.flush()
+
+    def process_batch(self, msgs: Iterable[can.Message]) -> None:
+        """Handle a receive batch with one group commit: the state of every cycle the batch
+        completes is made durable by one flush, then the batch's frames are sent."""
+        for msg in msgs:
+            self._process_one(msg)
+        self.flush()
+
+    def flush(self, resent: bool = False) -> None:
+        """Commit the staged state, then send the frames that depend on it, then the due
+        alerts (each recorded as sent right after its frame left)."""
+        if not self._out and not self._alert_due:
+            return
+        if self.store is not None:
+            self.store.commit()
+        self._fail("durable")
+        out, self._out = self._out, []
+        self._transmit(out)
+        due, self._alert_due = self._alert_due, []
+        for pr in due:
+            self._send_alert(pr, resent)
+
+    def _fail(self, point: str, pack_id: int = -1, cycle: int = -1) -> None:
+        if self.failpoint is not None:
+            self.failpoint(point, pack_id, cycle)
+
+    def _process_one(self, msg: can.Message) -> None:
         frame = self.codec.decode(msg)
         if frame is None:
             return
@@ -313,7 +357,7 @@ class Monitor:
             if not pr.dead:
                 pr.dead = True
                 if self.store is not None and pr.tracker is not None:
-                    self.store.save(pr.pack_id, pr.state(self._settings))
+                    self.store.stage(pr.pack_id, pr.state(self._settings))
         if self.heartbeat and self.uptime_s >= self._next_hb:
             self._send_heartbeat(timestamp)
 
@@ -335,6 +379,13 @@ class Monitor:
 
     # ------------------------------------------------------------------ per cycle
     def _on_rest(self, pr: PackRuntime, rest: CompletedRest, timestamp: float) -> None:
+        if rest.cycle > pr.last_seen_cycle:
+            if pr.last_seen_cycle >= 0 and rest.cycle > pr.last_seen_cycle + 1:
+                missed = rest.cycle - pr.last_seen_cycle - 1
+                pr.cycles_missed += missed
+                log.warning("pack %d: %d cycle(s) missed (%d..%d never seen on the bus)",
+                            pr.pack_id, missed, pr.last_seen_cycle + 1, rest.cycle - 1)
+            pr.last_seen_cycle = rest.cycle
         if not rest.ok:
             pr.rejected[rest.status] += 1
             log.info("pack %d cycle %d: rest rejected (%s, %d samples)", pr.pack_id,
@@ -367,21 +418,23 @@ class Monitor:
             pr.alert_cycle = rest.cycle
             pr.alert_prob = report.prob_below_w
         if self.store is not None:
-            self.store.save(pr.pack_id, pr.state(self._settings))  # before any frame
+            self.store.stage(pr.pack_id, pr.state(self._settings))  # durable before any frame
         self._send(health_frames(self.out_codec, report, timestamp=timestamp))
         if self.on_health is not None:
             self.on_health(report)
         if self._rerun is not None:
             self._rerun.log_cycle(rest, est, report)
         if pr.alert_status == "pending":
-            self._send_alert(pr, timestamp)
+            self._alert_due.append(pr)
+            self._alert_ts = timestamp
 
-    def _send_alert(self, pr: PackRuntime, timestamp: float, resent: bool = False) -> None:
+    def _send_alert(self, pr: PackRuntime, resent: bool) -> None:
         assert pr.alert_cycle is not None and pr.alert_prob is not None
         ev = AlertEvent(pr.pack_id, int(pr.alert_cycle), float(pr.alert_prob), self.threshold_w,
                         resent)
-        self._send([alert_frame(self.out_codec, ev.pack_id, ev.cycle, ev.prob, ev.threshold_w,
-                                timestamp=timestamp)])
+        self._transmit([alert_frame(self.out_codec, ev.pack_id, ev.cycle, ev.prob,
+                                    ev.threshold_w, timestamp=0.0 if resent else self._alert_ts)])
+        self._fail("alert_sent", ev.pack_id, ev.cycle)
         self.alerts.append(ev)
         if self.on_alert is not None:
             self.on_alert(ev)
@@ -389,10 +442,15 @@ class Monitor:
             self._rerun.log_alert(ev)
         pr.alert_status = "sent"
         if self.store is not None and pr.tracker is not None:
-            self.store.save(pr.pack_id, pr.state(self._settings))
+            self.store.stage(pr.pack_id, pr.state(self._settings))
+            self.store.commit(sync=False)  # survives a kill now, a power cut at the next flush
 
     # ------------------------------------------------------------------ output
     def _send(self, msgs: list[can.Message]) -> None:
+        """Queue frames; :meth:`flush` sends them once the state they depend on is durable."""
+        self._out.extend(msgs)
+
+    def _transmit(self, msgs: list[can.Message]) -> None:
         if self.bus_out is None:
             return
         for m in msgs:
@@ -422,6 +480,7 @@ class Monitor:
             packs[str(pid)] = {
                 "cycles_processed": pr.cycles_processed,
                 "cycles_this_run": pr.cycles_this_run,
+                "cycles_missed": pr.cycles_missed,
                 "last_cycle": pr.last_cycle,
                 "rejected": dict(pr.rejected),
                 "repeated": pr.repeated,
