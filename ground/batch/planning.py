@@ -98,7 +98,8 @@ def value_iteration(task: Task, mdp: MDPMatrices, *, patience: int = 30,
 
     Backups run in float32 (values are sums of at most T rewards; 7 digits suffice) with the
     A matrices stacked into one, so a backup is one sparse mat-vec and a max; the greedy
-    table is read every 5 backups for the stopping rule and once at the end.
+    table is read every 5 backups for the stopping rule and once at the end, with actions
+    within 1e-3 of the best counted as ties that go to the lowest index (our choice).
     """
     n = task.grid.size
     n_act = len(task.actions)
@@ -122,7 +123,9 @@ def value_iteration(task: Task, mdp: MDPMatrices, *, patience: int = 30,
         values = q.max(axis=0)
         if patience and stable >= patience:
             break
-    table = np.argmax(q, axis=0)
+    # ties (actions within 1e-3 of the best, e.g. where the model says the goal is out of
+    # reach) go to the lowest action index, not to float32 rounding
+    table = np.argmax(q >= q.max(axis=0) - 1e-3, axis=0)
     return GridPolicy(task.grid, table, task.actions, task.discrete, values.astype(float))
 
 
