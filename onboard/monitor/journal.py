@@ -170,6 +170,11 @@ class Journal:
         self.states[pack_id] = state
         self._staged.append(encode_record(pack_id, state))
 
+    @property
+    def pending(self) -> bool:
+        """Whether records are staged and not yet written."""
+        return bool(self._staged)
+
     def commit(self, sync: bool = True) -> None:
         """Write every staged record in one ``write``; then, with ``durability="power"``
         and ``sync``, one ``fdatasync``. ``sync=False`` leaves the records for the next

@@ -289,7 +289,7 @@ class Monitor:
     def flush(self, resent: bool = False) -> None:
         """Commit the staged state, then send the frames that depend on it, then the due
         alerts (each recorded as sent right after its frame left)."""
-        if not self._out and not self._alert_due:
+        if not (self._out or self._alert_due or (self.store is not None and self.store.pending)):
             return
         if self.store is not None:
             self.store.commit()

@@ -131,6 +131,10 @@ class StateStore:
     def stage(self, pack_id: int, state: dict[str, Any]) -> None:
         self.journal.stage(pack_id, {"format": FORMAT, "version": VERSION, **state})
 
+    @property
+    def pending(self) -> bool:
+        return self.journal.pending
+
     def commit(self, sync: bool = True) -> None:
         self.journal.commit(sync)
 
