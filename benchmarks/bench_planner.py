@@ -9,6 +9,9 @@ Measures, on decision problems recorded while flying BLOCKS (three targets, 17 g
    is shared: wall time includes waiting for a core, CPU time does not);
 2. named baselines measured in the same run on the same problems:
 
+   * ``numpy fringe`` — the same search with the fringe level in numpy instead of the
+     compiled kernel (:mod:`ground.planner.fringe_kernel`); its Q-values are compared too;
+
    * ``reference`` — the same expectimax written node by node
      (:func:`ground.planner.reference.expectimax_reference`), depth 3, search only;
    * ``--baseline-rev REV`` (optional) — ``ground/planner/search.py`` as of git revision
@@ -42,6 +45,12 @@ from ground.planner.reference import expectimax_reference
 from ground.planner.search import ForwardSearch
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+class NumpyFringe(ForwardSearch):
+    """The same search with the numpy fringe level (the baseline of the compiled one)."""
+
+    compiled_fringe = False
 
 
 def record_problems(planner, env, n_episodes: int, max_problems: int):
@@ -122,8 +131,8 @@ def main() -> None:
         for depth in (3, 4):
             n_eval = len(probs) if depth == 3 else min(len(probs), 10 if args.quick else 25)
             sub = list(zip(probs, fc, strict=True))[:n_eval]
-            impls = [("new", ForwardSearch)] + ([(f"rev {args.baseline_rev}", old.ForwardSearch)]
-                                               if old is not None else [])
+            impls = [("new", ForwardSearch), ("numpy fringe", NumpyFringe)] + (
+                [(f"rev {args.baseline_rev}", old.ForwardSearch)] if old is not None else [])
             res = {}
             for lab, cls in impls:
                 fs = cls(max_depth=depth, max_branches=3, budget_ms=None)
@@ -137,6 +146,12 @@ def main() -> None:
                 print(f"{name:8s} depth {depth} {lab:12s} decision wall {pct(wall)} | "
                       f"cpu {pct(cpu)};  search only cpu {pct(sc)}  "
                       f"(n={len(rows)}, nodes p50 {np.median(res[lab][5]):.0f})")
+            same = sum(int(np.allclose(a, b, rtol=0, atol=1e-9))
+                       for a, b in zip(res["new"][4], res["numpy fringe"][4], strict=True))
+            r50 = np.percentile(res["numpy fringe"][3], 50) / np.percentile(res["new"][3], 50)
+            r95 = np.percentile(res["numpy fringe"][3], 95) / np.percentile(res["new"][3], 95)
+            print(f"{'':8s} -> search cpu speed-up of the compiled fringe vs the numpy fringe: "
+                  f"p50 x{r50:.1f}, p95 x{r95:.1f}; same Q-values on {same}/{len(sub)} problems")
             if old is not None:
                 lab = f"rev {args.baseline_rev}"
                 same = sum(int(np.allclose(a, b, atol=1e-9))

@@ -11,7 +11,9 @@ the same run. ``--sims`` adds pomdp_py at kestrel's own simulation count (``solv
 Needs the ``pomdp`` extra (``pip install 'kestrel[pomdp]'``).
 
 Run: ``nice -n 10 .venv/bin/python benchmarks/bench_pomdp_py.py --scenario blocks
-[--runs 5] [--episodes 1] [--max-steps 30] [--budgets 10,30,100] [--sims] [--json OUT]``
+[--runs 5] [--episodes 1] [--max-steps 30] [--budgets 10,30,100[,none]] [--depth 3]
+[--solvers kestrel,pouct,pomcp] [--sims] [--json OUT]`` (``none``: no time limit, kestrel
+only)
 """
 
 from __future__ import annotations
@@ -50,20 +52,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--episodes", type=int, default=1)
     ap.add_argument("--max-steps", type=int, default=None)
-    ap.add_argument("--budgets", default="10,30,100")
+    ap.add_argument("--budgets", default="10,30,100", help="ms per decision; 'none' = no limit")
     ap.add_argument("--depth", type=int, default=3)
     ap.add_argument("--predictor", default="markov", choices=("markov", "dpgp"))
     ap.add_argument("--sims", action="store_true", help="also pomdp_py at kestrel's sim count")
+    ap.add_argument("--solvers", default="kestrel,pouct,pomcp")
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     try:
-        budgets = tuple(float(v) for v in a.budgets.split(",") if v)
+        budgets = tuple(None if v == "none" else float(v) for v in a.budgets.split(",") if v)
     except ValueError:
         print(f"error: --budgets takes numbers separated by commas, got {a.budgets!r}",
               file=sys.stderr)
         return 2
-    solvers = ("kestrel", "pouct", "pomcp") + (("pouct@sims", "pomcp@sims") if a.sims else ())
+    solvers = tuple(a.solvers.split(",")) + (("pouct@sims", "pomcp@sims") if a.sims else ())
     s = CompareSettings(scenario=a.scenario, solvers=solvers, budgets_ms=budgets, runs=a.runs,
                         episodes=a.episodes, max_steps=a.max_steps, depth=a.depth,
                         predictor=a.predictor, seed=a.seed)

@@ -191,7 +191,14 @@ class PomdpPySearch:
         planner = cls(max_depth=self.max_depth, discount_factor=self.gamma,
                       exploration_const=self.exploration_const(problem),
                       num_visits_init=0, value_init=0, rollout_policy=policy, **timing)
-        action = planner.plan(agent)
+        try:
+            action = planner.plan(agent)
+        except AttributeError:
+            # no simulation started within the budget (pomdp_py then has no tree): one
+            planner = cls(max_depth=self.max_depth, discount_factor=self.gamma,
+                          exploration_const=self.exploration_const(problem), num_visits_init=0,
+                          value_init=0, rollout_policy=policy, planning_time=-1.0, num_sims=1)
+            action = planner.plan(agent)
         self.last_sims_ = int(planner.last_num_sims)
         qv = np.full(A, -np.inf)
         for a in policy.all:

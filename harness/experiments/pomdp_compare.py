@@ -41,7 +41,7 @@ class CompareSettings:
 
     scenario: str = "blocks"
     solvers: tuple[str, ...] = ("kestrel", "pouct", "pomcp")
-    budgets_ms: tuple[float, ...] = (10.0, 30.0, 100.0)
+    budgets_ms: tuple[float | None, ...] = (10.0, 30.0, 100.0)
     runs: int = 5
     episodes: int = 1
     max_steps: int | None = None
@@ -107,6 +107,12 @@ def _search(name: str, s: CompareSettings, budget: float | None, seed: int) -> A
     return PomdpPySearch(base, max_depth=s.depth, budget_ms=budget, seed=seed)
 
 
+def _unbudgeted(name: str) -> bool:
+    """Solvers that run with no time limit: kestrel's complete search, pomdp_py at
+    kestrel's simulation count."""
+    return name == "kestrel" or name.endswith("@sims")
+
+
 def _fitted_predictor(s: CompareSettings, env: MissionEnv, seed: int) -> Any:
     """The run's motion model, fitted on ``n_train`` scenario tracks (then frozen)."""
     geo = geometry_from_config(env.config)
@@ -126,7 +132,7 @@ def run_compare(s: CompareSettings, log: Any = None) -> dict:
     """Runs × budgets × episodes × solvers (interleaved); per-episode rows."""
     rows = []
     budgets: list[float | None] = list(s.budgets_ms)
-    if any(n.endswith("@sims") for n in s.solvers):
+    if any(n.endswith("@sims") for n in s.solvers) and None not in budgets:
         budgets.append(None)
     for r in range(s.runs):
         seed = s.seed + r
@@ -137,7 +143,8 @@ def run_compare(s: CompareSettings, log: Any = None) -> dict:
             for e in range(s.episodes):
                 order = list(s.solvers[e % len(s.solvers):] + s.solvers[:e % len(s.solvers)])
                 for name in order:
-                    if (b is None) != name.endswith("@sims"):
+                    if (b is None and not _unbudgeted(name)) or (b is not None
+                                                                 and name.endswith("@sims")):
                         continue
                     search = Recorded(_search(name, s, b, seed))
                     pl = FrozenPlanner(name, pred, search, geo, True, seed)
