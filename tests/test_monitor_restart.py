@@ -37,11 +37,10 @@ ALERT_CYCLE = 6  # the stand-in tracker of test_monitor_core alerts at the 7th c
 CHILD = r"""
 import json, os, signal, sys
 from test_monitor_core import frames, make_monitor
-from kestrel.can import FrameCodec
 
 state, out_path, seed, start, stop, kind, at = sys.argv[1:8]
 seed, start, stop, at = int(seed), int(start), int(stop), int(at)
-msgs = frames(cycles=%d, seed=seed)[start:stop]
+msgs = frames(cycles=N_CYCLES, seed=seed)[start:stop]
 out = os.open(out_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND)
 
 def die():
@@ -71,7 +70,7 @@ for i, m in enumerate(msgs):
 s = mon.run([])
 mon.close()
 os.write(out, json.dumps(["summary", s]).encode() + b"\n")
-""" % N_CYCLES
+""".replace("N_CYCLES", str(N_CYCLES))
 
 
 def _child(state: Path, out: Path, seed: int, window: tuple[int, int], kill: tuple[str, int]
@@ -176,7 +175,7 @@ def test_sigkill_on_a_live_bus_counts_the_cycles_it_missed(tmp_path: Path, seed:
     n = _n_frames(seed)
     rng = np.random.default_rng(1000 + seed)
     at = int(rng.integers(n // 5, n // 2))
-    down = int(rng.integers(n // 5, n // 4))  # covers one whole cycle at least  # frames that flow while nobody listens
+    down = int(rng.integers(n // 5, n // 4))  # frames nobody hears: one whole cycle at least
     state = tmp_path / "state"
     assert _child(state, tmp_path / "a.out", seed, (0, n), ("frame", at)) == -signal.SIGKILL
     assert _child(state, tmp_path / "b.out", seed, (at + down, n), ("none", -1)) == 0
