@@ -91,6 +91,11 @@ def test_command_lines_refuse_with_one_line_and_exit_2(capsys):
         assert main(argv) == 2
         err = capsys.readouterr().err
         assert len(err.strip().splitlines()) == 1 and "--allow-non-loopback" in err, err
+    # with the flag the address is used: here no vehicle answers there (exit 1, not 2)
+    assert ground(["mission", "--scenario", "blocks", "--planner", "pursuit", "--episodes",
+                   "1", "--timeout", "0.5", "--allow-non-loopback", "--mavlink",
+                   f"udpin:0.0.0.0:{free_port()}"]) == 1
+    assert "no vehicle heartbeat" in capsys.readouterr().err
     with pytest.raises(BusConfigError, match="--allow-non-loopback"):
         open_bus("remote", "ws://0.0.0.0:54701/")
     with pytest.raises(InputError, match="--allow-non-loopback"):

@@ -491,16 +491,19 @@ class _StepTotal:
 
 def make_remote_env(url: str, scenario: str, seed: int = 0,
                     signing_key: bytes | None = None, *, state_dir: str | None = None,
-                    heartbeat_timeout_s: float = 5.0, **env_kwargs: Any) -> MavlinkMissionEnv:
+                    heartbeat_timeout_s: float = 5.0, allow_non_loopback: bool = False,
+                    **env_kwargs: Any) -> MavlinkMissionEnv:
     """Open a :class:`MavLink` on ``url`` and wrap it in a :class:`MavlinkMissionEnv` that
     closes the link in ``close()``. ``state_dir``: keep/resume
     :class:`~ground.link.progress.MissionProgress` there (``env.progress``).
+    ``allow_non_loopback``: accept a ``url`` off the loopback interface (``MavLink``).
     ``env_kwargs``: the :class:`MavlinkMissionEnv` keywords (info, action_space, n_targets,
     timing, overrides)."""
     progress = None
     if state_dir is not None:
         progress = MissionProgress.open(state_dir, scenario, seed)
-    link = MavLink(url, signing_key=signing_key, heartbeat_timeout_s=heartbeat_timeout_s)
+    link = MavLink(url, signing_key=signing_key, heartbeat_timeout_s=heartbeat_timeout_s,
+                   allow_non_loopback=allow_non_loopback)
     try:
         env = MavlinkMissionEnv(link, scenario, seed, progress=progress, **env_kwargs)
     except BaseException:

@@ -26,6 +26,7 @@ from pathlib import Path
 
 from ground.motion.dpgp_options import add_dpgp_argument, parse_dpgp_options
 from kestrel.cli import InputError, common_options
+from kestrel.loopback import add_allow_argument
 
 DEFAULT_URL = "udpin:127.0.0.1:14550"
 #: the planner names of :data:`ground.planner.policies.PLANNERS`, repeated here so that
@@ -81,6 +82,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--state", type=Path, default=None, metavar="DIR",
                    help="MAVLink: mission progress + learned model here (atomic); a "
                         "restarted ground station with the same DIR resumes the mission")
+    add_allow_argument(p)
     p.set_defaults(func=_mission)
 
     p = sub.add_parser("mission-compare", parents=[common_options()],
@@ -270,7 +272,8 @@ def _fly_mavlink(args: argparse.Namespace, settings, recorder) -> tuple[list, di
     try:
         runs, out = run_mavlink(settings, args.mavlink, signing_key=key,
                                 state_dir=args.state, vehicle_timeout_s=args.timeout,
-                                make_recorder=recorder, on_episode=said)
+                                make_recorder=recorder, on_episode=said,
+                                allow_non_loopback=args.allow_non_loopback)
     except LinkError as exc:
         raise _MissionFailed(str(exc)) from None
     return runs, asdict(out)

@@ -187,7 +187,8 @@ class MavlinkOutcome:
 def run_mavlink(settings: MissionSettings, url: str, *, signing_key: bytes | None = None,
                 state_dir: str | Path | None = None, vehicle_timeout_s: float = 20.0,
                 make_recorder: Callable[[int, int, Any], Any] | None = None,
-                on_episode: Callable[[EpisodeResult], None] | None = None
+                on_episode: Callable[[EpisodeResult], None] | None = None,
+                allow_non_loopback: bool = False
                 ) -> tuple[list[list[EpisodeResult]], MavlinkOutcome]:
     """Fly ``settings.episodes`` episodes (one run) on the ``firmware-sim heli`` at ``url``
     with the same planner loop as the lockstep runner (world seed = planner seed =
@@ -198,6 +199,9 @@ def run_mavlink(settings: MissionSettings, url: str, *, signing_key: bytes | Non
     (:mod:`ground.missions.model_state`) after every episode, both atomically; a restarted
     ground station with the same ``state_dir`` keeps the completed episodes, reloads the
     model, and re-joins the episode in flight with the rewards it had.
+
+    ``allow_non_loopback``: accept a ``url`` off the loopback interface
+    (``--allow-non-loopback``; :func:`kestrel.mavlink.connection.check_url`).
 
     Raises :class:`ground.link.link.LinkError` when the vehicle is silent for
     ``vehicle_timeout_s``, :class:`ground.link.link.CommandError` when it refuses GUIDED
@@ -214,7 +218,7 @@ def run_mavlink(settings: MissionSettings, url: str, *, signing_key: bytes | Non
     env = make_remote_env(url, settings.scenario, settings.seed, signing_key,
                           state_dir=None if state_dir is None else str(state_dir),
                           timing=LinkTiming(vehicle_timeout_s=vehicle_timeout_s),
-                          **settings.env_kwargs)
+                          allow_non_loopback=allow_non_loopback, **settings.env_kwargs)
     out = MavlinkOutcome()
     results: list[EpisodeResult] = []
     try:
