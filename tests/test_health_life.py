@@ -9,6 +9,7 @@ import pytest
 
 from kestrel.cli import InputError
 from onboard.health.dpmixture import CoolingBehaviourModel
+from onboard.health.filters import LifeModel, hmm_filter
 from onboard.health.life import RemainingLifeTracker, pmf_quantile
 from onboard.health.synthetic import DEFAULT_BEHAVIOURS, sample_mixture
 
@@ -22,33 +23,25 @@ def model() -> CoolingBehaviourModel:
     return CoolingBehaviourModel(n_sweeps=3, random_state=0).fit(cycles, rem)
 
 
-def _new_only(m: CoolingBehaviourModel) -> np.ndarray:
-    post = np.zeros(m.n_behaviours_ + 1)
-    post[-1] = 1.0  # new behaviour: p(l|x) = pooled → likelihood ratio ≡ 1
-    return post
+def test_tracker_is_the_hmm_filter(model) -> None:
+    rng = np.random.default_rng(4)
+    post = rng.dirichlet(np.ones(model.n_behaviours_ + 1), size=6)
+    cycles = [3, 4, 5, 8, 9, 12]
+    tr = RemainingLifeTracker(model, persistence=0.9)
+    got = np.array([tr.update_posterior(p, c).pmf for p, c in zip(post, cycles, strict=True)])
+    want = hmm_filter(LifeModel.of(model), post, cycles, 0.9)
+    np.testing.assert_allclose(got, want, atol=1e-12)
 
 
-def test_uninformative_cycle_only_shifts(model) -> None:
+def test_survived_cycles_bound_the_remaining_life(model) -> None:
+    """A pack alive at cycle c has l ≤ (longest training life on the grid) − c, never l < 0."""
     tr = RemainingLifeTracker(model, mixing=0.0)
-    first = tr.update_posterior(_new_only(model), 0)
-    np.testing.assert_allclose(first.pmf, model.initial_pmf_, atol=1e-12)
-    before = tr.pmf.copy()
-    est = tr.update_posterior(_new_only(model), 1)
-    want = np.zeros_like(before)
-    want[:-1] = before[1:]
-    want[0] += before[0]
-    np.testing.assert_allclose(est.pmf, want, atol=1e-12)
-    est3 = tr.update_posterior(_new_only(model), 4)  # missed cycles: shift by 3
-    np.testing.assert_allclose(est3.pmf[1:-3], want[4:], atol=1e-12)
-    assert est3.median == pytest.approx(first.median - 4, abs=1)
-
-
-def test_mass_accumulates_at_zero(model) -> None:
-    tr = RemainingLifeTracker(model, mixing=0.0)
-    tr.update_posterior(_new_only(model), 0)
-    est = tr.update_posterior(_new_only(model), len(model.life_grid_) + 5)
-    assert est.pmf[0] == pytest.approx(1.0)
-    assert est.median == 0 and est.prob_below_w == pytest.approx(1.0) and est.alert
+    post = np.eye(model.n_behaviours_ + 1)[-1]
+    c = int(model.train_lives_.max())
+    est = tr.update_posterior(post, c)
+    g = len(model.life_grid_)
+    assert est.pmf[g - c:].sum() == pytest.approx(0.0, abs=1e-12)
+    np.testing.assert_allclose(est.pmf.sum(), 1.0)
 
 
 def test_evidence_moves_towards_behaviour_life(model) -> None:
@@ -63,15 +56,6 @@ def test_evidence_moves_towards_behaviour_life(model) -> None:
     assert ests[-1].p10 <= ests[-1].median
 
 
-def test_bayes_update_formula(model) -> None:
-    post = np.full(model.n_behaviours_ + 1, 1.0 / (model.n_behaviours_ + 1))
-    tr = RemainingLifeTracker(model, mixing=0.0, floor=1e-9)
-    prior = tr.predict(10)
-    est = tr.update_posterior(post, 10)
-    want = prior * (post @ model.life_pmf_ + 1e-9) / (model.life_pmf_[-1] + 1e-9)
-    np.testing.assert_allclose(est.pmf, want / want.sum(), atol=1e-12)
-
-
 def test_state_round_trip_and_validation(model) -> None:
     tr = RemainingLifeTracker(model)
     post = np.eye(model.n_behaviours_ + 1)[0]
@@ -81,7 +65,12 @@ def test_state_round_trip_and_validation(model) -> None:
     a = tr.update_posterior(post, 4)
     b = back.update_posterior(post, 4)
     np.testing.assert_allclose(a.pmf, b.pmf)
-    bad = dict(state, pmf=state["pmf"][:-1])
+    assert back.persistence == tr.persistence
+    old = {"version": 1, "last_cycle": 3, "pmf": list(tr.pmf), "threshold_w": 50.0,
+           "alert_probability": 0.5, "mixing": 1e-3, "evidence_weight": 1.0, "floor": 1e-6}
+    v1 = RemainingLifeTracker.from_state(model, old)
+    np.testing.assert_allclose(v1.pmf, tr.pmf, atol=1e-12)
+    bad = dict(state, joint=state["joint"][:-1])
     with pytest.raises(InputError, match="does not match"):
         RemainingLifeTracker.from_state(model, bad)
     with pytest.raises(InputError, match="version"):

@@ -3,6 +3,8 @@
     onboard train --cycles FILE --packs FILE --out MODEL [--seed S] [--sweeps N] [--quiet]
     onboard evaluate --cycles FILE --packs FILE [--seed S] --json OUT [--plots DIR]
                      [--sweeps N] [--jobs J] [--ks 1,2,5,...] [--quiet]
+    onboard evaluate-nested --stand DIR [--stand DIR ...] --json OUT [--seed S] [--sweeps N]
+                     [--train-stride S] [--jobs J] [--cache DIR] [--quiet]
 """
 
 from __future__ import annotations
@@ -44,6 +46,21 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="comma-separated k sweep for k-NN and k-means "
                         "(default 1,2,5,10,20,50,100,200,300)")
     p.set_defaults(func=cmd_evaluate)
+    p = sub.add_parser("evaluate-nested", parents=[common],
+                       help="nested leave-one-pack-out over several stands, with calibration",
+                       description="Every method's choices made inside the training packs; "
+                                   "MAE, ROC, interval coverage, CRPS and PIT per stand and "
+                                   "mean ± 95 % CI over stands (thesis §4.2).")
+    p.add_argument("--stand", action="append", required=True,
+                   help="stand directory with cooling_cycles.csv and packs.csv (repeatable)")
+    p.add_argument("--json", required=True, help="write the results JSON here")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--sweeps", type=int, default=15, help="Gibbs sweeps (default 15)")
+    p.add_argument("--train-stride", type=int, default=3,
+                   help="train the DP model on every S-th cycle of each pack (default 3)")
+    p.add_argument("--jobs", type=int, default=1, help="parallel training jobs (default 1)")
+    p.add_argument("--cache", help="directory caching each training job's results (.npz)")
+    p.set_defaults(func=cmd_evaluate_nested)
 
 
 def _check_sweeps(args: argparse.Namespace) -> None:
@@ -113,3 +130,40 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                   f"mae<100={_fmt(m['mae_remaining_lt_100'])} "
                   f"mae<300={_fmt(m['mae_remaining_lt_300'])}{extra}", file=sys.stdout)
     return 0
+
+
+def cmd_evaluate_nested(args: argparse.Namespace) -> int:
+    import os
+
+    from onboard.health.folds import TrainSettings
+    from onboard.health.seeds import evaluate_stands
+
+    _check_sweeps(args)
+    if args.jobs < 1 or args.train_stride < 1:
+        raise InputError("--jobs and --train-stride must be >= 1")
+    for d in args.stand:
+        for f in ("cooling_cycles.csv", "packs.csv"):
+            if not os.path.isfile(os.path.join(d, f)):
+                raise InputError(f"{d}: no {f}")
+    settings = TrainSettings(seed=args.seed, n_sweeps=args.sweeps,
+                             train_stride=args.train_stride)
+    out = evaluate_stands(
+        args.stand, settings, jobs=args.jobs, cache_dir=args.cache,
+        progress=lambda it, total: progress(it, total=total, desc="training jobs",
+                                            quiet=args.quiet))
+    _write_json_atomic(args.json, out)
+    if not args.quiet:
+        for name, m in out["across_stands"]["methods"].items():
+            cells = " ".join(f"{k}={_fmt_ci(m[k])}" for k in
+                             ("mae_all", "mae_lt100", "mae_lt300", "cov90_all", "cov90_lt100",
+                              "crps_all", "tpr_w50", "fpr_w50"))
+            print(f"{name:18s} {cells}")
+        print(f"wall {out['wall_s']:.0f} s for {out['n_training_jobs']} training jobs")
+    return 0
+
+
+def _fmt_ci(e: dict[str, Any]) -> str:
+    if e["mean"] is None:
+        return "n/a"
+    ci = "" if e["ci95"] is None else f"±{e['ci95']:.3g}"
+    return f"{e['mean']:.3g}{ci}"

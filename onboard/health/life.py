@@ -3,27 +3,19 @@
 "Throughout a test run, we maintain a distribution over l, and after we observe a cycle of data
 we shift the distribution by −1 to simulate the amount of life degradation that occurred during
 the previous cycle." The thesis does not say how a new cycle's eq. 4.10 prediction is combined
-with the maintained distribution. kestrel uses the discrete Bayes filter that makes the thesis's
-model consistent (model / estimator separation à la progpy):
+with the maintained distribution. Treating successive cooling curves of one pack as independent
+given l (multiplying eq. 4.10 likelihood ratios over hundreds of cycles) makes the distribution
+far too sure of itself, because those curves are strongly correlated. :class:`RemainingLifeTracker`
+therefore runs the behaviour hidden-Markov filter of :mod:`onboard.health.filters` over
+(behaviour, remaining life): the behaviour persists from cycle to cycle with probability λ
+(``persistence``) and is otherwise redrawn given the life stage (eq. 4.9 by Bayes' rule); the
+shift by −Δ drops the mass below 0 (a pack still sending cooling curves is alive), and the
+cycles already survived enter through the survival prior p(l | alive at c) ∝ p_T(c + l). See
+that module for the derivation.
 
-predict (shift)::
-
-    π⁻(l) = (1 − ρ) · π(l + Δ) + ρ · u(l),  Δ = cycles elapsed since the last update,
-            mass shifted below 0 accumulates at l = 0 (dead), u uniform on the grid, ρ = ``mixing``
-
-update (evidence of the cycle's trajectory x)::
-
-    p(x | l) ∝ p(l | x) / p(l) = Σ_j p(j | x) p(l | j) / p(l)       (Bayes' rule on eq. 4.10)
-    π(l) ∝ π⁻(l) · [ (p(l | x) + ε) / (p(l) + ε) ]^κ
-
-with p(l) the pooled training distribution (the new-behaviour row of ``life_pmf_``), ε =
-``floor`` keeping the ratio finite where the training data have no support and κ =
-``evidence_weight`` (1 = the plain Bayes filter; < 1 tempers the evidence because successive
-cycles of one pack are not conditionally independent given l). The initial π is the smoothed
-distribution of training packs' cycles-to-death (``model.initial_pmf_``) shifted to the first
-observed cycle. ρ > 0 is a small process noise so that an early mistaken mode can be left.
-Why not simply replace π by eq. 4.10 each cycle? That discards all earlier evidence and makes
-the "shift by −1" meaningless; the filter is the reading in which both sentences hold.
+``DEFAULT_PERSISTENCE`` is kestrel's choice (the thesis has no time structure): the value the
+nested cross-validation of ``onboard evaluate-nested`` picks most often on the simulated stand
+(see docs/results/ch4.md); every results file records it.
 """
 
 from __future__ import annotations
@@ -36,8 +28,15 @@ import numpy as np
 
 from kestrel.cli import InputError
 from onboard.health.dpmixture import CoolingBehaviourModel
+from onboard.health.filters import (
+    DEFAULT_MIXING,
+    LifeModel,
+    evidence_from_posteriors,
+    hmm_step,
+)
 
-STATE_VERSION = 1
+STATE_VERSION = 2
+DEFAULT_PERSISTENCE = 0.997
 
 
 @dataclass
@@ -61,74 +60,50 @@ def pmf_quantile(pmf: np.ndarray, q: float) -> float:
 
 
 class RemainingLifeTracker:
-    """Discrete Bayes filter over remaining cycles (module docstring) for one pack."""
+    """Behaviour-HMM filter over remaining cycles (module docstring) for one pack."""
 
     def __init__(self, model: CoolingBehaviourModel, *, threshold_w: float = 50,
-                 alert_probability: float = 0.5, evidence_weight: float = 1.0,
-                 mixing: float = 1e-3, floor: float = 1e-6) -> None:
+                 alert_probability: float = 0.5, persistence: float = DEFAULT_PERSISTENCE,
+                 mixing: float = DEFAULT_MIXING) -> None:
         if not threshold_w > 0:
             raise ValueError("threshold_w must be > 0")
         if not 0 < alert_probability <= 1:
             raise ValueError("alert_probability must be in (0, 1]")
-        if not 0 < evidence_weight <= 1:
-            raise ValueError("evidence_weight must be in (0, 1]")
+        if not 0 <= persistence < 1:
+            raise ValueError("persistence must be in [0, 1)")
         if not 0 <= mixing < 1:
             raise ValueError("mixing must be in [0, 1)")
-        if not floor > 0:
-            raise ValueError("floor must be > 0")
         self.model = model
         self.threshold_w = float(threshold_w)
         self.alert_probability = float(alert_probability)
-        self.evidence_weight = float(evidence_weight)
+        self.persistence = float(persistence)
         self.mixing = float(mixing)
-        self.floor = float(floor)
-        self._pooled = np.asarray(model.life_pmf_[-1], float)
-        self.pmf: np.ndarray | None = None
+        self._lm = LifeModel.of(model)
+        self._q = self._lm.behaviour_given_life()
+        self.joint: np.ndarray | None = None
         self.last_cycle: int | None = None
+
+    @property
+    def pmf(self) -> np.ndarray | None:
+        """p(l | cycles so far) on ``model.life_grid_`` (None before the first update)."""
+        return None if self.joint is None else self.joint.sum(axis=0)
 
     def settings(self) -> dict[str, float]:
         """The filter's constants (results files record them: the thesis gives none)."""
         return {"threshold_w": self.threshold_w, "alert_probability": self.alert_probability,
-                "evidence_weight": self.evidence_weight, "mixing": self.mixing,
-                "floor": self.floor}
-
-    # -------------------------------------------------------------- filter steps
-    def _shift(self, pmf: np.ndarray, delta: int) -> np.ndarray:
-        """π(l) ← π(l + Δ); mass below 0 goes to l = 0."""
-        if delta <= 0:
-            return pmf
-        out = np.zeros_like(pmf)
-        if delta < len(pmf):
-            out[:-delta] = pmf[delta:]
-            out[0] += pmf[:delta].sum()
-        else:
-            out[0] = pmf.sum()
-        return out
-
-    def predict(self, cycle: int) -> np.ndarray:
-        """Prior π⁻ for ``cycle`` (does not change the state)."""
-        if self.pmf is None or self.last_cycle is None:
-            prior = self._shift(np.asarray(self.model.initial_pmf_, float), int(cycle))
-        else:
-            prior = self._shift(self.pmf, int(cycle) - self.last_cycle)
-        prior = (1 - self.mixing) * prior + self.mixing / len(prior)
-        return prior / prior.sum()
+                "persistence": self.persistence, "mixing": self.mixing}
 
     def update_posterior(self, posterior: np.ndarray, cycle: int) -> LifeEstimate:
         """Filter step given the behaviour posterior p(j | x) [M+1] of cycle ``cycle``."""
         if self.last_cycle is not None and cycle < self.last_cycle:
             raise ValueError(f"cycle {cycle} is before the last update ({self.last_cycle})")
         posterior = np.asarray(posterior, float)
-        prior = self.predict(cycle)
-        p_l_x = posterior @ self.model.life_pmf_  # eq. 4.10
-        ratio = (p_l_x + self.floor) / (self._pooled + self.floor)
-        lr = self.evidence_weight * np.log(ratio)
-        pmf = prior * np.exp(lr - lr.max())
-        tot = pmf.sum()
-        pmf = pmf / tot if tot > 0 and np.isfinite(tot) else prior
-        self.pmf = pmf
+        evidence = evidence_from_posteriors(posterior[None, :], self._lm.weights)[0]
+        delta = 0 if self.last_cycle is None else int(cycle) - self.last_cycle
+        self.joint = hmm_step(self._lm, self._q, self.joint, delta, int(cycle), evidence,
+                              self.persistence, self.mixing)
         self.last_cycle = int(cycle)
-        return self._estimate(cycle, posterior, pmf)
+        return self._estimate(cycle, posterior, self.joint.sum(axis=0))
 
     def update(self, t: np.ndarray, v: np.ndarray, e: np.ndarray, cycle: int) -> LifeEstimate:
         """Classify one cooling trajectory (raw units) and update the running distribution."""
@@ -145,31 +120,38 @@ class RemainingLifeTracker:
 
     # -------------------------------------------------------------- persistence
     def to_state(self) -> dict[str, Any]:
-        """JSON-safe state (the monitor persists it per pack)."""
+        """JSON-safe state (the monitor persists it per pack): the joint over (j, l)."""
         return {"version": STATE_VERSION, "last_cycle": self.last_cycle,
-                "grid_size": len(self._pooled),
-                "pmf": None if self.pmf is None else [float(x) for x in self.pmf],
+                "grid_size": self._lm.size,
+                "joint": None if self.joint is None
+                else [[float(x) for x in row] for row in self.joint],
                 "threshold_w": self.threshold_w, "alert_probability": self.alert_probability,
-                "evidence_weight": self.evidence_weight, "mixing": self.mixing,
-                "floor": self.floor}
+                "persistence": self.persistence, "mixing": self.mixing}
 
     @classmethod
     def from_state(cls, model: CoolingBehaviourModel, state: dict[str, Any]
                    ) -> RemainingLifeTracker:
-        """Rebuild a tracker; a state that does not fit ``model`` raises InputError."""
+        """Rebuild a tracker; a state that does not fit ``model`` raises InputError.
+
+        A version-1 state (a pmf over l only) is read as the joint q(j | l) π(l)."""
         try:
-            if state.get("version") != STATE_VERSION:
-                raise InputError(f"tracker state version {state.get('version')!r} unsupported")
+            version = state.get("version")
+            if version not in (1, STATE_VERSION):
+                raise InputError(f"tracker state version {version!r} unsupported")
             tr = cls(model, threshold_w=float(state["threshold_w"]),
                      alert_probability=float(state["alert_probability"]),
-                     evidence_weight=float(state["evidence_weight"]),
-                     mixing=float(state["mixing"]), floor=float(state["floor"]))
-            if state["pmf"] is not None:
-                pmf = np.asarray(state["pmf"], float)
-                if pmf.shape != tr._pooled.shape or not np.all(np.isfinite(pmf)) \
-                        or np.any(pmf < 0) or abs(pmf.sum() - 1) > 1e-6:
-                    raise InputError("tracker state pmf does not match the model's life grid")
-                tr.pmf = pmf
+                     persistence=float(state.get("persistence", DEFAULT_PERSISTENCE)),
+                     mixing=float(state["mixing"]))
+            stored = state["joint"] if version == STATE_VERSION else state["pmf"]
+            if stored is not None:
+                arr = np.asarray(stored, float)
+                if version == 1 and arr.ndim == 1 and arr.shape == (tr._lm.size,):
+                    arr = tr._q * arr[None, :]
+                if arr.shape != tr._q.shape or not np.all(np.isfinite(arr)) \
+                        or np.any(arr < 0) or abs(arr.sum() - 1) > 1e-6:
+                    raise InputError("tracker state does not match the model's behaviours "
+                                     "and life grid")
+                tr.joint = arr
                 tr.last_cycle = int(state["last_cycle"])
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise InputError(f"bad tracker state: {exc}") from None

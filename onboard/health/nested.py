@@ -1,0 +1,185 @@
+"""Nested leave-one-pack-out evaluation of thesis §4.2 on one stand (honest protocol).
+
+Outer loop: each pack p is held out in turn; every method is trained on the other packs and
+predicts p's cycles in order. Every choice a method makes (k of k-NN and k-means, the DP
+filter variant and its κ, the residual distribution that turns a point predictor into a
+distribution) is made *inside the training packs*: the packs are split once (seeded) into
+``n_groups`` groups; for outer pack p in group G, the models trained without all of G predict
+the packs G \\ {p}, which are training packs of the outer fold. Those models never saw p, and p
+is never used to choose anything. (Every outer fold of one group shares the group's inner
+models: one extra training per group instead of one per pack and inner fold.)
+
+Choices:
+
+* k-NN / k-means: k with the lowest inner MAE;
+* DP: among the HMM filter with the persistence λ learned from the training assignments,
+  the HMM filter for each λ of ``DEFAULT_LAMBDAS`` and the tempered filter for each κ of
+  ``kappas``, the lowest inner mean CRPS (a proper score);
+* point predictors' distributions: their inner residuals (true − predicted) at the chosen k.
+
+Per cycle and method the evaluation keeps the point prediction (median for the DP), CRPS,
+mid-PIT and whether the 50 % / 90 % central intervals cover the truth.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from onboard.health.calibration import crps, pit, quantiles, residual_pmfs
+from onboard.health.filters import LifeModel, hmm_filter, per_cycle, tempered_filter
+from onboard.health.folds import FoldTask, TrainSettings
+
+DEFAULT_KAPPAS: tuple[float, ...] = (0.01, 0.03, 0.1, 0.3, 1.0)
+DEFAULT_LAMBDAS: tuple[float, ...] = (0.97, 0.99, 0.997, 0.999)
+BASELINES = ("naive", "linear", "knn", "kmeans")
+SWEPT = {"knn": "ks", "kmeans": "kmeans_ks"}
+
+
+@dataclass(frozen=True)
+class NestedPlan:
+    """The tasks of one stand: one per outer pack, one per inner group."""
+
+    stand_dir: str
+    packs: tuple[str, ...]
+    groups: tuple[tuple[str, ...], ...]
+    settings: TrainSettings
+
+    @classmethod
+    def make(cls, stand_dir: str, packs: Iterable[str], settings: TrainSettings,
+             n_groups: int = 4) -> NestedPlan:
+        ps = tuple(sorted(packs))
+        if len(ps) < 3:
+            raise ValueError("nested evaluation needs at least three packs")
+        perm = np.random.default_rng(settings.seed).permutation(len(ps))
+        groups = tuple(tuple(sorted(ps[i] for i in part))
+                       for part in np.array_split(perm, min(n_groups, len(ps) // 2)))
+        return cls(stand_dir, ps, groups, settings)
+
+    def outer(self, pack: str) -> FoldTask:
+        return FoldTask(self.stand_dir, (pack,), (pack,), self.settings)
+
+    def inner(self, group: tuple[str, ...]) -> FoldTask:
+        return FoldTask(self.stand_dir, group, group, self.settings)
+
+    def tasks(self) -> list[FoldTask]:
+        return [self.outer(p) for p in self.packs] + [self.inner(g) for g in self.groups]
+
+    def group_of(self, pack: str) -> tuple[str, ...]:
+        return next(g for g in self.groups if pack in g)
+
+
+def _life_model(res: dict[str, np.ndarray]) -> LifeModel:
+    return LifeModel(res["life_pmf"], res["weights"], res["total_pmf"])
+
+
+def dp_variants(res: dict[str, np.ndarray], mask: np.ndarray, kappas: tuple[float, ...],
+                lambdas: tuple[float, ...] = DEFAULT_LAMBDAS) -> dict[str, np.ndarray]:
+    """Every DP filter's pmfs [n, G] for the cycles ``mask`` of ``res`` (pack by pack):
+    ``hmm`` (λ learned from the training assignments), ``hmm_<λ>`` for each fixed λ,
+    ``tempered_<κ>`` and ``per_cycle`` (eq. 4.10)."""
+    lm = _life_model(res)
+    lams = {"hmm": float(res["persistence"]), **{f"hmm_{x:g}": x for x in lambdas}}
+    names = [*lams, "per_cycle", *(f"tempered_{k:g}" for k in kappas)]
+    out = {n: np.empty((int(mask.sum()), lm.size)) for n in names}
+    packs = res["pack"][mask]
+    post, cyc = res["posterior"][mask], res["cycle"][mask]
+    for p in np.unique(packs):
+        m = packs == p
+        for name, lam in lams.items():
+            out[name][m] = hmm_filter(lm, post[m], cyc[m], lam)
+        out["per_cycle"][m] = per_cycle(lm, post[m])
+        for k in kappas:
+            out[f"tempered_{k:g}"][m] = tempered_filter(lm, post[m], cyc[m], k)
+    return out
+
+
+def inner_crps(inner: dict[str, np.ndarray], kappas: tuple[float, ...],
+               lambdas: tuple[float, ...] = DEFAULT_LAMBDAS) -> dict[str, dict[str, float]]:
+    """Summed CRPS of each DP filter variant per inner pack (computed once per group)."""
+    pm = dp_variants(inner, np.ones(len(inner["true"]), bool), kappas, lambdas)
+    out: dict[str, dict[str, float]] = {}
+    for p in np.unique(inner["pack"]):
+        m = inner["pack"] == p
+        out[str(p)] = {n: float(crps(v[m], inner["true"][m]).sum()) for n, v in pm.items()}
+        out[str(p)]["_n"] = float(m.sum())
+    return out
+
+
+def _scores(pmfs: np.ndarray, true: np.ndarray) -> dict[str, np.ndarray]:
+    """Per-cycle point (median), CRPS, PIT and interval hits."""
+    def inside(level: float) -> np.ndarray:
+        a = (1 - level) / 2
+        y = np.rint(true)
+        return (y >= quantiles(pmfs, a)) & (y <= quantiles(pmfs, 1 - a))
+
+    return {"pred": quantiles(pmfs, 0.5), "crps": crps(pmfs, true), "pit": pit(pmfs, true),
+            "in50": inside(0.5), "in90": inside(0.9)}
+
+
+def _choose_dp(table: dict[str, dict[str, float]], held_out: str) -> str:
+    """Filter variant with the lowest inner mean CRPS over the group's other packs (the
+    per-cycle estimate is reported, not chosen)."""
+    rows = [v for p, v in table.items() if p != held_out]
+    names = [n for n in rows[0] if n not in ("_n", "per_cycle")]
+    return min(names, key=lambda n: sum(r[n] for r in rows))
+
+
+def _choose_point(inner: dict[str, np.ndarray], mask: np.ndarray, name: str,
+                  settings: TrainSettings) -> tuple[int, np.ndarray]:
+    """(index into the k sweep, inner residuals at that k) for one point predictor."""
+    true = inner["true"][mask]
+    pred = inner[f"pred_{name}"]
+    if pred.ndim == 1:
+        return -1, true - pred[mask]
+    mae = np.abs(pred[:, mask] - true[None, :]).mean(axis=1)
+    j = int(np.argmin(mae))
+    return j, true - pred[j, mask]
+
+
+def evaluate_outer(plan: NestedPlan, pack: str, outer: dict[str, np.ndarray],
+                   inner: dict[str, np.ndarray], table: dict[str, dict[str, float]],
+                   kappas: tuple[float, ...] = DEFAULT_KAPPAS) -> dict[str, Any]:
+    """All methods' per-cycle scores on held-out ``pack``, choices made on ``inner``."""
+    inner_mask = inner["pack"] != pack
+    true = outer["true"]
+    mask = np.ones(len(true), bool)
+    choice = _choose_dp(table, pack)
+    variants = dp_variants(outer, mask, kappas)
+    scores = {"dp": _scores(variants[choice], true),
+              "dp_hmm": _scores(variants["hmm"], true),
+              **{f"dp_{n}": _scores(v, true) for n, v in variants.items()
+                 if n.startswith("hmm_")},
+              "dp_per_cycle": _scores(variants["per_cycle"], true)}
+    scores.update({f"dp_{n}": _scores(v, true) for n, v in variants.items()
+                   if n.startswith("tempered_")})
+    chosen_k: dict[str, int] = {}
+    size = outer["life_pmf"].shape[1]
+    for name in BASELINES:
+        j, resid = _choose_point(inner, inner_mask, name, plan.settings)
+        pred = outer[f"pred_{name}"]
+        pred = pred if j < 0 else pred[j]
+        if j >= 0:
+            chosen_k[name] = int(getattr(plan.settings, SWEPT[name])[j])
+        scores[name] = _scores(residual_pmfs(pred, resid, size), true)
+        scores[name]["pred"] = pred  # the point prediction itself, not the pmf's median
+    return {"pack": pack, "true": true, "scores": scores, "dp_choice": choice,
+            "chosen_k": chosen_k, "persistence": float(outer["persistence"]),
+            "n_behaviours": int(outer["n_behaviours"]), "spread": outer["spread"].tolist()}
+
+
+def run_plan(plan: NestedPlan, run: Callable[[list[FoldTask]], list[dict[str, np.ndarray]]],
+             kappas: tuple[float, ...] = DEFAULT_KAPPAS) -> list[dict[str, Any]]:
+    """Run every task of ``plan`` with ``run`` (e.g. a process pool) → one record per pack."""
+    tasks = plan.tasks()
+    results = dict(zip([t.key() for t in tasks], run(tasks), strict=True))
+    tables = {g: inner_crps(results[plan.inner(g).key()], kappas) for g in plan.groups}
+    out = []
+    for p in plan.packs:
+        g = plan.group_of(p)
+        out.append(evaluate_outer(plan, p, results[plan.outer(p).key()],
+                                  results[plan.inner(g).key()], tables[g], kappas))
+    return out

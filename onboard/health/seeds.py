@@ -1,0 +1,77 @@
+"""The nested evaluation over several stands (stand seeds), parallel over training jobs.
+
+Every training job of every stand (:class:`~onboard.health.folds.FoldTask`: 13 outer folds
+plus one per inner group for a 13-pack stand) is independent: they run in one process pool of
+``jobs`` workers, each result cached on disk, then all filters and metrics are computed in the
+parent from the cached posteriors. Any subset of jobs can be run elsewhere and its ``.npz``
+files dropped into the cache.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from onboard.health.data import load_packs
+from onboard.health.folds import FoldTask, TrainSettings, cached_task, settings_dict
+from onboard.health.nested import DEFAULT_KAPPAS, NestedPlan, run_plan
+from onboard.health.report import across_stands, stand_summary
+
+DEFAULT_THRESHOLDS: tuple[int, ...] = (10, 20, 30, 50, 75, 100, 150, 200)
+
+
+def _run_all(tasks: list[FoldTask], jobs: int, cache_dir: str | None,
+             progress: Callable[..., Any] | None) -> dict[str, dict[str, np.ndarray]]:
+    work = partial(cached_task, cache_dir=cache_dir)
+    if jobs > 1:
+        with ProcessPoolExecutor(max_workers=jobs) as ex:
+            it = ex.map(work, tasks)
+            done = list(progress(it, total=len(tasks)) if progress else it)
+    else:
+        it = map(work, tasks)
+        done = list(progress(it, total=len(tasks)) if progress else it)
+    return {t.key(): r for t, r in zip(tasks, done, strict=True)}
+
+
+def _stand_summary(plan: NestedPlan, cache_dir: str | None, kappas: tuple[float, ...],
+                   thresholds: Sequence[int],
+                   results: dict[str, dict[str, np.ndarray]] | None = None) -> dict[str, Any]:
+    """One stand's records and summary, from ``results`` or the cache."""
+    def run(ts: list[FoldTask]) -> list[dict[str, np.ndarray]]:
+        return [results[t.key()] if results is not None else cached_task(t, cache_dir)
+                for t in ts]
+
+    return stand_summary(run_plan(plan, run, kappas), thresholds)
+
+
+def evaluate_stands(stand_dirs: Sequence[str], settings: TrainSettings, *, jobs: int = 1,
+                    cache_dir: str | None = None, kappas: tuple[float, ...] = DEFAULT_KAPPAS,
+                    thresholds: Sequence[int] = DEFAULT_THRESHOLDS, n_groups: int = 4,
+                    progress: Callable[..., Any] | None = None) -> dict[str, Any]:
+    """Nested leave-one-pack-out on every stand → JSON-ready results (per stand and across)."""
+    t0 = time.monotonic()
+    plans = [NestedPlan.make(str(d), load_packs(Path(d) / "packs.csv"), settings, n_groups)
+             for d in stand_dirs]
+    tasks = [t for p in plans for t in p.tasks()]
+    results = _run_all(tasks, jobs, cache_dir, progress)
+    work = partial(_stand_summary, cache_dir=cache_dir, kappas=kappas, thresholds=thresholds)
+    if jobs > 1 and cache_dir is not None:
+        with ProcessPoolExecutor(max_workers=jobs) as ex:
+            summaries = list(ex.map(work, plans))
+    else:
+        summaries = [_stand_summary(p, cache_dir, kappas, thresholds, results) for p in plans]
+    per_stand = {p.stand_dir: s for p, s in zip(plans, summaries, strict=True)}
+    out = {"stands": per_stand, "across_stands": across_stands(list(per_stand.values())),
+           "settings": {**settings_dict(settings), "kappas": list(kappas),
+                        "n_groups": n_groups, "thresholds": list(thresholds),
+                        "filter_mixing": 1e-3, "tempered_floor": 1e-6,
+                        "dp_selection": "lowest inner mean CRPS among hmm / tempered",
+                        "k_selection": "lowest inner MAE (nested, training packs only)"},
+           "n_training_jobs": len(tasks), "wall_s": time.monotonic() - t0}
+    return out
