@@ -12,7 +12,8 @@ difference from it is the noise of flying in real time on a loaded machine. Rewa
 vehicle's own episode totals (true world, read from the simulator object), of the episodes
 after the first: the first also pays for the link's set-up (the ground station joins it once
 GUIDED is acknowledged; each lost command try costs it 0.4 s of wall time, 10 s of simulated
-time at speedup 25), reported separately as ``episode0_diff``.
+time at speedup 25), reported separately as ``episode0_diff`` (against the lockstep run: the
+loss-free run's first episode pays for the set-up too).
 
 Margin (chosen here; the thesis studies no link faults): a fault level passes when every run
 completes all its episodes with no unanswered command, and the mean reward over its seeds is
@@ -142,10 +143,9 @@ def _mean_reward(r: RunResult, episodes: int, first: int = 1) -> float:
 def summarise(results: list[RunResult], episodes: int, margin: float) -> list[dict[str, Any]]:
     """One row per fault level: completion, retries, reward and its difference from the
     loss-free runs of the same seeds (and from the lockstep runs, no link at all)."""
-    lock = {s: statistics.fmean(lockstep_rewards(s, episodes)[1:])
-            for s in {r.seed for r in results}}
+    lock_runs = {s: lockstep_rewards(s, episodes) for s in {r.seed for r in results}}
+    lock = {s: statistics.fmean(v[1:]) for s, v in lock_runs.items()}
     base = {r.seed: _mean_reward(r, episodes) for r in results if r.kind == "none"}
-    base0 = {r.seed: _mean_reward(r, 1, 0) for r in results if r.kind == "none"}
     base_mean = statistics.fmean(base.values())
     rows = []
     for kind, level, _ in SWEEP:
@@ -154,7 +154,7 @@ def summarise(results: list[RunResult], episodes: int, margin: float) -> list[di
             continue
         means = [_mean_reward(r, episodes) for r in rs]
         diffs = [m - base[r.seed] for m, r in zip(means, rs, strict=True)]
-        diffs0 = [_mean_reward(r, 1, 0) - base0[r.seed] for r in rs]
+        diffs0 = [_mean_reward(r, 1, 0) - lock_runs[r.seed][0] for r in rs]
         ok = all(r.completed == episodes and r.commands_unanswered == 0 for r in rs)
         mean = statistics.fmean(means)
         rows.append({
