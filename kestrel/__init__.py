@@ -10,5 +10,6 @@
 - :mod:`kestrel.tracks` — the :class:`~kestrel.tracks.Trajectory` type and the track CSV.
 - :mod:`kestrel.can` — the CAN contract: bus factory, DBC file, codec, counter and CRC.
 - :mod:`kestrel.mavlink` — the MAVLink contract: datagram parsing, signing keys, events.
+- :mod:`kestrel.loopback` — loopback only: the address check every socket goes through.
 - :mod:`kestrel.mission` — the mission contract both ends of a MAVLink mission read.
 """
