@@ -96,6 +96,30 @@ def test_counter_tracker_semantics():
     assert tr.check("a", 0) == (CounterStatus.OK, 0)  # wraps
     assert tr.check("a", 0) == (CounterStatus.DUPLICATE, 0)
     assert tr.check("a", 3) == (CounterStatus.LOST, 2)
+    assert tr.check("a", 7) == (CounterStatus.LOST, 3)  # delta 4 = max_delta: still a loss
+
+
+def test_stale_counters_are_rejected_with_a_bounded_delta():
+    tr = CounterTracker()
+    for c in range(10):
+        tr.check("s", c)
+    for back in range(1, 12):  # a replay of a frame 1..11 frames old: delta 15..5
+        assert tr.check("s", (9 - back) % 16) == (CounterStatus.STALE, 0), back
+    assert tr.check("s", 10) == (CounterStatus.OK, 0)  # the stream goes on unharmed
+    # a real loss of 8 frames: rejected until three in order resynchronise the stream
+    assert tr.check("s", 3) == (CounterStatus.STALE, 0)
+    assert tr.check("s", 4) == (CounterStatus.STALE, 0)
+    assert tr.check("s", 5) == (CounterStatus.LOST, 10)
+    assert tr.check("s", 6) == (CounterStatus.OK, 0)
+
+
+def test_codec_drops_a_replayed_frame_as_stale():
+    tx, rx = FrameCodec(), FrameCodec()
+    msgs = [tx.encode("PackTelemetry", TELEMETRY) for _ in range(8)]
+    for m in msgs:
+        assert rx.decode(m) is not None
+    assert rx.decode(msgs[2]) is None
+    assert rx.stats.stale == 1 and rx.stats.lost == 0 and rx.stats.ok == 8
 
 
 @settings(max_examples=300, deadline=None)
@@ -105,10 +129,22 @@ def test_counter_tracker_semantics():
     data=st.binary(min_size=0, max_size=8),
     ext=st.booleans(),
 )
-def test_decoder_never_raises_on_arbitrary_frames(arb, data, ext):
+def test_decoder_puts_arbitrary_frames_in_the_right_bucket(arb, data, ext):
     rx = FrameCodec()
     if not ext:
         arb &= 0x7FF
-    rx.decode(can.Message(arbitration_id=arb, data=data, is_extended_id=ext))
-    total = rx.stats.ok + rx.stats.bad
-    assert total == 1
+    msg = can.Message(arbitration_id=arb, data=data, is_extended_id=ext)
+    m = rx._by_id.get((arb, ext))
+    got = rx.decode(msg)
+    buckets = {k: v for k, v in rx.stats.as_dict().items() if v}
+    if m is None:
+        want = "unknown_id"
+    elif len(data) != m.length:
+        want = "bad_dlc"
+    elif "CRC" in [sig.name for sig in m.signals] and crc8_sae_j1850(
+            m.frame_id.to_bytes(4, "big") + data[:-1]) != data[-1]:
+        want = "bad_crc"
+    else:  # intact: decoded, or a value outside its DBC range
+        want = "ok" if got is not None else "out_of_range"
+    assert buckets == {want: 1}
+    assert (got is not None) == (want == "ok")

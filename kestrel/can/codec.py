@@ -8,7 +8,8 @@ rolling counter (one stream per message and ``PackId``) and the CRC-8 of
 The decoder never raises on bus input. Each frame ends up in exactly one :class:`FrameStats`
 bucket (``ok`` or one of the fault kinds); faulty frames are dropped and logged (the first
 few of each kind at WARNING, the rest at DEBUG). A frame that arrives after a counter gap is
-kept (its content is valid) and the gap is counted in ``lost``.
+kept (its content is valid) and the gap is counted in ``lost``; a frame whose counter is behind
+its stream (a replay of an earlier frame) is dropped as ``stale``.
 """
 
 from __future__ import annotations
@@ -43,11 +44,13 @@ class FrameStats:
     bad_dlc: int = 0
     bad_crc: int = 0
     duplicate: int = 0
+    stale: int = 0
     lost: int = 0
     out_of_range: int = 0
     not_data: int = 0
 
-    FAULTS = ("unknown_id", "bad_dlc", "bad_crc", "duplicate", "out_of_range", "not_data")
+    FAULTS = ("unknown_id", "bad_dlc", "bad_crc", "duplicate", "stale", "out_of_range",
+              "not_data")
 
     @property
     def bad(self) -> int:
@@ -196,6 +199,9 @@ class FrameCodec:
             )
             if status is CounterStatus.DUPLICATE:
                 self._fault("duplicate", msg)
+                return None
+            if status is CounterStatus.STALE:
+                self._fault("stale", msg, "counter behind the stream (replayed or late)")
                 return None
             self.stats.lost += lost
         self.stats.ok += 1

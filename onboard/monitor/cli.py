@@ -39,6 +39,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--replay", metavar="FILE",
                    help="read frames from a python-can log (.log candump, .asc, .blf)")
     p.add_argument("--state", metavar="DIR", help="persist per-pack state here (resumed)")
+    p.add_argument("--durability", choices=("power", "process"), default="power",
+                   help="--state survives: 'power' a power cut (one fdatasync per receive "
+                        "batch, default) or 'process' only a kill of the monitor (no flush)")
     p.add_argument("--rrd", metavar="FILE", help="write a rerun recording here")
     p.add_argument("--threshold-w", type=float, default=50.0, metavar="W",
                    help="alert threshold w in cycles (default 50)")
@@ -110,7 +113,7 @@ def main(args: argparse.Namespace) -> int:
             mon = Monitor(
                 model, bus, state_dir=args.state, rrd=args.rrd, threshold_w=args.threshold_w,
                 alert_probability=args.alert_probability, model_id=_file_sha256(model_path),
-                on_alert=on_alert,
+                on_alert=on_alert, durability=args.durability,
             )
         except ValueError as exc:
             raise InputError(str(exc)) from None

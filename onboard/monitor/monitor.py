@@ -50,6 +50,9 @@ from onboard.monitor.state import StateStore
 
 log = logging.getLogger(__name__)
 
+DROP_REPORT_EVERY = 1000
+"""Dropped frames between two summary lines in the log (kestrel's choice)."""
+
 
 class LifeTracker(Protocol):
     """What the monitor needs from ``onboard.health.life.RemainingLifeTracker``."""
@@ -195,6 +198,7 @@ class Monitor:
         self.uptime_s = 0.0
         self._next_hb = 0.0
         self._alert_ts = 0.0
+        self._drops_reported = 0
         self._bad_at_hb = 0
         self._settings = {
             "model_id": model_id,
@@ -307,6 +311,7 @@ class Monitor:
     def _process_one(self, msg: can.Message) -> None:
         frame = self.codec.decode(msg)
         if frame is None:
+            self._report_drops()
             return
         name = frame.name
         self.ok_by_kind[name] += 1
@@ -460,6 +465,16 @@ class Monitor:
             except can.CanError as exc:  # a full/closed bus must not stop monitoring
                 self.send_errors += 1
                 log.warning("cannot send %s: %s", hex(m.arbitration_id), exc)
+
+    def _report_drops(self) -> None:
+        """One WARNING line per DROP_REPORT_EVERY dropped frames with the counts by reason
+        (the codec warns about the first few of each kind only; a long flood stays visible
+        in a log of bounded length)."""
+        st = self.codec.stats
+        if st.bad // DROP_REPORT_EVERY > self._drops_reported:
+            self._drops_reported = st.bad // DROP_REPORT_EVERY
+            log.warning("%d frames dropped so far (%s)", st.bad,
+                        ", ".join(f"{k} {getattr(st, k)}" for k in st.FAULTS if getattr(st, k)))
 
     def _send_heartbeat(self, timestamp: float) -> None:
         bad = self.codec.stats.bad
