@@ -294,9 +294,9 @@ def test_prediction_conditions_on_the_histories_own_velocity() -> None:
     rng = np.random.default_rng(3)
     fast = _line("q", (-140, 0.0), (8.0, 0.0), 6, rng, noise=0.1)
     h = np.array([10.0])
-    base = m.predict(fast, h, mode="map").mean[0, 0] - fast.xy[-1, 0]
+    base = m.predict(fast, h, mode="map", include_new=False).mean[0, 0] - fast.xy[-1, 0]
     m.prediction = dataclasses.replace(m.prediction, history_points=5)
-    cond = m.predict(fast, h, mode="map").mean[0, 0] - fast.xy[-1, 0]
+    cond = m.predict(fast, h, mode="map", include_new=False).mean[0, 0] - fast.xy[-1, 0]
     assert 40 < base < 65          # pattern speed ~5 m/s
     assert base + 1.0 < cond < 80  # pulled towards the target's own 8 m/s
 

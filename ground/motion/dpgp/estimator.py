@@ -28,6 +28,7 @@ from ground.motion.dpgp.prediction import (
     at_horizons,
     components,
     nearest_supports,
+    predict_grid,
     propagate_grid,
     sample_paths,
     supports,
@@ -337,20 +338,23 @@ class DPGP:
 
     @single_threaded
     def predict(self, history: Trajectory, horizons_s: np.ndarray, mode: str = "average",
-                weights: np.ndarray | None = None, include_new: bool = False) -> Prediction:
+                weights: np.ndarray | None = None, include_new: bool | None = None
+                ) -> Prediction:
         """Positions ``horizons_s`` seconds after the last observed point of ``history``:
         moment-matched Gaussians (one per pattern, L GP queries for L steps) mixed by the
-        pattern posterior (``mode="average"``) or the most likely pattern only (``"map"``,
-        footnote 8). The new-pattern component (zero flow with the prior variance: "stays
-        where it is") is left out by default (``include_new=False``) when a pattern exists:
-        §3.2.2 averages over the *likely* existing patterns. ``weights`` overrides the
+        pattern posterior of eqs. 3.8–3.9 (``mode="average"``) or the most likely component
+        only (``"map"``, footnote 8). The new-pattern component (``include_new``, default
+        ``prediction.include_new``) continues the target's own velocity
+        (``prediction.new_pattern_mean="velocity"``, :mod:`ground.motion.dpgp.fallback`) or
+        stays where it is (``"zero"``, the thesis's prior). ``weights`` overrides the
         posterior. With completion models (Algorithm 2) their predictions are averaged
         (§3.3.2). Returns ``Prediction(mean (H, 2), cov (H, 2, 2))``."""
         self._check_fitted()
         if self.completion_models_:
             return self._predict_bma(history, horizons_s, mode, include_new)
         cfg, st = self.settings(), self.state_
-        w = self._mode_weights(history, mode, weights, include_new)
+        inc = cfg.prediction.include_new if include_new is None else bool(include_new)
+        w = self._mode_weights(history, mode, weights, inc)
         obs = observed(history)
         if len(obs) == 0:
             raise ValueError("history has no observed point")
@@ -358,9 +362,7 @@ class DPGP:
         grid, h = time_grid(horizons_s, st.dt)
         X, hx, hy = self._history_tuples(cfg, obs)
         # x ← x + f(x) Δt, moment-matched
-        mean, cov = propagate_grid(cfg, st, x0, np.zeros((2, 2)), w,
-                                   np.diff(grid, prepend=0.0), (hx, hy),
-                                   nearest_supports(cfg, st, X, w))
+        mean, cov = predict_grid(cfg, st, x0, w, np.diff(grid, prepend=0.0), (hx, hy), X)
         return at_horizons(x0, grid, h, mean, cov)
 
     @single_threaded
@@ -416,7 +418,7 @@ class DPGP:
         return (pred, samples) if return_samples else pred
 
     def _predict_bma(self, history: Trajectory, horizons_s: np.ndarray, mode: str,
-                     include_new: bool) -> Prediction:
+                     include_new: bool | None) -> Prediction:
         """Bayesian model average over retained completion models (§3.3.2)."""
         preds, ws = [], []
         for w, model in self.completion_models_:

@@ -215,6 +215,17 @@ class PredictionOptions:
         noise-free flow plus ``t² σ_n²`` (a real target's speed offset lasts minutes, so it
         does not average out step by step as independent per-step noise would); the sampling
         reference draws one offset per path.
+    new_pattern_mean : str
+        Prior mean of the new-pattern term of :meth:`DPGP.predict` (eq. 3.9's "none of the
+        learned patterns"): ``"velocity"`` (default, kestrel deviation) a constant mean
+        estimated from the history's last ``history_points`` derivatives, so a target no
+        pattern explains continues at its own velocity (:mod:`ground.motion.dpgp.fallback`);
+        ``"zero"`` the thesis's zero-mean GP prior (the target drifts to a stop).
+    include_new : bool
+        Whether :meth:`DPGP.predict` mixes the new-pattern term in with its eq. 3.8–3.9
+        posterior weight (default True, kestrel's choice now that the term continues the
+        target's motion; the thesis's §3.2.2 averages over the likely learned patterns,
+        ``False``). :meth:`DPGP.propagate` (the planner) is unaffected.
     """
 
     history_points: int = 5
@@ -222,9 +233,15 @@ class PredictionOptions:
     max_support: int = 100
     support_spacing: float = 0.5
     include_noise: bool = True
+    new_pattern_mean: str = "velocity"
+    include_new: bool = True
 
     def __post_init__(self) -> None:
         _int_at_least("prediction.history_points", self.history_points, 0)
+        if self.new_pattern_mean not in ("velocity", "zero"):
+            raise ValueError("prediction.new_pattern_mean must be 'velocity' or 'zero'")
+        if not isinstance(self.include_new, bool):
+            raise ValueError("prediction.include_new must be a boolean")
         _int_at_least("prediction.max_support", self.max_support, 1)
         if self.n_nearest is not None:
             _int_at_least("prediction.n_nearest", self.n_nearest, 1)

@@ -25,6 +25,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ground.motion.base import Prediction
+from ground.motion.dpgp.fallback import propagate_velocity_prior
 from ground.motion.dpgp.likelihoods import ALL_POINTS, nearest
 from ground.motion.dpgp.options import Settings
 from ground.motion.dpgp.state import DPGPState, Pattern
@@ -209,6 +210,36 @@ def propagate_grid(cfg: Settings, st: DPGPState, mu0: np.ndarray, S0: np.ndarray
     if len(comps) == 1:
         return ms[0], cs[0]
     return mix_gaussians(np.array([c[0] for c in comps]), ms, cs)
+
+
+def predict_grid(cfg: Settings, st: DPGPState, x0: np.ndarray, w: np.ndarray,
+                 dts: np.ndarray, hist: tuple[np.ndarray, np.ndarray], X: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """:meth:`DPGP.predict` on the step grid ``dts`` from the last point ``x0``: the learned
+    patterns (conditioned on their members nearest the history's tuple positions ``X`` and on
+    the history's last tuples ``hist``) by :func:`propagate_grid` and, when ``w`` (K+1,) has a
+    new-pattern weight and ``prediction.new_pattern_mean="velocity"``, the new pattern by
+    :func:`~ground.motion.dpgp.fallback.propagate_velocity_prior`, mixed with the weights
+    (eq. 3.8; components below ``WEIGHT_FLOOR`` dropped as in :func:`components`)."""
+    K = len(st.order)
+    zero = np.zeros((2, 2))
+    if cfg.prediction.new_pattern_mean == "zero" or len(w) == K:
+        return propagate_grid(cfg, st, x0, zero, w, dts, hist, nearest_supports(cfg, st, X, w))
+    w = np.asarray(w, float) / float(np.sum(w))
+    keep = above_floor(w)
+    parts: list[tuple[float, np.ndarray, np.ndarray]] = []
+    if K and keep[:K].any():
+        wk = w[:K]
+        parts.append((float(wk[keep[:K]].sum()),
+                      *propagate_grid(cfg, st, x0, zero, wk, dts, hist,
+                                      nearest_supports(cfg, st, X, wk))))
+    if keep[K]:
+        parts.append((float(w[K]), *propagate_velocity_prior(
+            x0, hist[0], hist[1], st.prior_median, dts, cfg.prediction.include_noise)))
+    if len(parts) == 1:
+        return parts[0][1], parts[0][2]
+    return mix_gaussians(np.array([p[0] for p in parts]), np.stack([p[1] for p in parts]),
+                         np.stack([p[2] for p in parts]))
 
 
 def sample_paths(cfg: Settings, comps: list[tuple[float, PatternSupport]], x0: np.ndarray,
