@@ -156,3 +156,26 @@ def test_gradient_of_single_gp_lml() -> None:
 def test_config_validated(bad) -> None:
     with pytest.raises(ValueError):
         bad()
+
+
+def test_single_gp_ellipses_cover_a_persistent_velocity_offset() -> None:
+    """The target's deviation from its fitted flow persists (variance t² σ_n²): tracks whose
+    future keeps a velocity offset as large as their noisy derivatives' scatter are inside
+    the 95 % ellipse about as often as promised (independent step errors would give
+    variance t Δt σ_n² and far too small ellipses)."""
+    rng = np.random.default_rng(5)
+    m = SingleTrajectoryGP()
+    h = np.array([200.0])
+    inside = 0
+    n_tracks = 60
+    for k in range(n_tracks):
+        v = np.array([3.0, 1.0])
+        t = np.arange(25) * 10.0
+        vel = v + rng.normal(0, 0.3, (25, 2))          # derivative scatter σ = 0.3 m/s
+        xy = np.vstack([[0.0, 0.0], np.cumsum(vel[:-1] * 10.0, axis=0)])
+        hist = Trajectory(f"t{k}", t, xy)
+        truth = xy[-1] + h[0] * (v + rng.normal(0, 0.3, 2))
+        p = m.predict(hist, h)
+        d = truth - p.mean[0]
+        inside += float(d @ np.linalg.solve(p.cov[0], d)) <= 5.991
+    assert inside / n_tracks > 0.8

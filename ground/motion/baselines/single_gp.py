@@ -11,10 +11,18 @@ with (σ_f, σ_n, w_x, w_y) per output set to maximum likelihood (L-BFGS-B on th
 marginal likelihood with analytic gradients, eq. 5.9 of Rasmussen & Williams 2006) — but the
 training set is the history's own derivative tuples only; ``fit`` ignores the training data.
 
-Prediction integrates the posterior-mean derivative (eq. 3.5) forward with Euler steps of
-``step_s`` (default: the history's median interval) and accumulates the posterior variances
-(latent variance plus σ_n²) as independent step errors, ``Var x(h) ≈ Σ_k Δt_k² σ²(x_k)``,
-into a diagonal covariance.
+Prediction pushes the last point through ``x ← x + f(x) Δt`` in steps of ``step_s``
+(default: the history's median interval) with the same moment matching as the DPGP
+(:mod:`ground.motion.moment_matching`, Girard et al. 2003, §3.1.1), so the covariance
+carries the flow's uncertainty along the uncertain path and its correlation with the
+position, and the noise enters as the DPGP's persistent offset ``t² σ_n²``
+(:mod:`ground.motion.dpgp.prediction`). An earlier version summed Euler-step variances as
+independent errors, ``Σ_k Δt_k² σ²(x_k)``: that grows like ``t Δt`` where a target's error
+about its own flow grows like ``t²``, and near the history the ML-II latent variance is
+almost zero, so its ellipses were far too small. σ_n is bounded below by ``min_noise_rel``
+× the derivative RMS, the DPGP's ``kernel.min_noise_rel`` (kestrel's choice, 0.01). What is
+left is the baseline's nature: with a zero-mean prior its flow reverts to zero (the target
+stops) a few length scales from the history, which is what the thesis's comparison shows.
 This is a small self-contained GP (scikit-learn is not a runtime dependency); the DPGP's own
 GP lives in :mod:`ground.motion.gp`.
 """
@@ -30,6 +38,7 @@ from scipy.optimize import minimize
 
 from ground.motion.base import Prediction
 from ground.motion.gp_threads import single_threaded
+from ground.motion.moment_matching import PatternSupport, propagate_pattern
 from kestrel.tracks.trajectory import Trajectory
 
 _LOG2PI = np.log(2 * np.pi)
@@ -65,9 +74,11 @@ def _neg_lml(theta: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[float, np
 
 
 class _AxisGP:
+    """ML-II hyperparameters (σ_f², σ_n², w) of one output's GP (fewer than 3 tuples: the
+    initial guess)."""
+
     def __init__(self, x: np.ndarray, y: np.ndarray, bounds: list[tuple[float, float]],
                  theta0: np.ndarray) -> None:
-        self.x = x
         if len(x) >= 3:
             res = minimize(_neg_lml, theta0, args=(x, y), jac=True, method="L-BFGS-B",
                            bounds=bounds, options={"maxiter": 30})
@@ -76,18 +87,6 @@ class _AxisGP:
             theta = theta0
         self.sf2, self.sn2 = np.exp(2 * theta[0]), np.exp(2 * theta[1])
         self.w = np.exp(theta[2:])
-        k = _se(x, x, self.sf2, self.w) + self.sn2 * np.eye(len(x))
-        self.c = cho_factor(k, lower=True)
-        self.alpha = cho_solve(self.c, y)
-
-    def predict(self, xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Posterior mean and variance of a derivative at ``xs`` (eq. 3.5), the variance
-        including the noise σ_n² (the target's own variation about the flow)."""
-        kx = _se(xs, self.x, self.sf2, self.w)
-        mean = kx @ self.alpha
-        v = cho_solve(self.c, kx.T)
-        var = np.maximum(self.sf2 - np.sum(kx * v.T, axis=1), 0.0) + self.sn2
-        return mean, var
 
 
 class SingleTrajectoryGP:
@@ -98,10 +97,11 @@ class SingleTrajectoryGP:
     step_s : integration step; ``None`` → the history's median sampling interval.
     max_points : use at most the last ``max_points`` derivative tuples (cost is cubic).
     min_length_m : lower bound on the length-scales w.
+    min_noise_rel : lower bound on σ_n relative to the derivative RMS.
     """
 
     def __init__(self, step_s: float | None = None, max_points: int = 150,
-                 min_length_m: float = 10.0) -> None:
+                 min_length_m: float = 10.0, min_noise_rel: float = 0.01) -> None:
         if step_s is not None and step_s <= 0:
             raise ValueError("step_s must be > 0")
         if max_points < 1:
@@ -109,6 +109,9 @@ class SingleTrajectoryGP:
         self.step_s = step_s
         self.max_points = max_points
         self.min_length_m = min_length_m
+        if not min_noise_rel > 0:
+            raise ValueError("min_noise_rel must be > 0")
+        self.min_noise_rel = min_noise_rel
 
     def fit(self, trajectories: Sequence[Trajectory]) -> Self:
         """Nothing to learn from other trajectories (that is the point of this baseline)."""
@@ -132,24 +135,27 @@ class SingleTrajectoryGP:
         speed = float(np.sqrt(np.mean(d * d))) + 1e-3
         theta0 = np.log([speed, 0.1 * speed + 1e-3, 0.5 * extent, 0.5 * extent])
         bounds = [(np.log(1e-3), np.log(100 * speed + 1)),
-                  (np.log(1e-4), np.log(10 * speed + 1)),
+                  (np.log(self.min_noise_rel * speed), np.log(10 * speed + 1)),
                   (np.log(self.min_length_m), np.log(10 * extent)),
                   (np.log(self.min_length_m), np.log(10 * extent))]
+        theta0[1] = max(theta0[1], bounds[1][0])
         gps = [_AxisGP(x, d[:, a], bounds, theta0) for a in range(2)]
+        hyp = np.array([[np.sqrt(g.sf2), np.sqrt(g.sn2), g.w[0], g.w[1]] for g in gps])
         step = self.step_s or float(np.median(np.diff(history.t)))
         h_max = float(h.max()) if len(h) else 0.0
         n = max(1, int(np.ceil(h_max / step - 1e-9)))
         times = np.minimum(np.arange(n + 1) * step, h_max)
-        xs = np.empty((n + 1, 2))
-        var = np.zeros((n + 1, 2))
-        xs[0] = history.xy[-1]
-        for k in range(n):
-            dt = times[k + 1] - times[k]
-            mv = [g.predict(xs[k][None, :]) for g in gps]
-            xs[k + 1] = xs[k] + dt * np.array([mv[0][0][0], mv[1][0][0]])
-            var[k + 1] = var[k] + dt * dt * np.array([mv[0][1][0], mv[1][1][0]])
-        mean = np.column_stack([np.interp(h, times, xs[:, a]) for a in range(2)])
-        v = np.column_stack([np.interp(h, times, var[:, a]) for a in range(2)]) + 1e-6
-        cov = np.zeros((len(h), 2, 2))
-        cov[:, 0, 0], cov[:, 1, 1] = v[:, 0], v[:, 1]
-        return Prediction(mean, cov)
+        # x ← x + f(x) Δt, moment-matched (noise-free flow), then + t² σ_n² (persistent)
+        ms, cs = propagate_pattern(history.xy[-1], np.zeros((2, 2)),
+                                   PatternSupport.build(x, d, hyp), np.diff(times),
+                                   include_noise=False)
+        ms = np.vstack([history.xy[-1][None], ms])
+        cs = np.concatenate([np.zeros((1, 2, 2)), cs])
+        cs[:, 0, 0] += times ** 2 * hyp[0, 1] ** 2
+        cs[:, 1, 1] += times ** 2 * hyp[1, 1] ** 2
+        mean = np.column_stack([np.interp(h, times, ms[:, a]) for a in range(2)])
+        cov = np.empty((len(h), 2, 2))
+        for i in range(2):
+            for j in range(2):
+                cov[:, i, j] = np.interp(h, times, cs[:, i, j])
+        return Prediction(mean, cov + 1e-6 * np.eye(2))
