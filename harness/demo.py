@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import re
 import socket
 import subprocess
@@ -38,7 +37,8 @@ from pathlib import Path
 from kestrel.atomic import write_json_atomic
 from kestrel.can import FrameCodec, open_bus
 from kestrel.can.bus import remote_server_command
-from kestrel.cli import OneLineParser
+from kestrel.cli import InputError, OneLineParser
+from kestrel.recording import run_directory
 
 HELI_PACK_ID = 7
 HELI_PACK_SEED = 20260
@@ -190,7 +190,11 @@ def main(argv: list[str] | None = None) -> int:
         print("demo: --packs must be at least 2 (leave-one-out needs others)", file=sys.stderr)
         return 2
     run = args.run or "demo-" + datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
-    run_dir = Path(os.environ.get("KESTREL_LOGS", "logs")) / run
+    try:
+        run_dir = run_directory(run)
+    except InputError as exc:
+        print(f"demo: {exc}", file=sys.stderr)
+        return 2
     run_dir.mkdir(parents=True, exist_ok=True)
     quiet = ["--quiet"] if args.quiet or not sys.stdout.isatty() else []
     t_start = time.monotonic()

@@ -21,6 +21,8 @@ from pathlib import Path
 import rerun as rr
 import rerun.blueprint as rrb
 
+from kestrel.cli import InputError
+
 LOGS_ENV = "KESTREL_LOGS"
 _SAFE = re.compile(r"[^A-Za-z0-9._-]+")
 
@@ -30,10 +32,28 @@ def logs_root() -> Path:
     return Path(os.environ.get(LOGS_ENV, "logs"))
 
 
-def rrd_path(run: str, name: str, root: Path | None = None) -> Path:
-    """``<root>/<run>/<name>.rrd`` with both parts made filename-safe."""
+def _component(kind: str, text: str) -> str:
+    """``text`` as one filename-safe path component (characters outside ``A-Za-z0-9._-``
+    become ``_``); :class:`InputError` for a name that is empty or only dots (``..`` would
+    leave ``logs/``)."""
+    safe = _SAFE.sub("_", text)
+    if not safe.strip("."):
+        raise InputError(f"{kind} name {text!r} is not allowed: it must name a folder "
+                         "inside logs/ (letters, digits, '.', '_', '-'; not only dots)")
+    return safe
+
+
+def run_directory(run: str, root: Path | None = None) -> Path:
+    """``<root>/<run>``: the run's folder, always directly inside ``root`` (default
+    :func:`logs_root`); the run name is made filename-safe, names of only dots are refused."""
     root = logs_root() if root is None else root
-    return root / _SAFE.sub("_", run) / f"{_SAFE.sub('_', name)}.rrd"
+    return root / _component("run", run)
+
+
+def rrd_path(run: str, name: str, root: Path | None = None) -> Path:
+    """``<root>/<run>/<name>.rrd`` with both parts made filename-safe (see
+    :func:`run_directory`)."""
+    return run_directory(run, root) / f"{_component('recording', name)}.rrd"
 
 
 def default_blueprint() -> rrb.Blueprint:

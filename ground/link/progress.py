@@ -23,6 +23,46 @@ VERSION = 1
 FILENAME = "mission_state.json"
 
 
+def _num(x: Any) -> bool:
+    return type(x) in (int, float)
+
+
+_FIELD_CHECKS: dict[str, tuple[str, Any]] = {
+    "scenario": ("a string", lambda v: isinstance(v, str)),
+    "seed": ("an integer", lambda v: type(v) is int),
+    "totals": ("a list of numbers", lambda v: isinstance(v, list) and all(map(_num, v))),
+    "vehicle_totals": ("an object of numbers by episode", lambda v: isinstance(v, dict)
+                       and all(isinstance(k, str) and _num(x) for k, x in v.items())),
+    "episode": ("null or an integer >= 0", lambda v: v is None or (type(v) is int and v >= 0)),
+    "step": ("an integer >= 0", lambda v: type(v) is int and v >= 0),
+    "rewards": ("a list of numbers", lambda v: isinstance(v, list) and all(map(_num, v))),
+    "intercepted": ("a list of true/false", lambda v: isinstance(v, list)
+                    and all(isinstance(x, bool) for x in v)),
+    "model_path": ("null or a bare file name", lambda v: v is None or is_bare_name(v)),
+    "extra": ("an object", lambda v: isinstance(v, dict)),
+}
+
+
+def is_bare_name(name: Any) -> bool:
+    """A file name with no folder part (so joined to the state folder it stays inside)."""
+    return (isinstance(name, str) and name not in ("", ".", "..") and "/" not in name
+            and "\\" not in name and "\0" not in name)
+
+
+def check_progress_fields(raw: dict[str, Any]) -> None:
+    """ValueError naming the first field of a progress file with the wrong type (unknown
+    fields are refused too)."""
+    for key in ("scenario", "seed"):
+        if key not in raw:
+            raise ValueError(f"lacks {key!r}")
+    for key, value in raw.items():
+        if key not in _FIELD_CHECKS:
+            raise ValueError(f"unknown field {key!r}")
+        what, ok = _FIELD_CHECKS[key]
+        if not ok(value):
+            raise ValueError(f"{key} must be {what}, got {value!r:.60}")
+
+
 @dataclass
 class MissionProgress:
     """Progress of one mission run.
@@ -83,9 +123,11 @@ class MissionProgress:
             return cls(scenario, int(seed), path=p)
         try:
             raw = json.loads(p.read_text())
-            if raw.get("format") != FORMAT or raw.get("version") != VERSION:
+            if not isinstance(raw, dict) or raw.get("format") != FORMAT \
+                    or raw.get("version") != VERSION:
                 raise ValueError("not a kestrel mission progress file (version 1)")
             raw = {k: v for k, v in raw.items() if k not in ("format", "version")}
+            check_progress_fields(raw)
             prog = cls(**raw, path=p)
         except (OSError, ValueError, TypeError) as exc:
             raise InputError(f"{p}: {exc}") from None

@@ -82,13 +82,14 @@ def load_planner_model(planner: Any, path: str | os.PathLike[str], n_learned: in
 
         try:
             doc = json.loads(p.read_text())
-            if doc.get("format") != MARKOV_FORMAT or doc.get("version") != MARKOV_VERSION:
+            if not isinstance(doc, dict) or doc.get("format") != MARKOV_FORMAT \
+                    or doc.get("version") != MARKOV_VERSION:
                 raise ValueError(f"not a {MARKOV_FORMAT} file (version {MARKOV_VERSION})")
             trs = [Trajectory(d["track_id"], np.asarray(d["t"], float),
                               np.asarray(d["xy"], float).reshape(-1, 2),
                               np.asarray(d["observed"], bool)) for d in doc["trajectories"]]
             model = MarkovModel(**doc["params"])
-        except (OSError, ValueError, KeyError, TypeError) as exc:
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
             raise InputError(f"{p}: {exc}") from None
         planner.predictor.model = model.fit(trs) if trs else model
     else:

@@ -53,6 +53,10 @@ _HEALTH_KEYS = ("pack_id", "cycle", "behaviour_id", "median", "p10", "prob_below
 _ALERT_STATUS = ("none", "pending", "sent")
 
 
+def _no_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not a number JSON allows")
+
+
 def _is_int(x: Any) -> bool:
     return type(x) is int
 
@@ -163,7 +167,7 @@ class StateStore:
         out: dict[int, dict[str, Any]] = {}
         for p in sorted(self.dir.glob("pack_*.json")):
             try:
-                obj = json.loads(p.read_text())
+                obj = json.loads(p.read_text(), parse_constant=_no_constant)
             except (OSError, ValueError) as exc:
                 raise InputError(f"{p}: unreadable monitor state: {exc}") from None
             obj = validate_pack_state(p, obj)
