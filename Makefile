@@ -1,12 +1,13 @@
 # kestrel: two commands from a fresh clone.
 #   make demo   - create the virtual environment if missing, install, run a full simulation run
 #   make test   - create it if missing, install with test extras, run `make lint` and the tests
+#   make test-fast - the tests not marked slow, for local work
 PYTHON ?= python3
 VENV   ?= .venv
 PY      = $(VENV)/bin/python
 PIP     = $(PY) -m pip
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test test-fast lint bench clean
 
 $(VENV)/bin/python:
 	$(PYTHON) -m venv $(VENV)
@@ -33,6 +34,10 @@ lint: $(VENV)/.installed-test
 
 test: lint
 	$(PY) -m pytest -q
+
+# local work: the tests not marked slow (CI runs everything with `make test`)
+test-fast: $(VENV)/.installed-test
+	$(PY) -m pytest -q -m "not slow"
 
 bench: $(VENV)/.installed-test
 	for b in benchmarks/bench_*.py; do $(PY) $$b || exit 1; done
