@@ -196,7 +196,7 @@ class DPGPPredictor:
         hit = self._w_cache.get(history.track_id)
         if hit is not None and hit[0] == key:
             return hit[1]
-        w = np.asarray(self.model.pattern_posterior(history.observed_part()), float)
+        w = np.asarray(self.model.pattern_posterior(history), float)
         self._w_cache[history.track_id] = (key, w)
         return w
 
@@ -233,9 +233,11 @@ class DPGPPredictor:
                 return
             except Exception as exc:  # noqa: BLE001 - fall back to the observed part
                 log.warning("partial-observability update failed (%s); using observed part", exc)
+        # the track with its observed flags: flow tuples come from runs of observed fixes
+        # only, not from chords across the gaps (ground.motion.dpgp.tuples.prepare)
         if self.n_learned_ == 0:
-            self.model.fit([obs])
+            self.model.fit([trajectory])
         else:
-            self.model.add_trajectory(obs)
+            self.model.add_trajectory(trajectory)
         self.n_learned_ += 1
         self._w_cache.clear()

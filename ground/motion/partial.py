@@ -318,13 +318,17 @@ def add_partial(model: DPGP, pt: PartialTrajectory, max_tries: int = 50,
         rng = model.state_.rng
     if not complete_tails:
         pt = observed_span(pt)
-    xy = initial_completion(pt)
-    if fitted and model.n_patterns_ > 0 and len(pt.trajectory.observed_part()) >= 2:
-        post = model.pattern_posterior(pt.trajectory.observed_part())
+    tr = pt.trajectory
+    if fitted and model.n_patterns_ > 0 and len(tr.observed_part()) >= 2:
+        post = model.pattern_posterior(tr)
         j = int(np.argmax(post))
         if j < model.n_patterns_:
             xy, nf = complete(pt, _population(model.pattern_support(j)), rng, max_tries,
                               model.prediction.include_noise)
             model.n_fallback_ = getattr(model, "n_fallback_", 0) + nf
+            model.completion_models_ = []
+            return model.add_trajectory(Trajectory(tr.track_id, tr.t, xy))
+    # no learned pattern to complete the gaps from: learn the observed runs only (a
+    # straight-line completion would cut corners the target did not cut)
     model.completion_models_ = []
-    return model.add_trajectory(Trajectory(pt.trajectory.track_id, pt.trajectory.t, xy))
+    return model.add_trajectory(tr)

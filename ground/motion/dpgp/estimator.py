@@ -37,7 +37,7 @@ from ground.motion.dpgp.prediction import (
 from ground.motion.dpgp.presets import preset_params
 from ground.motion.dpgp.sampler import assign_sequential, sweep
 from ground.motion.dpgp.state import DPGPState
-from ground.motion.dpgp.tuples import descriptor, observed, prepare
+from ground.motion.dpgp.tuples import descriptor, observed, observed_runs, prepare
 from ground.motion.dpgp_prior import DataScale, HyperPrior
 from ground.motion.gp_threads import single_threaded
 from ground.motion.moment_matching import PatternSupport, mix_gaussians
@@ -177,7 +177,7 @@ class DPGP:
         st.Y.append(Y)
         st.ids.append(str(traj.track_id))
         st.desc = np.concatenate([st.desc, descriptor(X)[None]], axis=0)
-        st.dts.append(np.diff(observed(traj).t))
+        st.dts.append(np.concatenate([np.diff(r.t) for r in observed_runs(traj)]))
         st.z.append(-1)
         if st.scale is not None:
             ls = new_loglik_samples(cfg, st, X, Y)
@@ -360,7 +360,7 @@ class DPGP:
             raise ValueError("history has no observed point")
         x0 = obs.xy[-1]
         grid, h = time_grid(horizons_s, st.dt)
-        X, hx, hy = self._history_tuples(cfg, obs)
+        X, hx, hy = self._history_tuples(cfg, history)
         # x ← x + f(x) Δt, moment-matched
         mean, cov = predict_grid(cfg, st, x0, w, np.diff(grid, prepend=0.0), (hx, hy), X)
         return at_horizons(x0, grid, h, mean, cov)
@@ -398,7 +398,7 @@ class DPGP:
         rng = np.random.default_rng(random_state)
         w = self._mode_weights(history, mode, weights, include_new)
         obs = observed(history)
-        X, hx, hy = self._history_tuples(cfg, obs)
+        X, hx, hy = self._history_tuples(cfg, history)
         comps = components(cfg, st, w, nearest_supports(cfg, st, X, w))
         x0 = obs.xy[-1]
         grid, h = time_grid(horizons_s, st.dt)

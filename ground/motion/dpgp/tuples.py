@@ -20,11 +20,18 @@ def observed(traj: Trajectory) -> Trajectory:
     return traj.observed_part() if not traj.observed.all() else traj
 
 
-def prepare(traj: Trajectory, dt: float | None) -> tuple[np.ndarray, np.ndarray]:
-    """Flow-field tuples of one track: positions (m, 2) and derivatives (m, 2) from
-    consecutive *observed* points (§3.1.1), after optional resampling to a fixed ``dt``
-    (linear interpolation; a fixed Δt of the derivatives, footnote 3)."""
-    tr = observed(traj)
+def observed_runs(traj: Trajectory) -> list[Trajectory]:
+    """The maximal runs of consecutive observed fixes of ``traj`` (one run, ``traj`` itself,
+    when every fix was observed)."""
+    m = np.asarray(traj.observed, bool)
+    if m.all():
+        return [traj]
+    edges = np.flatnonzero(np.diff(np.r_[0, m.astype(np.int8), 0]))
+    return [Trajectory(traj.track_id, traj.t[s:e], traj.xy[s:e])
+            for s, e in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def _run_tuples(tr: Trajectory, dt: float | None) -> tuple[np.ndarray, np.ndarray]:
     if len(tr) < 2:
         return np.zeros((0, 2)), np.zeros((0, 2))
     if dt is not None:
@@ -33,6 +40,21 @@ def prepare(traj: Trajectory, dt: float | None) -> tuple[np.ndarray, np.ndarray]
             tt = np.array([tr.t[0], tr.t[-1]])
         tr = Trajectory(tr.track_id, tt, tr.position_at(tt))
     return tr.derivatives()
+
+
+def prepare(traj: Trajectory, dt: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """Flow-field tuples of one track: positions (m, 2) and derivatives (m, 2) of
+    consecutive fixes that were both *observed* (§3.1.1), each run of observed fixes after
+    optional resampling to a fixed ``dt`` (linear interpolation; a fixed Δt of the
+    derivatives, footnote 3). A chord across an unobserved gap, ``(x_b − x_a)/(t_b − t_a)``,
+    is no sample of the flow at ``x_a`` (the target may have turned meanwhile) and gives no
+    tuple; to learn from the gap, complete it first (Algorithm 2,
+    :mod:`ground.motion.partial`)."""
+    parts = [_run_tuples(r, dt) for r in observed_runs(traj)]
+    if len(parts) == 1:
+        return parts[0]
+    return (np.concatenate([p[0] for p in parts]).reshape(-1, 2),
+            np.concatenate([p[1] for p in parts]).reshape(-1, 2))
 
 
 def descriptor(X: np.ndarray) -> np.ndarray:
