@@ -32,6 +32,7 @@ def test_chains_are_seeded_dpgps_and_predict_their_mixture(blocks) -> None:
         singles.append(alone.predict(hist, hz))
     p = ens.predict(hist, hz)
     means = np.stack([s.mean for s in singles])
+    assert np.ptp(means, axis=0).max() > 1e-3  # the chains differ: the average is not one
     # μ = mean of the chains' means; Σ = E[Σ_c] + spread of the means (≥ the average Σ_c)
     np.testing.assert_allclose(p.mean, means.mean(axis=0), rtol=1e-10, atol=1e-9)
     dev = means - p.mean
