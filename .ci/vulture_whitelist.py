@@ -13,3 +13,5 @@ memo  # the `__deepcopy__(self, memo)` protocol names the argument
 _.get_all_actions  # pomdp_py's solvers call these on a rollout policy and a belief
 _.rollout
 _.mpe
+missing_ok  # a stand-in for `Path.unlink(missing_ok=...)` keeps its signature
+_.commands_sent  # bench_link_faults writes its RunResult fields to --json with dataclasses.asdict
