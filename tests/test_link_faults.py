@@ -183,7 +183,7 @@ def test_sigkill_and_restart_with_same_state_resumes(tmp_path):
         os.kill(first.pid, signal.SIGKILL)
         first.wait(5)
         assert not out.exists()
-        assert saved["model_path"] == "model_markov.json" and len(saved["totals"]) == 1
+        assert saved["model_path"] == "model_markov-e1.json" and len(saved["totals"]) == 1
         second = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
         assert second.returncode == 0, second.stderr
         n_done, vstats = heli_report(v)

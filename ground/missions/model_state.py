@@ -40,17 +40,21 @@ def _learned_model(planner: Any) -> Any | None:
     return getattr(pred, "model", None)
 
 
-def save_planner_model(planner: Any, state_dir: str | os.PathLike[str]) -> Path | None:
+def save_planner_model(planner: Any, state_dir: str | os.PathLike[str],
+                       episodes: int | None = None) -> Path | None:
     """Write ``planner``'s learned model into ``state_dir`` atomically; return its path, or
-    None when the planner has nothing learned (pursuit, naive, or no usable track yet)."""
+    None when the planner has nothing learned (pursuit, naive, or no usable track yet).
+    With ``episodes`` the file name carries it (``model_dpgp-e3.npz``), so a new model never
+    replaces the one the progress file still names."""
     model = _learned_model(planner)
     if model is None:
         return None
     d = Path(state_dir)
+    tag = "" if episodes is None else f"-e{int(episodes)}"
     if planner.name == "dpgp":
         from ground.motion.model_io import save_model
 
-        return save_model(model, d / "model_dpgp.npz")
+        return save_model(model, d / f"model_dpgp{tag}.npz")
     if planner.name == "markov":
         trs = [{"track_id": str(tr.track_id), "t": np.asarray(tr.t, float).tolist(),
                 "xy": np.asarray(tr.xy, float).tolist(),
@@ -62,9 +66,31 @@ def save_planner_model(planner: Any, state_dir: str | os.PathLike[str]) -> Path 
                           "self_transition_prior": model.self_transition_prior,
                           "dt": model.dt, "prune": model.prune},
                "trajectories": trs}
-        return _write_atomic(d / "model_markov.json", json.dumps(doc))
+        return _write_atomic(d / f"model_markov{tag}.json", json.dumps(doc))
     raise ValueError(f"planner {planner.name!r} has a learned model of unknown kind "
                      f"{type(model).__name__}; it cannot be saved")
+
+
+def persist_learning(planner: Any, prog: Any, state_dir: str | os.PathLike[str],
+                     episodes: int) -> Path | None:
+    """After an episode: save the model under a new name, then the progress naming it
+    (``prog``: :class:`ground.link.progress.MissionProgress`), then remove older model files.
+
+    A kill between the two writes leaves the progress naming the previous model with the
+    counts that belong to it, so the restart reloads a consistent pair (the last episode's
+    learning is then not in it: the restart resumes from the state before it); a kill after
+    the progress write leaves an unused old file, removed the next time."""
+    path = save_planner_model(planner, state_dir, episodes=episodes)
+    if path is None:
+        return None
+    prog.model_path = path.name
+    prog.extra["model_n_learned"] = int(planner.predictor.n_learned_)
+    prog.extra["model_episodes"] = int(episodes)
+    prog.save()
+    for old in Path(state_dir).glob("model_*"):
+        if old.name != path.name and old.suffix in (".npz", ".json"):
+            old.unlink(missing_ok=True)
+    return path
 
 
 def load_planner_model(planner: Any, path: str | os.PathLike[str], n_learned: int) -> None:

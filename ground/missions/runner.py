@@ -209,7 +209,7 @@ def run_mavlink(settings: MissionSettings, url: str, *, signing_key: bytes | Non
     if settings.runs != 1:
         raise ValueError("a MAVLink mission flies one run (--runs 1)")
     from ground.link.remote_env import LinkTiming, make_remote_env
-    from ground.missions.model_state import load_planner_model, save_planner_model
+    from ground.missions.model_state import load_planner_model, persist_learning
 
     if settings.planner == "dpgp":
         from ground.motion.moment_matching_kernels import warm_up
@@ -257,12 +257,8 @@ def run_mavlink(settings: MissionSettings, url: str, *, signing_key: bytes | Non
             res.total = out.total(-1)
             results.append(res)
             if prog is not None:
-                path = save_planner_model(planner, str(state_dir))
+                path = persist_learning(planner, prog, str(state_dir), flown + 1)
                 if path is not None:
-                    prog.model_path = path.name
-                    prog.extra["model_n_learned"] = int(planner.predictor.n_learned_)
-                    prog.extra["model_episodes"] = flown + 1
-                    prog.save()
                     out.model_path = str(path)
             if on_episode is not None:
                 on_episode(res)
