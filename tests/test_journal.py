@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from test_monitor_core import frames, make_monitor
 
@@ -170,3 +172,19 @@ def test_old_per_pack_files_are_read_once_as_the_start(tmp_path) -> None:
     mon.close()
     shutil.rmtree(ref)
     assert read_state(legacy)[1] == old
+
+
+def test_float_arrays_are_packed_exactly(tmp_path) -> None:
+    from onboard.monitor.journal import pack_floats
+
+    rng = np.random.default_rng(1)
+    joint = (rng.random((20, 452)) ** 40).tolist()  # many tiny values, as a tracker's joint
+    st = {"tracker": {"joint": joint, "grid": list(range(40)), "short": [0.5, 1e-300]}}
+    packed = pack_floats(st)
+    assert "$f64" in packed["tracker"]["joint"] and packed["tracker"]["grid"] == list(range(40))
+    j = Journal(tmp_path)
+    j.open()
+    j.stage(1, st)
+    j.close()
+    assert Journal(tmp_path).open()[1] == st  # bit for bit
+    assert (tmp_path / "journal-0.log").stat().st_size < len(json.dumps(st)) // 2
