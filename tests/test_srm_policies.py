@@ -54,3 +54,15 @@ def test_structure_must_grow():
     b = PolicyStructure.capped(basis, [0.25], [-1.0], [1.0])
     with pytest.raises(InputError, match="nested and growing"):
         PolicyStructure(a.classes + b.classes)
+
+
+def test_restarts_reach_the_vertices_of_the_box():
+    """Half of the restarts are bang-bang (every |φ_i| = l_k), the rest inside the box."""
+    basis = RBFBasis.grid([-1.0, -1.0], [1.0, 1.0], [4, 4])
+    cls = PolicyStructure.capped(basis, [0.0, 50.0], [-50.0], [50.0])[1]
+    draws = cls.sample(9, np.random.default_rng(0))
+    assert draws.shape == (9, 16)
+    assert np.all(np.abs(draws) <= 50.0)
+    at_vertex = np.all(np.abs(draws) == 50.0, axis=1)
+    assert at_vertex.tolist() == [False] * 5 + [True] * 4
+    assert len({tuple(np.sign(r)) for r in draws[5:]}) == 4  # distinct random sign patterns

@@ -151,8 +151,19 @@ class PolicyClass:
         return LinearPolicy(self.basis, self.weights(theta), self.low, self.high)
 
     def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        """``n`` parameter vectors uniform in the box (n, n_params)."""
-        return rng.uniform(-self.cap, self.cap, size=(n, self.n_params))
+        """``n`` restart points (n, n_params): the first ⌈n/2⌉ uniform in the box, the rest at
+        uniformly drawn vertices (every |φ_i| = l_k, random signs).
+
+        The thesis says only "random restarts" (§6.1.2). With actions clipped to the action
+        space the extreme policies (bang-bang, e.g. the pendulum's stabilising
+        φ_i = 50·sign(θ̄_i + θ̇̄_i/3)) sit at the box's vertices, which uniform draws in a
+        16-dimensional box essentially never reach; the same draws serve π̂_k, MR and every
+        supremum of eq. 6.8, so a stronger search also raises R̂ (a weak one under-estimates it).
+        """
+        n_box = (n + 1) // 2
+        box = rng.uniform(-self.cap, self.cap, size=(n_box, self.n_params))
+        signs = rng.choice(np.array([-1.0, 1.0]), size=(n - n_box, self.n_params))
+        return np.vstack([box, self.cap * signs])
 
     def lift(self, theta: np.ndarray, smaller: PolicyClass) -> np.ndarray:
         """Parameters in this class of the policy ``smaller.policy(theta)`` (Π_j ⊆ Π_k)."""

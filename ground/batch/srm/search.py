@@ -172,8 +172,8 @@ def fit_class(
     seeds: tuple[np.ndarray, ...] = (),
 ) -> Evaluation:
     """π̂_k = argmax over Π_k of ``score`` (eq. 6.15 with score V_MFMC − d; MR with V_MFMC):
-    ``n_restarts`` uniform draws in the box plus ``seeds`` (parameters already in Π_k), then
-    local search from the best."""
+    ``n_restarts`` draws in the box (half at its vertices, :meth:`PolicyClass.sample`) plus
+    ``seeds`` (parameters already in Π_k), then local search from the best."""
     thetas = [np.zeros(cls.n_params)] if cls.cap <= 0 else list(cls.sample(config.n_restarts, rng))
     thetas.extend(seeds)
     starts = [evaluator(cls, k, t) for t in thetas]
