@@ -5,11 +5,14 @@
                      [--sweeps N] [--jobs J] [--ks 1,2,5,...] [--quiet]
     onboard evaluate-nested --stand DIR [--stand DIR ...] --json OUT [--seed S] [--sweeps N]
                      [--train-stride S] [--jobs J] [--cache DIR] [--quiet]
+    onboard alert-check --model MODEL --cycles FILE --packs FILE --json OUT
+                     [--threshold-w W] [--persistence L] [--quiet]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from typing import Any
 
@@ -60,7 +63,21 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="train the DP model on every S-th cycle of each pack (default 3)")
     p.add_argument("--jobs", type=int, default=1, help="parallel training jobs (default 1)")
     p.add_argument("--cache", help="directory caching each training job's results (.npz)")
+    p.add_argument("--plots", help="directory for PIT histograms, one PNG per stand")
     p.set_defaults(func=cmd_evaluate_nested)
+    p = sub.add_parser("alert-check", parents=[common],
+                       help="first replacement alert against death for every pack of a stand",
+                       description="Run the monitor's remaining-life tracker over each pack "
+                                   "of a stand the model was not trained on and report how "
+                                   "many cycles before death it first alerts.")
+    p.add_argument("--model", required=True, help="trained model file (JSON)")
+    p.add_argument("--cycles", required=True, help="cooling_cycles.csv (may be gzipped)")
+    p.add_argument("--packs", required=True, help="packs.csv (may be gzipped)")
+    p.add_argument("--json", required=True, help="write the per-pack alerts JSON here")
+    p.add_argument("--threshold-w", type=float, default=50.0, help="alert threshold w")
+    p.add_argument("--persistence", type=float, default=None,
+                   help="behaviour persistence λ (default: the tracker's)")
+    p.set_defaults(func=cmd_alert_check)
 
 
 def _check_sweeps(args: argparse.Namespace) -> None:
@@ -152,6 +169,11 @@ def cmd_evaluate_nested(args: argparse.Namespace) -> int:
         progress=lambda it, total: progress(it, total=total, desc="training jobs",
                                             quiet=args.quiet))
     _write_json_atomic(args.json, out)
+    if args.plots:
+        from onboard.health.plots import plot_pit
+
+        for i, st in enumerate(out["stands"].values()):
+            plot_pit(st, os.path.join(args.plots, f"pit_stand{i}.png"))
     if not args.quiet:
         for name, m in out["across_stands"]["methods"].items():
             cells = " ".join(f"{k}={_fmt_ci(m[k])}" for k in
@@ -167,3 +189,25 @@ def _fmt_ci(e: dict[str, Any]) -> str:
         return "n/a"
     ci = "" if e["ci95"] is None else f"±{e['ci95']:.3g}"
     return f"{e['mean']:.3g}{ci}"
+
+
+def cmd_alert_check(args: argparse.Namespace) -> int:
+    from onboard.health.alertcheck import first_alerts, summarise_alerts
+    from onboard.health.data import load_dataset
+    from onboard.health.dpmixture import CoolingBehaviourModel
+    from onboard.health.life import DEFAULT_PERSISTENCE
+
+    lam = DEFAULT_PERSISTENCE if args.persistence is None else args.persistence
+    if not 0 <= lam < 1 or not args.threshold_w > 0:
+        raise InputError("--persistence must be in [0, 1) and --threshold-w > 0")
+    model = CoolingBehaviourModel.load(args.model)
+    cycles, packs, _ = load_dataset(args.cycles, args.packs)
+    rows = first_alerts(model, cycles, packs, threshold_w=args.threshold_w, persistence=lam)
+    summary = summarise_alerts(rows, args.threshold_w)
+    _write_json_atomic(args.json, {"packs": rows, "summary": summary, "persistence": lam})
+    if not args.quiet:
+        for r in rows:
+            print(f"pack {r['pack']:>4s} life {r['life']:4d} first alert {r['first_alert']} "
+                  f"lead {r['lead']}")
+        print(json.dumps(summary))
+    return 0

@@ -32,9 +32,6 @@ from onboard.health.data import CoolingCycle, load_dataset
 from onboard.health.dpmixture import CoolingBehaviourModel
 from onboard.health.filters import LifeModel, learn_persistence
 
-KMEANS_RESTARTS = 3
-"""k-means restarts in the evaluation (the thesis gives none; 3 keeps the sweep affordable)."""
-
 
 @dataclass(frozen=True)
 class TrainSettings:
@@ -46,6 +43,9 @@ class TrainSettings:
     sigma_l: float = 25.0
     ks: tuple[int, ...] = (1, 2, 5, 10, 20, 50, 100, 200, 300)
     kmeans_ks: tuple[int, ...] = (20, 50, 100, 300)
+    kmeans_restarts: int = 1
+    """k-means restarts (the thesis gives none; 1 is scikit-learn's default for k-means++
+    and keeps the sweep affordable)."""
 
 
 @dataclass(frozen=True)
@@ -101,7 +101,7 @@ def _baselines(train: list[CoolingCycle], r_train: np.ndarray, test: list[Coolin
     csum = np.cumsum(r[idx], axis=1)
     knn = np.stack([csum[:, min(k, kmax) - 1] / min(k, kmax) for k in s.ks])
     kmeans = np.stack([
-        KMeansBaseline(k, n_init=KMEANS_RESTARTS, random_state=s.seed)
+        KMeansBaseline(k, n_init=s.kmeans_restarts, random_state=s.seed)
         .fit_features(x_train, r).predict_features(x_test) for k in s.kmeans_ks])
     return {"naive": NaiveBaseline().fit(train, r).predict(test),
             "linear": np.maximum(lin, 0.0), "knn": knn, "kmeans": kmeans}
@@ -155,5 +155,4 @@ def spread_names() -> tuple[str, ...]:
 
 def settings_dict(s: TrainSettings) -> dict[str, Any]:
     """JSON-ready training settings, with the defaults the thesis leaves open."""
-    return {**asdict(s), "kmeans_restarts": KMEANS_RESTARTS,
-            "dp_alpha_prior": {"shape": 1.0, "rate": 1.0}}
+    return {**asdict(s), "dp_alpha_prior": {"shape": 1.0, "rate": 1.0}}

@@ -13,9 +13,10 @@ shift by −Δ drops the mass below 0 (a pack still sending cooling curves is al
 cycles already survived enter through the survival prior p(l | alive at c) ∝ p_T(c + l). See
 that module for the derivation.
 
-``DEFAULT_PERSISTENCE`` is kestrel's choice (the thesis has no time structure): the value the
-nested cross-validation of ``onboard evaluate-nested`` picks most often on the simulated stand
-(see docs/results/ch4.md); every results file records it.
+``DEFAULT_PERSISTENCE`` is kestrel's choice (the thesis has no time structure): one of the λ
+values among which the nested cross-validation of ``onboard evaluate-nested`` chooses, the one
+the monitor and ``onboard alert-check`` use (docs/results/ch4.md reports how often the nested
+protocol picks each value); every tracker state and alert-check file records it.
 """
 
 from __future__ import annotations

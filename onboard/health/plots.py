@@ -83,3 +83,25 @@ def plot_all(pred: dict[str, np.ndarray], summary: dict[str, Any], out_dir: str,
     fig.savefig(paths[-1], dpi=100, bbox_inches="tight")
     plt.close(fig)
     return paths
+
+
+CALIBRATED = ("dp", "dp_hmm", "dp_per_cycle", "naive", "linear", "knn", "kmeans")
+
+
+def plot_pit(stand_summary: dict[str, Any], out_path: str) -> str:
+    """PIT histograms (all cycles and remaining < 100) of each method of one stand's nested
+    evaluation, beside the thesis's Figs. 4-5 to 4-7 (flat = calibrated)."""
+    methods = [m for m in CALIBRATED if m in stand_summary["methods"]]
+    fig, axes = plt.subplots(2, len(methods), figsize=(2.6 * len(methods), 5), sharey=True)
+    for col, name in enumerate(methods):
+        for row, key in enumerate(("pit_all", "pit_lt100")):
+            h = stand_summary["methods"][name][key]
+            ax = axes[row][col]
+            ax.bar(np.arange(len(h)) / len(h), h, width=1 / len(h), align="edge")
+            ax.axhline(1 / len(h), color="k", lw=0.8, ls=":")
+            ax.set_title(f"{name}\n{'all' if row == 0 else 'remaining < 100'}", fontsize=8)
+    fig.suptitle("PIT of the remaining-life distribution (flat = calibrated)")
+    os.makedirs(os.path.dirname(os.path.abspath(out_path)), exist_ok=True)
+    fig.savefig(out_path, dpi=90, bbox_inches="tight")
+    plt.close(fig)
+    return out_path
