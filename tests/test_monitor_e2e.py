@@ -189,11 +189,21 @@ def test_charger_and_monitor_across_processes_over_can_remote(tmp_path: Path) ->
         server.wait(10)
     s = json.loads(summary_path.read_text())
     pack = s["packs"]["1"]
-    assert pack["cycles_processed"] >= 12 - 3
-    assert s["frames"]["ok_by_kind"]["PackTelemetry"] > 1000
-    assert s["unpaired_telemetry"] <= s["frames"]["lost"] + s["frames"]["bad"]
+    # the same stream replayed in process from a recording is the reference
+    from onboard.health.dpmixture import CoolingBehaviourModel
+
+    ref = Monitor(CoolingBehaviourModel.load(trained_model_path()), None,
+                  threshold_w=alert_threshold(8)).run(log_messages(recorded_log(12)))
+    rp = ref["packs"]["1"]
+    # loopback websocket: nothing lost or corrupted, every cycle accounted for once
+    assert s["frames"]["lost"] == 0 and s["frames"]["bad"] == 0
+    assert pack["cycles_processed"] + sum(pack["rejected"].values()) \
+        + pack["cycles_missed"] == rp["cycles_processed"] + sum(rp["rejected"].values())
+    assert pack["cycles_processed"] == rp["cycles_processed"] >= 10
+    assert pack["last_health"] == rp["last_health"]
     alert_lines = [ln for ln in out.splitlines() if ln.startswith("ALERT")]
-    assert len(alert_lines) == len(s["alerts"]) <= 1
+    assert len(alert_lines) == len(s["alerts"]) == len(ref["alerts"]) == 1
+    assert s["alerts"][0]["cycle"] == ref["alerts"][0]["cycle"]
     assert read_state(tmp_path / "state")[1]["last_cycle"] == pack["last_cycle"]
 
 
