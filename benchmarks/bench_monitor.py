@@ -8,7 +8,14 @@
    cooling rest (segment validation, spike removal, behaviour posterior eqs. 4.7-4.8,
    remaining-life update eq. 4.10, health frames), without and with ``--state`` persistence
    (two fsyncs per cycle). Target < 5 ms.
-3. Peak memory (max RSS) of ``onboard monitor`` replaying a short and a full-life candump log
+3. Durable state per cycle at the store layer, K = 1 .. 512 packs of real state on one
+   monitor: today's whole-file rewrite (the pack's JSON file written atomically: temp file,
+   fsync, rename, fsync of the directory -- the baseline, measured in the same run) against the
+   journal (one checksummed record + one fdatasync per cycle; group commit of a receive batch
+   that completes a cycle of every pack; process-only durability without a flush). Snapshots
+   are included in the timings (mean) when the journal crosses its size bound. Target median
+   < 5 ms, flat in K.
+4. Peak memory (max RSS) of ``onboard monitor`` replaying a short and a full-life candump log
    in a subprocess (``resource.getrusage(RUSAGE_CHILDREN)``), against the named baseline of a
    bare interpreter importing the same modules. Target < 150 MB, and flat in run length.
 
@@ -36,10 +43,13 @@ import numpy as np
 
 from firmware_sim.charger.stand import TestStand
 from firmware_sim.charger.stream import stream_pack
+from kestrel.atomic import write_json_atomic
 from kestrel.can import FrameCodec
 from onboard.health.data import CoolingCycle
 from onboard.health.dpmixture import CoolingBehaviourModel
+from onboard.monitor.journal import encode_record
 from onboard.monitor.monitor import Monitor
+from onboard.monitor.state import StateStore, read_state
 
 BENCH_PACK_SEED = 101
 
@@ -108,6 +118,61 @@ def bench_cycle_update(model: CoolingBehaviourModel, frames: list[can.Message],
             "other_frames_us_mean": float(np.mean(per_frame) * 1e6)}
 
 
+def _stats_ms(dt: list[float]) -> dict[str, float]:
+    a = np.asarray(dt) * 1e3
+    return {"median_ms": float(np.median(a)), "p95_ms": float(np.percentile(a, 95)),
+            "mean_ms": float(a.mean())}
+
+
+def bench_store(template: dict[str, Any], root: Path, k: int, cycles: int) -> dict[str, Any]:
+    """Per-cycle cost of making one pack's new state durable, with ``k`` packs' state."""
+    states = {p: {**template, "pack_id": p} for p in range(k)}
+    out: dict[str, Any] = {"packs": k, "cycles": cycles,
+                           "state_bytes": len(json.dumps(template)),
+                           "record_bytes": len(encode_record(0, template))}
+    d = root / f"rewrite{k}"
+    d.mkdir(parents=True)
+    for p, st in states.items():
+        write_json_atomic(d / f"pack_{p}.json", st, sync_dir=True, sort_keys=True)
+    dt = []
+    for c in range(cycles):
+        p = c % k
+        states[p]["last_cycle"] = c
+        t0 = time.perf_counter()
+        write_json_atomic(d / f"pack_{p}.json", states[p], sync_dir=True, sort_keys=True,
+                          allow_nan=False)
+        dt.append(time.perf_counter() - t0)
+    out["rewrite"] = _stats_ms(dt)
+    for mode in ("power", "process"):
+        store = StateStore(root / f"journal-{mode}{k}", durability=mode)
+        store.load_all()
+        for p, st in states.items():
+            store.stage(p, st)
+        store.commit()
+        dt = []
+        for c in range(cycles):
+            p = c % k
+            states[p]["last_cycle"] = c
+            t0 = time.perf_counter()
+            store.stage(p, states[p])
+            store.commit()
+            dt.append(time.perf_counter() - t0)
+        out[f"journal_{mode}"] = _stats_ms(dt)
+        out[f"journal_{mode}"]["snapshots"] = store.journal.snapshots
+        if mode == "power":  # group commit: one batch completes a cycle of every pack
+            dt = []
+            for b in range(max(1, cycles // k)):
+                t0 = time.perf_counter()
+                for p in range(k):
+                    states[p]["last_cycle"] = cycles + b
+                    store.stage(p, states[p])
+                store.commit()
+                dt.append((time.perf_counter() - t0) / k)
+            out["journal_group_commit"] = _stats_ms(dt)
+        store.close()
+    return out
+
+
 def max_rss_child_mb(cmd: list[str]) -> tuple[float, float]:
     """Run ``cmd`` in a fresh process and return (its max RSS in MB, wall seconds).
 
@@ -128,6 +193,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--model", help="trained model (default: train a small one)")
     ap.add_argument("--json", help="write the numbers here")
+    ap.add_argument("--store-only", action="store_true",
+                    help="only the durable-state comparisons (sections 2 and 3)")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench-monitor-"))
     results: dict[str, Any] = {}
@@ -148,21 +215,43 @@ def main() -> int:
     frames = sink.frames
     results["stream"] = {"frames": len(frames), "death_cycle": summary.death_cycle}
 
-    d = bench_decode(frames[:60000])
+    d = bench_decode(frames[:60000 if not args.store_only else 1000])
     results["decode"] = d
     print(f"decode+validate: FrameCodec {d['codec_fps']:,.0f} frames/s; baseline raw cantools "
           f"decode_message {d['cantools_fps']:,.0f} frames/s (codec/raw = "
           f"{d['codec_over_cantools']:.2f}); target >= 20,000 frames/s "
           f"-> {'OK' if d['codec_fps'] >= 20000 else 'MISSED'}")
 
-    for label, sdir in (("no_state", None), ("with_state", tmp / "state")):
+    runs = (("no_state", None), ("with_state", tmp / "state"))
+    for label, sdir in runs[1:] if args.store_only else runs:
         u = bench_cycle_update(model, frames, sdir)
+        if sdir is not None:
+            results["journal_bytes"] = sum(p.stat().st_size for p in sdir.iterdir())
         results[f"cycle_update_{label}"] = u
         print(f"per-cycle update ({label.replace('_', ' ')}): median {u['median_ms']:.2f} ms, "
               f"p95 {u['p95_ms']:.2f} ms, max {u['max_ms']:.2f} ms over {u['cycles']} cycles; "
               f"other frames {u['other_frames_us_mean']:.1f} us each; target < 5 ms "
               f"-> {'OK' if u['median_ms'] < 5 else 'MISSED'} (median)")
 
+    template = read_state(tmp / "state")[1]
+    results["store"] = []
+    for k in (1, 8, 64, 512):
+        r = bench_store(template, tmp / "store", k, cycles=200)
+        results["store"].append(r)
+        rw, jp, jq, gc = (r["rewrite"], r["journal_power"], r["journal_process"],
+                          r["journal_group_commit"])
+        print(f"durable state, {k:3d} packs ({r['state_bytes']} B as JSON, "
+              f"{r['record_bytes']} B as a record): whole-file rewrite "
+              f"median {rw['median_ms']:.2f} ms (mean {rw['mean_ms']:.2f}); journal "
+              f"median {jp['median_ms']:.2f} ms (mean {jp['mean_ms']:.2f}, "
+              f"{jp['snapshots']} snapshots) = {rw['median_ms'] / jp['median_ms']:.1f}x faster;"
+              f" group commit {gc['median_ms']:.3f} ms/cycle; process-only "
+              f"{jq['median_ms']:.3f} ms; target < 5 ms -> "
+              f"{'OK' if jp['median_ms'] < 5 else 'MISSED'}")
+
+    if args.store_only:
+        _finish(args, results, tmp)
+        return 0
     # baseline: the interpreter with everything the monitor imports, loading the model
     base_mb, _ = max_rss_child_mb([sys.executable, "-c", "import sys, onboard.monitor.cli, "
                                    "onboard.monitor.monitor, onboard.monitor.intake, "
@@ -185,10 +274,14 @@ def main() -> int:
           f"({summary.death_cycle} cycles, "
           f"{len(frames):,} frames, {full_s:.1f} s) {full_mb:.1f} MB; target < 150 MB "
           f"-> {'OK' if full_mb < 150 else 'MISSED'}; with --rrd {rrd_mb:.1f} MB ({rrd_s:.1f} s)")
+    _finish(args, results, tmp)
+    return 0
+
+
+def _finish(args: argparse.Namespace, results: dict[str, Any], tmp: Path) -> None:
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2))
     shutil.rmtree(tmp, ignore_errors=True)
-    return 0
 
 
 if __name__ == "__main__":
