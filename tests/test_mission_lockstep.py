@@ -62,8 +62,17 @@ def test_dpgp_learns_online_across_episodes():
     runs = run_lockstep(s)
     assert len(runs[0]) == 2
     pats = [e.n_patterns for e in runs[0]]
-    assert pats[0] is not None and pats[0] >= 1 and pats[1] >= pats[0] - 1
+    assert all(p is not None and p >= 1 for p in pats)
     assert all(math.isfinite(e.total) for e in runs[0])
+    # the same loop by hand: each episode's tracks are learned (the model grows)
+    env = MissionEnv("blocks", seed=0, max_steps=12)
+    planner = make_planner("dpgp", geometry_from_config(env.config), depth=2, budget_ms=None,
+                           max_branches=2, seed=0)
+    learned = []
+    for e in range(2):
+        fly_episode(env, planner, e)
+        learned.append(planner.predictor.n_learned_)
+    assert 1 <= learned[0] < learned[1]
 
 
 def test_same_seed_same_rewards():
