@@ -25,8 +25,8 @@ demo: $(VENV)/.installed
 	$(PY) -m harness.demo
 
 # The guard rails (configured in pyproject.toml): ruff (style, complexity, parameter count,
-# namespace packages, commented-out code), import-linter (the layers and no import cycles),
-# vulture (dead code).
+# namespace packages, package docstrings, commented-out code), import-linter (the layers and no
+# import cycles), vulture (dead code).
 lint: $(VENV)/.installed-test
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/lint-imports --no-logo --no-cache
