@@ -146,7 +146,6 @@ class Journal:
         self.states: dict[int, dict[str, Any]] = {}
         self.generation = 0
         self.snapshot_bytes = 0
-        self.commits = 0
         self.snapshots = 0
         self.torn_bytes = 0
         self._staged: list[bytes] = []
@@ -229,7 +228,6 @@ class Journal:
             self._size += len(data)
             if sync and self.durability == "power":
                 os.fdatasync(self._fd)
-            self.commits += 1
         if self._size > max(self.min_journal_bytes, 2 * self.snapshot_bytes):
             self.snapshot()
 
