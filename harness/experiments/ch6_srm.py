@@ -41,7 +41,6 @@ class Learners:
 
     delta: float = 0.05
     complexity: str = "eq6.8"
-    centred: bool = True
 
 
 def n_stitched(n_data: int) -> int:
@@ -70,7 +69,7 @@ def run_cell(domain: Domain, scale: Scale, learners: Learners, n_data: int, seed
     starts = rig.reset_batch(n_tilde, np.random.default_rng(start_seed))
     srm = SRM(domain.structure, rig.return_range, delta=learners.delta,
               n_sign_draws=scale.n_sign_draws, search=scale.search,
-              complexity=learners.complexity, centred=learners.centred, seed=fit_seed)
+              complexity=learners.complexity, seed=fit_seed)
     srm.fit(mfmc, starts)
     mr = MR(domain.structure, rig.return_range, search=scale.search, seed=fit_seed)
     mr.fit(mfmc, starts)
@@ -124,7 +123,7 @@ def run_experiment(domain: Domain, scale: Scale, learners: Learners, seed: int,
                       f"SRM {cell['srm_true']:.3f} MR {cell['mr_true']:.3f} "
                       f"bound {cell['srm_bound']:.2f} ({cell['seconds']:.1f} s)", flush=True)
     settings = {**domain_settings(domain, scale), "seed": seed, "delta": learners.delta,
-                "complexity": learners.complexity, "centred": learners.centred,
+                "complexity": learners.complexity, "centred": True,
                 "stitch_ratio": STITCH_RATIO, "n_rollouts": N_ROLLOUTS,
                 "data_policy": "uniformly random", "hoeffding_n": "n_tilde",
                 "dispersion": "0 (no Lipschitz constants given)"}
@@ -159,14 +158,11 @@ def _command(args: argparse.Namespace) -> str:
         parts.append(f"--delta {args.delta}")
     if args.complexity != "eq6.8":
         parts.append(f"--complexity {args.complexity}")
-    if args.uncentred:
-        parts.append("--uncentred")
     return " ".join(parts)
 
 
 def cmd_srm(args: argparse.Namespace) -> int:
-    learners = Learners(delta=check_delta(args.delta), complexity=args.complexity,
-                        centred=not args.uncentred)
+    learners = Learners(delta=check_delta(args.delta), complexity=args.complexity)
     domain = get_domain(args.domain)
     scale = _scale(args, domain)
     for n in scale.sizes:
@@ -200,6 +196,4 @@ def register(subparsers) -> None:
     p.add_argument("--sign-draws", type=int, help="Monte Carlo σ draws in eq. 6.8")
     p.add_argument("--delta", type=float, default=0.05, help="confidence δ in (0, 1)")
     p.add_argument("--complexity", choices=("eq6.8", "eq6.9"), default="eq6.8")
-    p.add_argument("--uncentred", action="store_true",
-                   help="eq. 6.8 on the loss itself, not relative to the zero policy")
     p.set_defaults(func=cmd_srm)

@@ -10,13 +10,12 @@ The thesis prints both as argmin; maximising a lower bound on return is what SRM
 what eq. 2.20 does for risk), so both are argmax here. Ω_k uses the empirical Rademacher
 complexity of eq. 6.8 on per-episode returns (default) or the thesis's eq. 6.9 (variant,
 ``complexity="eq6.9"``), each supremum searched by the optimiser that fits π̂_k
-(:mod:`ground.batch.srm.search`). By default (``centred=True``) the losses inside eq. 6.8 are
-taken relative to the all-zero-weights policy π_0 (in every class of these structures):
-Bartlett & Mendelson (2002, Theorem 8) bound the risk with the complexity of
-φ̃∘F = {φ(y, f(x)) − φ(y, 0)}, not of the loss class itself; without the centring a class
-that merely contains a uniformly bad policy pays (B − A)·2E|Σσ_n|/Ñ ≈ (B − A)·1.6/√Ñ for it.
-``centred=False`` is the thesis's eq. 6.8 taken literally. The same K sign draws are used
-for every class, and class k's supremum starts from everything already evaluated in
+(:mod:`ground.batch.srm.search`). The losses inside eq. 6.8 are taken relative to the
+all-zero-weights policy π_0 (in every class of these structures): Bartlett & Mendelson
+(2002, Theorem 8) bound the risk with the complexity of φ̃∘F = {φ(y, f(x)) − φ(y, 0)}, not
+of the loss class itself. Eq. 6.8 taken literally (no centring) charges even the one-policy
+class (B − A)·2E|Σσ_n|/Ñ ≈ (B − A)·1.6/√Ñ, so it is not offered. The same K sign draws are
+used for every class, and class k's supremum starts from everything already evaluated in
 Π_1 … Π_k, so R̂ never decreases along the structure.
 
 MR (the thesis's "maximum return" learner, Joseph et al. 2013) maximises V_MFMC over the
@@ -75,7 +74,7 @@ class SRM:
 
     ``return_range`` is [A, B] with A ≤ Σ_t ρ ≤ B (eq. 6.7); ``delta`` the confidence δ
     (0.05, not given by the thesis); ``n_sign_draws`` the K Monte Carlo draws of σ in eq. 6.8
-    (20, not given by the thesis); ``centred`` see the module docstring. Learned attributes
+    (20, not given by the thesis). Learned attributes
     after :meth:`fit`: ``k_`` (k̂, 0-based),
     ``theta_``, ``policy_``, ``bound_``, ``classes_`` (a :class:`ClassResult` per class) and
     ``n_evaluations_`` (MFMC calls) and ``signs_`` (the K × Ñ sign draws).
@@ -90,11 +89,9 @@ class SRM:
         n_sign_draws: int = 20,
         search: SearchConfig | None = None,
         complexity: str = "eq6.8",
-        centred: bool = True,
         seed: int = 0,
     ):
         self.structure = structure
-        self.centred = bool(centred)
         self.return_range = check_return_range(return_range)
         self.delta = check_delta(delta)
         if int(n_sign_draws) < 1:
@@ -113,7 +110,7 @@ class SRM:
         signs: np.ndarray | None = None
         floor: np.ndarray | None = None
         first = self.structure[0]
-        self._ref = evaluator(first, 0, np.zeros(first.n_params)).loss if self.centred else 0.0
+        self._ref = evaluator(first, 0, np.zeros(first.n_params)).loss
         fitted: list[np.ndarray] = []
         results: list[ClassResult] = []
         for k, cls in enumerate(self.structure.classes):
@@ -175,7 +172,7 @@ class SRM:
     def describe(self) -> dict:
         """The settings (for results JSON)."""
         return {"delta": self.delta, "n_sign_draws": self.n_sign_draws,
-                "complexity": self.complexity, "centred": self.centred,
+                "complexity": self.complexity, "centred": True,
                 "return_range": list(self.return_range),
                 "search": self.search.as_dict(), "seed": self.seed,
                 "structure": self.structure.describe()}
