@@ -62,11 +62,14 @@ def test_cartpole_wind_acts_like_extra_gravity_and_noise_is_on_psi():
     assert rew[0] == pytest.approx(1.0) and rew[1] == 0.0 and done.tolist() == [False, True]
 
 
-def test_hydro_standin_is_unstable_upright_and_a_stiff_pd_holds_it():
+def test_hydro_standin_is_unstable_and_needs_more_than_a_pd_on_the_angle():
     d = hy.dynamics(hy.HydroParams())
     _, idle = rollout_returns(d, lambda o: np.zeros(len(o)), 50, 500, 0)
-    _, held = rollout_returns(d, lambda o: np.clip(20 * o[:, 1] + 3 * o[:, 3], -1, 1), 50, 500, 0)
-    assert idle.mean() < 150 and held.min() == 500
+    _, pd = rollout_returns(d, lambda o: np.clip(20 * o[:, 1] + 3 * o[:, 3], -1, 1), 50, 500, 0)
+    gain = np.array([-1.91, 3.93, -8.18, 4.54])  # a state feedback found by random search
+    _, held = rollout_returns(d, lambda o: np.clip(o @ gain, -1, 1), 50, 500, 0)
+    # the lags and the ẋ → α coupling defeat a stiff PD on ψ; feedback on ẋ as well holds it
+    assert idle.mean() < 150 and pd.mean() < 150 and held.min() == 500
     # C_N(α): 2π sin α for small α, 2 sin α past stall
     assert hy.normal_force(np.array([1e-3]), 0.35)[0] == pytest.approx(2 * np.pi * 1e-3, rel=1e-3)
     assert hy.normal_force(np.array([1.4]), 0.35)[0] == pytest.approx(2 * np.sin(1.4), rel=1e-3)
