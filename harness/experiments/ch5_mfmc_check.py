@@ -29,11 +29,11 @@ POLICIES = {
     "mountain-car": ("push along the velocity", lambda s: (s[:, 1] > 0).astype(int)),
     "cartpole": ("bang-bang on 10 psi + psi_dot", lambda s: (10 * s[:, 0] + s[:, 2] > 0)
                  .astype(int)),
-    "hydro": ("PD a = clip(20 psi + 3 psi_dot)", lambda s: np.clip(20 * s[:, 1] + 3 * s[:, 3],
-                                                                   -1, 1)[:, None]),
+    "hydro": ("state feedback a = clip(-1.91 x + 3.93 psi - 8.18 x_dot + 4.54 psi_dot)",
+              lambda s: np.clip(s @ np.array([-1.91, 3.93, -8.18, 4.54]), -1, 1)[:, None]),
 }
 SIZES = {"mountain-car": (100, 500, 2500), "cartpole": (200, 1000, 10_000),
-         "hydro": (100, 316, 1000)}
+         "hydro": (316, 1000, 3000)}
 
 
 def _problem(name: str):
