@@ -1,4 +1,4 @@
-"""A real ground station attaches: MAVProxy drives ``firmware-sim heli`` (issue 4, must hold).
+"""A real ground station attaches: MAVProxy drives ``firmware-sim heli``.
 
 Starts ``firmware-sim heli`` and ``mavproxy.py --master=udpin:127.0.0.1:<port> --no-state``
 (HOME in a temp folder), feeds commands on stdin once MAVProxy has detected the vehicle, and

@@ -27,8 +27,8 @@ from pathlib import Path
 from ground.motion.dpgp_options import add_dpgp_argument, parse_dpgp_options
 from kestrel.cli import InputError, common_options
 from kestrel.loopback import add_allow_argument
+from kestrel.mavlink import DEFAULT_GCS_URL
 
-DEFAULT_URL = "udpin:127.0.0.1:14550"
 #: the planner names of :data:`ground.planner.policies.PLANNERS`, repeated here so that
 #: building the parser does not import the planners (filterpy, scipy); a test checks both agree
 PLANNER_CHOICES = ("dpgp", "markov", "pursuit", "naive")
@@ -75,7 +75,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description=__doc__.split("\n\n")[1])
     add_mission_options(p)
     p.add_argument("--mavlink", default=None, metavar="URL",
-                   help=f"the running firmware-sim heli to fly (e.g. {DEFAULT_URL})")
+                   help=f"the running firmware-sim heli to fly (e.g. {DEFAULT_GCS_URL})")
     p.add_argument("--signing-key-file", type=Path, default=None)
     p.add_argument("--timeout", type=float, default=20.0,
                    help="MAVLink: seconds to wait for the vehicle / a world step")

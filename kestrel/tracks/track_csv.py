@@ -1,4 +1,4 @@
-"""The trajectory CSV of DESIGN.md: ``track_id,t_s,x_m,y_m`` (+ ignored extra columns).
+"""The trajectory CSV: ``track_id,t_s,x_m,y_m`` (+ ignored extra columns).
 
 Reading rules (the format is fed by external evaluations, so the reader is lenient where the
 meaning is unambiguous and strict where it is not):

@@ -1,9 +1,9 @@
 """Trajectories as every motion model sees them, and the trajectory CSV format.
 
 A :class:`Trajectory` is one target's time-stamped positions in a local metric frame
-(``track_id,t_s,x_m,y_m`` in DESIGN.md). Timestamps may be irregular. ``observed`` marks which
-points were actually seen (partial observability, thesis §3.3.2); unobserved points, when
-present, are placeholders a model may fill in (Algorithm 2).
+(``track_id,t_s,x_m,y_m``, see docs/formats.md). Timestamps may be irregular. ``observed``
+marks which points were actually seen (partial observability, thesis §3.3.2); unobserved
+points, when present, are placeholders a model may fill in (Algorithm 2).
 """
 
 from __future__ import annotations
