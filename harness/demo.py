@@ -38,6 +38,7 @@ from kestrel.atomic import write_json_atomic
 from kestrel.can import FrameCodec, open_bus
 from kestrel.can.bus import remote_server_command
 from kestrel.cli import InputError, OneLineParser
+from kestrel.mavlink.events import BATTERY_REPLACE
 from kestrel.recording import run_directory
 
 HELI_PACK_ID = 7
@@ -150,8 +151,9 @@ class BatteryGateway(threading.Thread):
                 self.last_life = s
             elif frame.name == "ReplacementAlert":
                 self.alerts.append(s)
-                text = (f"Pack {self.pack_id} replace: P(rem<{int(s['ThresholdCycles'])})="
-                        f"{s['ProbReplace']:.2f} cyc {int(s['Cycle'])}")
+                text = BATTERY_REPLACE(pack_id=self.pack_id,
+                                       threshold_cycles=int(s["ThresholdCycles"]),
+                                       probability=s["ProbReplace"], cycle=int(s["Cycle"]))
                 self.printer(f"ALERT on the CAN bus: pack {self.pack_id} cycle "
                              f"{int(s['Cycle'])}: P(remaining < {int(s['ThresholdCycles'])}) = "
                              f"{s['ProbReplace']:.2f} -> helicopter STATUSTEXT")

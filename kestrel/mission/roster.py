@@ -16,21 +16,15 @@ in the world until the step cap.
 
 from __future__ import annotations
 
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
 
-TEXT_LIMIT = 50
-_HEADER = re.compile(r"ROSTER (\d+) (\d+) targets (\d+) steps$")
-_ENTRY = re.compile(r"ROSTER (\d+) #(\d+) (-?\d+) (-?\d+) (.+)$")
-
-
-def callsign(index: int) -> str:
-    """The callsign the vehicle gives target ``index`` of an episode."""
-    return f"TGT{index + 1:02d}"
+from kestrel.mavlink.events import MAX_TEXT as TEXT_LIMIT
+from kestrel.mavlink.events import ROSTER_ENTRY, ROSTER_HEADER
+from kestrel.mavlink.targets import callsign_for
 
 
 @dataclass(frozen=True)
@@ -64,7 +58,7 @@ class EpisodeRoster:
     def assumed(cls, episode: int, n_targets: int, n_steps: int) -> EpisodeRoster:
         """What a ground station that heard no roster assumes: ``n_targets`` targets named
         by callsign, all in the world for ``n_steps`` steps."""
-        return cls(int(episode), int(n_steps), tuple(callsign(i) for i in range(n_targets)),
+        return cls(int(episode), int(n_steps), tuple(callsign_for(i) for i in range(n_targets)),
                    (0,) * n_targets, (int(n_steps),) * n_targets, complete=False)
 
     @property
@@ -93,10 +87,10 @@ class EpisodeRoster:
     def texts(self) -> list[str]:
         """The STATUSTEXTs that announce this roster (header first)."""
         e = self.episode
-        out = [f"ROSTER {e} {len(self.track_ids)} targets {self.n_steps} steps"]
+        out = [ROSTER_HEADER(episode=e, n_targets=len(self.track_ids), n_steps=self.n_steps)]
         for i, (tid, a, b) in enumerate(zip(self.track_ids, self.first_step, self.last_step,
                                             strict=True)):
-            head = f"ROSTER {e} #{i} {a} {b} "
+            head = ROSTER_ENTRY(episode=e, index=i, first=a, last=b, track_id="")
             out.append(head + tid[:TEXT_LIMIT - len(head)])
         return out
 
@@ -123,17 +117,15 @@ class RosterCollector:
 
     def feed(self, text: str) -> int | None:
         """Digest one STATUSTEXT; the episode it belongs to when it is a roster text."""
-        m = _HEADER.match(text)
-        if m:
-            e = int(m.group(1))
-            self._headers[e] = (int(m.group(2)), int(m.group(3)))
-            return e
-        m = _ENTRY.match(text)
-        if m:
-            e = int(m.group(1))
-            self._entries.setdefault(e, {})[int(m.group(2))] = (
-                int(m.group(3)), int(m.group(4)), m.group(5))
-            return e
+        f = ROSTER_HEADER.parse(text)
+        if f is not None:
+            self._headers[f["episode"]] = (f["n_targets"], f["n_steps"])
+            return f["episode"]
+        f = ROSTER_ENTRY.parse(text)
+        if f is not None:
+            self._entries.setdefault(f["episode"], {})[f["index"]] = (
+                f["first"], f["last"], f["track_id"])
+            return f["episode"]
         return None
 
     def heard(self, episode: int) -> bool:
