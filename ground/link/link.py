@@ -150,6 +150,11 @@ class MavLink:
         return self._reader.positions
 
     @property
+    def quiet_s(self) -> float:
+        """Seconds (monotonic clock) since the last message of any kind arrived."""
+        return time.monotonic() - self._last_rx_any
+
+    @property
     def step_dt_ms(self) -> int | None:
         return self.steps.step_dt_ms
 

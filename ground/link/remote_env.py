@@ -396,8 +396,7 @@ class MavlinkMissionEnv:
             return None  # reports still settling: they come first
         if e in self.clock.vehicle_totals:
             return "ended_by_text"
-        quiet_s = time.monotonic() - getattr(link, "_last_rx_any", time.monotonic())
-        if quiet_s < min(2.0, self.timing.vehicle_timeout_s / 2):
+        if link.quiet_s < min(2.0, self.timing.vehicle_timeout_s / 2):
             return None
         with link.lock:
             t_last = max((smp[0] for smp in link.positions), default=None)
