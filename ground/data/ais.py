@@ -239,22 +239,49 @@ def split_trips(t: np.ndarray, xy: np.ndarray, p: TripParams) -> list[np.ndarray
     # cut[i] True → a trip boundary between fix i and i+1; drop[i] True → fix removed
     cut = (dt > p.max_gap_s) | (speed > p.max_speed_mps)
     drop = np.zeros(n, dtype=bool)
-    # stops: maximal runs of slow steps lasting >= stop_s
-    slow = speed < p.stop_speed_mps
+    _mark_stops(t, speed < p.stop_speed_mps, p.stop_s, cut, drop)
+    shared = _mark_reversals(t, xy, p, cut, drop)
+    trips = _cut_trips(n, cut, shared)
+    out = []
+    for tr in trips:
+        tr = tr[~drop[tr]]
+        tr = _trim_slow(t, xy, tr, p.stop_speed_mps)
+        if _long_enough(t, xy, tr, p):
+            out.append(tr)
+    return out
+
+
+def _mark_stops(
+    t: np.ndarray, slow: np.ndarray, stop_s: float, cut: np.ndarray, drop: np.ndarray
+) -> None:
+    """Mark stops in place: maximal runs of slow steps lasting >= ``stop_s``.
+
+    The fixes strictly inside a stop are dropped and every step of it is a cut.
+    """
+    n = len(t)
     i = 0
     while i < n - 1:
         if slow[i] and not cut[i]:
             j = i
             while j + 1 < n - 1 and slow[j + 1] and not cut[j + 1]:
                 j += 1
-            if t[j + 1] - t[i] >= p.stop_s:
+            if t[j + 1] - t[i] >= stop_s:
                 drop[i + 1:j + 1] = True  # fixes strictly inside the stop
                 cut[i:j + 1] = True
             i = j + 1
         else:
             i += 1
-    # reversals: local maxima of the heading change above threshold; the reversal fix
-    # ends one trip and starts the next (shared[i])
+
+
+def _mark_reversals(
+    t: np.ndarray, xy: np.ndarray, p: TripParams, cut: np.ndarray, drop: np.ndarray
+) -> np.ndarray:
+    """Cut at reversals (in place) and return which fixes two trips share.
+
+    Reversals are local maxima of the heading change above threshold; the reversal fix ends
+    one trip and starts the next (``shared[i]``).
+    """
+    n = len(t)
     ang = _heading_change(t, xy, p.reversal_window_s, p.reversal_min_m)
     rev = ang >= p.reversal_deg
     shared = np.zeros(n, dtype=bool)
@@ -271,6 +298,11 @@ def split_trips(t: np.ndarray, xy: np.ndarray, p: TripParams) -> list[np.ndarray
             k = m + 1
         else:
             k += 1
+    return shared
+
+
+def _cut_trips(n: int, cut: np.ndarray, shared: np.ndarray) -> list[np.ndarray]:
+    """Split fixes ``0..n-1`` into index arrays at the cuts (a shared fix goes in both)."""
     trips: list[np.ndarray] = []
     cur = [0]
     for i in range(n - 1):
@@ -280,18 +312,16 @@ def split_trips(t: np.ndarray, xy: np.ndarray, p: TripParams) -> list[np.ndarray
         else:
             cur.append(i + 1)
     trips.append(np.asarray(cur))
-    out = []
-    for tr in trips:
-        tr = tr[~drop[tr]]
-        tr = _trim_slow(t, xy, tr, p.stop_speed_mps)
-        if len(tr) < p.min_points:
-            continue
-        if t[tr[-1]] - t[tr[0]] < p.min_duration_s:
-            continue
-        if np.linalg.norm(np.ptp(xy[tr], axis=0)) < p.min_distance_m:
-            continue
-        out.append(tr)
-    return out
+    return trips
+
+
+def _long_enough(t: np.ndarray, xy: np.ndarray, tr: np.ndarray, p: TripParams) -> bool:
+    """Whether a trip has enough fixes, lasts long enough and spans far enough."""
+    if len(tr) < p.min_points:
+        return False
+    if t[tr[-1]] - t[tr[0]] < p.min_duration_s:
+        return False
+    return bool(np.linalg.norm(np.ptp(xy[tr], axis=0)) >= p.min_distance_m)
 
 
 def _trim_slow(t: np.ndarray, xy: np.ndarray, idx: np.ndarray, v_min: float) -> np.ndarray:
