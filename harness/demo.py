@@ -132,7 +132,6 @@ class BatteryGateway(threading.Thread):
         self.stop_event = threading.Event()
         self.alerts: list[dict] = []
         self.last_health: dict | None = None
-        self.last_life: dict | None = None
         write_json_atomic(battery_file, {"remaining_pct": 100, "voltage": BATTERY_FULL_V,
                                     "warning": None})
 
@@ -147,8 +146,6 @@ class BatteryGateway(threading.Thread):
             s = dict(frame.signals)
             if frame.name == "PackHealth":
                 self.last_health = s
-            elif frame.name == "PackLife":
-                self.last_life = s
             elif frame.name == "ReplacementAlert":
                 self.alerts.append(s)
                 text = BATTERY_REPLACE(pack_id=self.pack_id,

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from kestrel.mission.rewards import GridShareReward, InterceptTrackReward
+from kestrel.mission.rewards import GridShareReward, InterceptTrackReward, RewardModel
 
 MILE_M = 1609.344
 Box = tuple[float, float, float, float]
@@ -59,7 +59,7 @@ class MissionConfig:
     r_obs_m: float
     n_targets: int
     info: str
-    reward: Any
+    reward: RewardModel
     agent_start: tuple[float, float]
     max_steps: int = 200
     alert_network: bool = False

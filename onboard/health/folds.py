@@ -148,11 +148,6 @@ def cached_task(task: FoldTask, cache_dir: str | None) -> dict[str, np.ndarray]:
     return out
 
 
-def spread_names() -> tuple[str, ...]:
-    """Names of the ``spread`` entries, in order (see :func:`behaviour_spread`)."""
-    return ("within_sd", "overall_sd", "within_iqr", "wide_fraction")
-
-
 def settings_dict(s: TrainSettings) -> dict[str, Any]:
     """JSON-ready training settings, with the defaults the thesis leaves open."""
     return {**asdict(s), "dp_alpha_prior": {"shape": 1.0, "rate": 1.0}}
