@@ -215,42 +215,54 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _predict_eval(args: argparse.Namespace) -> int:
-    from ground.motion.evaluate import plot_results, run_predict_eval
-    from kestrel.tracks.track_csv import read_tracks
-
+def _parse_horizons(text: str) -> list[float]:
+    """The ``--horizons`` list: comma-separated positive seconds."""
     try:
-        horizons = [float(x) for x in args.horizons.split(",") if x.strip()]
+        horizons = [float(x) for x in text.split(",") if x.strip()]
     except ValueError:
-        raise InputError(f"--horizons must be comma-separated seconds, got {args.horizons!r}"
+        raise InputError(f"--horizons must be comma-separated seconds, got {text!r}"
                          ) from None
     if not horizons or any(h <= 0 or not np.isfinite(h) for h in horizons):
         raise InputError("--horizons must be positive seconds")
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    return horizons
+
+
+def _parse_methods(text: str) -> list[str]:
+    """The ``--methods`` list: comma-separated names, none twice."""
+    methods = [m.strip() for m in text.split(",") if m.strip()]
     if not methods:
         raise InputError("--methods is empty")
     if len(set(methods)) != len(methods):
         raise InputError("--methods lists a method twice")
+    return methods
+
+
+def _check_eval_counts(args: argparse.Namespace) -> None:
+    """Reject bad ``--cuts``, ``--ade-step-s``, ``--chains`` and ``--jobs``."""
     if args.cuts < 1:
         raise InputError("--cuts must be >= 1")
     if args.ade_step_s <= 0:
         raise InputError("--ade-step-s must be > 0")
-    from ground.motion.evaluate import make_method
-
     if args.chains < 1 or args.jobs < 1:
         raise InputError("--chains and --jobs must be >= 1")
     if args.chains > 1 and args.dpgp_model:
         raise InputError("--chains fits its own chains; it cannot be used with --dpgp-model")
+
+
+def _load_eval_models(methods: list[str], dpgp_model: list | None) -> dict:
+    """Check the method names and load the fitted DPGP model(s) of ``--dpgp-model``."""
+    from ground.motion.evaluate import make_method
+
     for m in methods:  # validate names before any expensive work
         if m != "dpgp":
             make_method(m)
     models = {}
     if "dpgp" in methods:
         _require_dpgp()
-        if args.dpgp_model:
+        if dpgp_model:
             from ground.motion.model_io import load_model
 
-            loaded = [load_model(f) for f in args.dpgp_model]
+            loaded = [load_model(f) for f in dpgp_model]
             if len(loaded) == 1:
                 models["dpgp"] = loaded[0]
             else:
@@ -260,8 +272,13 @@ def _predict_eval(args: argparse.Namespace) -> int:
                     models["dpgp"] = DPGPChains.from_models(loaded)
                 except ValueError as exc:
                     raise InputError(f"--dpgp-model: {exc}") from None
-    if not 0.0 < args.calibration_level < 1.0:
-        raise InputError("--calibration-level must be in (0, 1)")
+    return models
+
+
+def _read_eval_tracks(args: argparse.Namespace) -> tuple[list, list, list | None]:
+    """The train, test and (optional) calibration tracks, subset and held apart."""
+    from kestrel.tracks.track_csv import read_tracks
+
     train = _subset(read_tracks(args.train), args.max_train, args.seed, "train")
     test = _subset(read_tracks(args.test), args.max_test, args.seed + 1, "test")
     cal = None
@@ -270,16 +287,12 @@ def _predict_eval(args: argparse.Namespace) -> int:
                       "calibration")
         _require_held_out(cal, train, "--train")
         _require_held_out(cal, test, "--test")
-    from ground.motion.dpgp.presets import preset_params
+    return train, test, cal
 
-    opts = (_dpgp_options(args.sweeps, args.track_effect, args.dpgp) if "dpgp" in methods
-            else {})
-    kw = preset_params(DPGP_PRESET, opts)
-    doc = run_predict_eval(train, test, horizons, methods=methods, seed=args.seed,
-                           n_cuts=args.cuts, ade_step_s=args.ade_step_s, models=models,
-                           quiet=args.quiet, dpgp_kwargs=kw, dpgp_chains=args.chains,
-                           n_jobs=args.jobs, calibration=cal,
-                           calibration_level=args.calibration_level)
+
+def _record_eval_inputs(doc: dict, args: argparse.Namespace, methods: list[str],
+                        opts: dict) -> None:
+    """Add the input files and the DPGP configuration that produced the numbers to ``doc``."""
     doc["train_file"], doc["test_file"] = args.train, args.test
     if args.calibration:
         doc["calibration_file"] = args.calibration
@@ -291,6 +304,29 @@ def _predict_eval(args: argparse.Namespace) -> int:
     elif "dpgp" in methods:
         doc["methods"]["dpgp"]["models"] = [str(f) for f in args.dpgp_model]
         doc["methods"]["dpgp"]["chains"] = len(args.dpgp_model)
+
+
+def _predict_eval(args: argparse.Namespace) -> int:
+    from ground.motion.evaluate import plot_results, run_predict_eval
+
+    horizons = _parse_horizons(args.horizons)
+    methods = _parse_methods(args.methods)
+    _check_eval_counts(args)
+    models = _load_eval_models(methods, args.dpgp_model)
+    if not 0.0 < args.calibration_level < 1.0:
+        raise InputError("--calibration-level must be in (0, 1)")
+    train, test, cal = _read_eval_tracks(args)
+    from ground.motion.dpgp.presets import preset_params
+
+    opts = (_dpgp_options(args.sweeps, args.track_effect, args.dpgp) if "dpgp" in methods
+            else {})
+    kw = preset_params(DPGP_PRESET, opts)
+    doc = run_predict_eval(train, test, horizons, methods=methods, seed=args.seed,
+                           n_cuts=args.cuts, ade_step_s=args.ade_step_s, models=models,
+                           quiet=args.quiet, dpgp_kwargs=kw, dpgp_chains=args.chains,
+                           n_jobs=args.jobs, calibration=cal,
+                           calibration_level=args.calibration_level)
+    _record_eval_inputs(doc, args, methods, opts)
     _write_json(args.json, doc)
     if args.plots:
         plot_results(doc, args.plots)
