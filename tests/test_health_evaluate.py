@@ -12,7 +12,7 @@ import pytest
 from onboard.health.baselines import KMeansBaseline, KNNBaseline, LinearBaseline, NaiveBaseline
 from onboard.health.curves import Normalisation, compute_stats, fit_least_squares
 from onboard.health.data import CoolingCycle, remaining_lives
-from onboard.health.evaluate import evaluate, metrics
+from onboard.health.evaluate import EvaluationSettings, evaluate, metrics
 from onboard.health.synthetic import synthetic_stand
 
 
@@ -66,8 +66,9 @@ def test_metrics_by_hand() -> None:
 
 def test_leave_one_pack_out(stand) -> None:
     cycles, packs, rem = stand
-    summary, folds = evaluate(cycles, rem, seed=0, dp_params={"n_sweeps": 2}, ks=(1, 5, 20),
-                              kmeans_ks=(2, 5), thresholds=(10, 50))
+    settings = EvaluationSettings(seed=0, dp_params={"n_sweeps": 2}, ks=(1, 5, 20),
+                                  kmeans_ks=(2, 5), thresholds=(10, 50))
+    summary, folds = evaluate(cycles, rem, settings)
     assert summary["n_packs"] == 4 and summary["n_cycles"] == len(cycles)
     for name in ("dp", "dp_per_cycle", "naive", "linear", "knn", "kmeans"):
         m = summary["methods"][name]

@@ -111,7 +111,7 @@ def _fmt(x: float | None) -> str:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from onboard.health.data import load_dataset
-    from onboard.health.evaluate import evaluate, point_predictions
+    from onboard.health.evaluate import EvaluationSettings, evaluate, point_predictions
 
     _check_sweeps(args)
     if args.jobs < 1:
@@ -129,8 +129,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     cycles, packs, rem = load_dataset(args.cycles, args.packs)
     if len({c.pack_id for c in cycles}) < 2:
         raise InputError(f"{args.cycles}: leave-one-pack-out needs at least two packs")
+    settings = EvaluationSettings(seed=args.seed, dp_params={"n_sweeps": args.sweeps}, ks=ks)
     summary, folds = evaluate(
-        cycles, rem, seed=args.seed, dp_params={"n_sweeps": args.sweeps}, jobs=args.jobs, ks=ks,
+        cycles, rem, settings, jobs=args.jobs,
         progress=lambda it, total: progress(it, total=total, desc="folds", quiet=args.quiet))
     _write_json_atomic(args.json, summary)
     if args.plots:

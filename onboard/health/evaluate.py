@@ -20,8 +20,9 @@ folds* (lowest overall MAE); this favours the baselines. Each sweep entry is rep
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -98,20 +99,37 @@ def metrics(true: np.ndarray, pred: np.ndarray, thresholds: Sequence[int]) -> di
             "mae_remaining_lt_300": mae(true < 300), "roc": roc}
 
 
+@dataclass(frozen=True)
+class EvaluationSettings:
+    """What a leave-one-pack-out evaluation fits and scores.
+
+    seed : seed of every stochastic model; dp_params : keyword arguments of
+    :class:`CoolingBehaviourModel`; ks : the k-NN baseline's candidate k; kmeans_ks : the
+    k-means baseline's candidate k (``None``: the same as ``ks``); thresholds : the remaining-life
+    thresholds ``w`` of the ROC points."""
+
+    seed: int = 0
+    dp_params: Mapping[str, Any] = field(default_factory=dict)
+    ks: Sequence[int] = DEFAULT_KS
+    kmeans_ks: Sequence[int] | None = None
+    thresholds: Sequence[int] = DEFAULT_THRESHOLDS
+
+
 def evaluate(
-    cycles: Sequence[CoolingCycle], remaining: np.ndarray, *, seed: int = 0,
-    dp_params: dict[str, Any] | None = None, ks: Sequence[int] = DEFAULT_KS,
-    kmeans_ks: Sequence[int] | None = None, thresholds: Sequence[int] = DEFAULT_THRESHOLDS,
+    cycles: Sequence[CoolingCycle], remaining: np.ndarray,
+    settings: EvaluationSettings | None = None, *,
     jobs: int = 1, progress: Callable[..., Any] | None = None,
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """Leave-one-pack-out over all packs → (JSON-ready summary, per-fold raw predictions)."""
+    settings = EvaluationSettings() if settings is None else settings
+    seed, ks, thresholds = settings.seed, settings.ks, settings.thresholds
     cycles = list(cycles)
     remaining = np.asarray(remaining)
     packs = sorted({c.pack_id for c in cycles})
     if len(packs) < 2:
         raise ValueError("leave-one-pack-out needs at least two packs")
-    kmeans_ks = tuple(ks if kmeans_ks is None else kmeans_ks)
-    kw = {"seed": seed, "dp_params": dict(dp_params or {}), "ks": tuple(ks),
+    kmeans_ks = tuple(ks if settings.kmeans_ks is None else settings.kmeans_ks)
+    kw = {"seed": seed, "dp_params": dict(settings.dp_params), "ks": tuple(ks),
           "kmeans_ks": kmeans_ks}
     if jobs > 1:
         with ProcessPoolExecutor(max_workers=jobs) as ex:
