@@ -42,7 +42,7 @@ from firmware_sim.world.scenarios import get_scenario
 from ground.missions.runner import fly_episode
 from ground.planner.policies import geometry_from_config, make_planner
 from ground.planner.reference import expectimax_reference
-from ground.planner.search import ForwardSearch
+from ground.planner.search import ForwardSearch, SearchParams
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -166,7 +166,7 @@ def main() -> None:
         tv, tr, agree = [], [], 0
         for pb in sub:
             a, _, cv = timed(fs.plan, pb)
-            ref, _, cr = timed(expectimax_reference, pb, 3, max_branches=3)
+            ref, _, cr = timed(expectimax_reference, pb, 3, SearchParams(max_branches=3))
             tv.append(cv)
             tr.append(cr)
             agree += int(np.allclose(ref, a.q_values, atol=1e-6))

@@ -12,6 +12,7 @@ from ground.planner.problem import PlanningProblem, RewardSpec
 from ground.planner.reference import expectimax_reference
 from ground.planner.search import (
     ForwardSearch,
+    SearchParams,
     outcome_probs,
     outcome_table,
     step_reward,
@@ -37,7 +38,7 @@ def test_vectorised_search_equals_brute_force_expectimax(seed, depth):
     pb = tiny_problem(seed=seed)
     fs = ForwardSearch(max_depth=depth, max_branches=4, budget_ms=None, n_points=32)
     res = fs.plan(pb)
-    ref = expectimax_reference(pb, depth, max_branches=4, n_points=32)
+    ref = expectimax_reference(pb, depth, SearchParams(max_branches=4, n_points=32))
     assert res.depth == depth
     assert np.allclose(res.q_values, ref, atol=1e-8)
     assert res.action == int(np.argmax(ref))
@@ -46,7 +47,7 @@ def test_vectorised_search_equals_brute_force_expectimax(seed, depth):
 def test_limited_branching_matches_reference_too():
     pb = tiny_problem(T=3, D=2, seed=5)
     res = ForwardSearch(max_depth=2, max_branches=2, budget_ms=None).plan(pb)
-    ref = expectimax_reference(pb, 2, max_branches=2)
+    ref = expectimax_reference(pb, 2, SearchParams(max_branches=2))
     assert np.allclose(res.q_values, ref, atol=1e-8)
 
 
@@ -152,7 +153,7 @@ def test_shared_nodes_and_fringe_shortcut_match_reference(negative_information):
         reward=RewardSpec(r_obs=90.0, r_int=30.0, penalise_intercept_step=False),
         negative_information=negative_information, bounds=(0.0, 0.0, 500.0, 500.0))
     res = ForwardSearch(max_depth=D, max_branches=K, budget_ms=None).plan(pb)
-    ref = expectimax_reference(pb, D, max_branches=K)
+    ref = expectimax_reference(pb, D, SearchParams(max_branches=K))
     assert np.allclose(res.q_values, ref, atol=1e-8)
     assert res.action == int(np.argmax(ref))
     # fewer belief nodes were expanded than the tree has internal nodes
@@ -219,7 +220,7 @@ def test_compiled_fringe_equals_numpy_fringe(negative_information, spec):
         a, b = fast.plan(pb), slow.plan(pb)
         assert np.allclose(a.q_values, b.q_values, rtol=0, atol=1e-9)
         assert a.action == b.action and a.nodes == b.nodes
-        ref = expectimax_reference(pb, depth, max_branches=3)
+        ref = expectimax_reference(pb, depth, SearchParams(max_branches=3))
         assert np.allclose(a.q_values, ref, atol=1e-8)
 
 

@@ -15,6 +15,7 @@ import numpy as np
 from ground.belief.disc import split_by_disc, standard_normal_points
 from ground.planner.problem import PlanningProblem
 from ground.planner.search import (
+    SearchParams,
     leaf_value,
     outcome_probs,
     outcome_table,
@@ -23,18 +24,22 @@ from ground.planner.search import (
 )
 
 
-def expectimax_reference(problem: PlanningProblem, depth: int, *, max_branches: int = 1 << 30,
-                         gamma: float = 0.95, n_points: int = 32, heuristic_weight: float = 1.0,
-                         min_branch_prob: float = 1e-6, seed: int = 0,
+def expectimax_reference(problem: PlanningProblem, depth: int,
+                         params: SearchParams | None = None, *,
                          increments: Callable[[int, int, np.ndarray, np.ndarray],
                                               tuple[np.ndarray, np.ndarray]] | None = None
                          ) -> np.ndarray:
     """Root Q-values (A,) by plain recursive expectimax over the same belief MDP.
 
+    ``params``: the search settings (default: :class:`~ground.planner.search.SearchParams`
+    with no limit on the branches, ``max_branches = 2**30``).
     ``increments(d, t, mean, cov) -> (dm, dP)`` recomputes a node's propagation (e.g. by
     calling the motion model again); by default the problem's cached increments are used.
     """
-    z = standard_normal_points(n_points, seed)
+    p = params if params is not None else SearchParams(max_branches=1 << 30)
+    max_branches, gamma, heuristic_weight = p.max_branches, p.gamma, p.heuristic_weight
+    min_branch_prob = p.min_branch_prob
+    z = standard_normal_points(p.n_points, p.seed)
     spec = problem.reward
     T = len(problem.means)
     full = problem.full_information or spec.kind == "cell"

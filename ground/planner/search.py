@@ -171,6 +171,24 @@ def leaf_terms(problem: PlanningProblem, heli: np.ndarray, means: np.ndarray, q:
 
 
 @dataclass(frozen=True)
+class SearchParams:
+    """How the forward search expands and scores its tree (thesis §3.3.1).
+
+    ``max_branches``: observation outcomes kept per action (the most probable K);
+    ``gamma``: discount; ``n_points`` / ``seed``: the standard-normal sample points of the
+    disc statistics; ``heuristic_weight``: weight of the leaf heuristic;
+    ``min_branch_prob``: outcomes less probable than this are pruned.
+    """
+
+    max_branches: int = 4
+    gamma: float = 0.95
+    n_points: int = 32
+    heuristic_weight: float = 1.0
+    min_branch_prob: float = 1e-6
+    seed: int = 0
+
+
+@dataclass(frozen=True)
 class SearchResult:
     """Outcome of one decision.
 
