@@ -16,7 +16,7 @@ from kestrel.can import FrameCodec
 from onboard.monitor import journal as journal_mod
 from onboard.monitor.journal import Journal, decode_records, encode_record
 from onboard.monitor.state import read_state
-from onboard.monitor.testsignals import interleave, pack_frames
+from onboard.monitor.testsignals import SignalShape, interleave, pack_frames
 
 
 def _state(pid: int, k: int) -> dict[str, Any]:
@@ -115,7 +115,8 @@ def _count_syncs(monkeypatch: pytest.MonkeyPatch) -> list[int]:
 
 def test_group_commit_one_fdatasync_per_receive_batch(tmp_path, monkeypatch) -> None:
     codec = FrameCodec()
-    msgs = list(interleave(*[pack_frames(codec, p, 3, seed=p, die=False) for p in range(5)]))
+    alive = SignalShape(die=False)
+    msgs = list(interleave(*[pack_frames(codec, p, 3, seed=p, shape=alive) for p in range(5)]))
     mon = make_monitor(state_dir=tmp_path, heartbeat=False)
     synced = _count_syncs(monkeypatch)
     mon.process_batch(msgs)

@@ -28,7 +28,7 @@ from onboard.monitor.segmenter import (
     spike_mask,
 )
 from onboard.monitor.state import read_state
-from onboard.monitor.testsignals import interleave, pack_frames
+from onboard.monitor.testsignals import SignalShape, interleave, pack_frames
 
 LIFE = 12
 
@@ -64,7 +64,7 @@ def make_monitor(bus: can.BusABC | None = None, **kw: Any) -> Monitor:
 
 
 def frames(pack: int = 1, cycles: int = 6, seed: int = 0, **kw: Any) -> list[can.Message]:
-    return list(pack_frames(FrameCodec(), pack, cycles, seed=seed, **kw))
+    return list(pack_frames(FrameCodec(), pack, cycles, seed=seed, shape=SignalShape(**kw)))
 
 
 def test_cycles_become_health_reports_and_one_alert() -> None:

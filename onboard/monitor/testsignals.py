@@ -10,11 +10,29 @@ encoded with :class:`kestrel.can.FrameCodec`.
 from __future__ import annotations
 
 from collections.abc import Iterator
+from dataclasses import dataclass
 
 import can
 import numpy as np
 
 from kestrel.can import FrameCodec
+
+
+@dataclass(frozen=True)
+class SignalShape:
+    """How :func:`pack_frames` draws a pack's cycles.
+
+    first_cycle : number of the first cycle; rest_s : length of the cooling rest; dt_s : mean
+    sample interval (jittered +-30 %); spike_every : > 0 adds a single-sample voltage spike to
+    every n-th cooling rest; die : end with a phase-4 sample; t0 : simulated time of the first
+    message."""
+
+    first_cycle: int = 0
+    rest_s: float = 2700.0
+    dt_s: float = 30.0
+    spike_every: int = 0
+    die: bool = True
+    t0: float = 0.0
 
 
 def pack_frames(
@@ -23,19 +41,16 @@ def pack_frames(
     cycles: int,
     *,
     seed: int = 0,
-    first_cycle: int = 0,
-    rest_s: float = 2700.0,
-    dt_s: float = 30.0,
-    spike_every: int = 0,
-    die: bool = True,
-    t0: float = 0.0,
+    shape: SignalShape | None = None,
 ) -> Iterator[can.Message]:
     """Frames of ``cycles`` charge -> cool -> discharge cycles of one pack, then phase 4.
 
-    ``dt_s`` is the mean sample interval (jittered +-30 %); ``spike_every`` > 0 adds a
-    single-sample voltage spike to every n-th cooling rest. Message timestamps are simulated
-    seconds from ``t0``.
+    ``shape`` (default :class:`SignalShape`) sets the rest length, the sample interval, the
+    spikes and the start; message timestamps are simulated seconds from ``shape.t0``.
     """
+    shape = SignalShape() if shape is None else shape
+    first_cycle, rest_s, dt_s = shape.first_cycle, shape.rest_s, shape.dt_s
+    spike_every, die, t0 = shape.spike_every, shape.die, shape.t0
     rng = np.random.default_rng(seed)
     clock = t0
 
