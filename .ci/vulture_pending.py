@@ -5,10 +5,3 @@ code, or move a genuine false positive to vulture_whitelist.py with its reason),
 line here, and delete this file when it is empty (and its entry in pyproject.toml).
 """
 
-ReturnEstimate  # unused class (ground/batch/srm/search.py:28)
-model_loaded  # unused variable (ground/missions/runner.py:171)
-env_stats  # unused variable (ground/missions/runner.py:173)
-_.model_loaded  # unused attribute (ground/missions/runner.py:235)
-_.env_stats  # unused attribute (ground/missions/runner.py:276)
-novel_routes  # unused function (ground/motion/novelty.py:19)
-mvar  # unused variable (tests/test_dpgp_model.py:197)

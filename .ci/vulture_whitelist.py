@@ -15,3 +15,5 @@ _.rollout
 _.mpe
 missing_ok  # a stand-in for `Path.unlink(missing_ok=...)` keeps its signature
 _.commands_sent  # bench_link_faults writes its RunResult fields to --json with dataclasses.asdict
+_.model_loaded  # the mission CLI writes MavlinkOutcome fields to its JSON with dataclasses.asdict
+_.env_stats  # the same: a MavlinkOutcome field the mission CLI writes with dataclasses.asdict

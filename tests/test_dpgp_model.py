@@ -194,7 +194,7 @@ def test_flow_and_propagate_shapes_and_mixture() -> None:
     w[0] = 1.0
     mean, var = m.flow(pts, w)
     assert mean.shape == (2, 2) and var.shape == (2, 2) and np.all(var >= 0)
-    mixed, mvar = m.flow(pts, np.r_[np.ones(K), 0.0])
+    mixed, _ = m.flow(pts, np.r_[np.ones(K), 0.0])
     m0, _ = m.flow(pts, np.eye(K)[0])
     m1, _ = m.flow(pts, np.eye(K)[1])
     np.testing.assert_allclose(mixed, 0.5 * (m0 + m1), atol=1e-10)

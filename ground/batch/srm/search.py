@@ -25,11 +25,6 @@ from ground.batch.srm.policies import PolicyClass
 from ground.batch.srm.rademacher import normalised_loss
 
 
-class ReturnEstimate(Protocol):
-    episode_returns: np.ndarray
-    dispersion: float | None
-
-
 class ReturnEstimator(Protocol):
     """What SRM needs from an off-policy estimator: MFMC (:class:`ground.batch.mfmc.MFMC`)
     fits; ``policy`` maps states (p, d_s) to actions (p, d_a)."""
