@@ -244,6 +244,42 @@ class TestStand:
             self.t = end
         self.last_rest_peak_c = max(peak, pack.surface_c)
 
+    def _substep_s(self, charging: bool, cutoff: float) -> float:
+        """Largest integration step now.
+
+        Finer steps close to the end-of-discharge voltage (the cut-off is a comparator) and in
+        the last part of the charge, where the terminations act; a numerical choice only
+        (every step is exact for its constant current)."""
+        c, pack = self.config, self.pack
+        if charging:
+            return c.max_substep_s if pack.max_soc < 0.75 else c.fine_substep_s
+        near = pack.voltage_v < cutoff + 0.3 or pack.min_soc < 0.05
+        return c.fine_substep_s / 3.0 if near else c.max_substep_s
+
+    def _charge_stop(self, temps: deque[tuple[float, float]], elapsed: float,
+                     peak_v: float) -> tuple[str | None, float]:
+        """The charge termination that acts now, if any, and the running voltage peak.
+
+        Over-temperature at any time; after the hold-off, -dV from the peak voltage and a
+        dT/dt over the window (``temps``, updated here with the current surface temperature).
+        """
+        c, n = self.config, self.design.n_cells
+        v, ts = self.pack.voltage_v, self.pack.surface_c
+        temps.append((self.t, ts))
+        while temps[0][0] < self.t - c.dtdt_window_s:
+            temps.popleft()
+        if ts >= c.max_charge_temp_c:
+            return "temperature", peak_v
+        if elapsed < c.termination_holdoff_s:
+            return None, peak_v
+        peak_v = max(peak_v, v)
+        if v <= peak_v - c.neg_delta_v_per_cell * n:
+            return "-dV", peak_v
+        span = self.t - temps[0][0]
+        if span >= 0.5 * c.dtdt_window_s and (ts - temps[0][1]) / span * 60.0 >= c.dtdt_c_per_min:
+            return "dT/dt", peak_v
+        return None, peak_v
+
     def _driven(self, cycle: int, phase: int, current: float,
                 period: float) -> Iterator[Sample | str]:
         """Charge (current > 0) or discharge at constant current until a termination.
@@ -265,43 +301,19 @@ class TestStand:
         reason = "timer"
         last_sample = -math.inf
         while True:
-            elapsed = self.t - t0
-            if elapsed >= timer:
+            if self.t - t0 >= timer:
                 break
-            # finer steps close to the end-of-discharge voltage (the cut-off is a comparator)
-            # and in the last part of the charge, where the terminations act; a numerical
-            # choice only (every step is exact for its constant current).
-            if charging:
-                h = c.max_substep_s if pack.max_soc < 0.75 else c.fine_substep_s
-            else:
-                near = pack.voltage_v < cutoff + 0.3 or pack.min_soc < 0.05
-                h = c.fine_substep_s / 3.0 if near else c.max_substep_s
-            dt = min(h, next_s - self.t, t0 + timer - self.t)
+            dt = min(self._substep_s(charging, cutoff), next_s - self.t, t0 + timer - self.t)
             if dt > 1e-9:
                 pack.step(current, dt, self.ambient(self.t))
                 self.t += dt
-                elapsed = self.t - t0
-                v, ts = pack.voltage_v, pack.surface_c
+                stop: str | None = None
                 if charging:
-                    temps.append((self.t, ts))
-                    while temps[0][0] < self.t - c.dtdt_window_s:
-                        temps.popleft()
-                    if ts >= c.max_charge_temp_c:
-                        reason = "temperature"
-                        break
-                    if elapsed >= c.termination_holdoff_s:
-                        peak_v = max(peak_v, v)
-                        if v <= peak_v - c.neg_delta_v_per_cell * n:
-                            reason = "-dV"
-                            break
-                        span = self.t - temps[0][0]
-                        if span >= 0.5 * c.dtdt_window_s:
-                            rate = (ts - temps[0][1]) / span * 60.0
-                            if rate >= c.dtdt_c_per_min:
-                                reason = "dT/dt"
-                                break
-                elif v <= cutoff:
-                    reason = "cutoff"
+                    stop, peak_v = self._charge_stop(temps, self.t - t0, peak_v)
+                elif pack.voltage_v <= cutoff:
+                    stop = "cutoff"
+                if stop is not None:
+                    reason = stop
                     break
             if self.t >= next_s - 1e-9:
                 # measured even when not recorded: one sensor stream per sample
