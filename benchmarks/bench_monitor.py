@@ -42,7 +42,7 @@ import can
 import numpy as np
 
 from firmware_sim.charger.stand import TestStand
-from firmware_sim.charger.stream import stream_pack
+from firmware_sim.charger.stream import SendOptions, stream_pack
 from kestrel.atomic import write_json_atomic
 from kestrel.can import FrameCodec
 from onboard.health.data import CoolingCycle
@@ -210,8 +210,9 @@ def main() -> int:
     # the full life of one new pack, as the charger streams it, also recorded as candump .log
     full_log, short_log = tmp / "full.log", tmp / "short.log"
     sink = _Sink()
-    summary = stream_pack(sink, BENCH_PACK_SEED, log_path=full_log)
-    stream_pack(_Sink(), BENCH_PACK_SEED, max_cycles=40, log_path=short_log)
+    summary = stream_pack(sink, BENCH_PACK_SEED, options=SendOptions(log_path=full_log))
+    stream_pack(_Sink(), BENCH_PACK_SEED, max_cycles=40,
+                options=SendOptions(log_path=short_log))
     frames = sink.frames
     results["stream"] = {"frames": len(frames), "death_cycle": summary.death_cycle}
 

@@ -11,7 +11,7 @@ import pytest
 
 from firmware_sim.charger.pack import PackDesign
 from firmware_sim.charger.stand import COOL, DEAD, TestStand
-from firmware_sim.charger.stream import stream_pack
+from firmware_sim.charger.stream import SendOptions, stream_pack
 from firmware_sim.cli import main
 from kestrel.can import FrameCodec, open_bus
 from kestrel.cli import InputError
@@ -68,7 +68,8 @@ def test_stream_to_death_decodes_cleanly_on_the_virtual_bus() -> None:
 def test_cycle_limit_stops_without_a_dead_frame_and_charger_frames_are_thinned() -> None:
     chan = _channel()
     with open_bus("virtual", chan) as rx, open_bus("virtual", chan) as tx:
-        summary = stream_pack(tx, pack_seed=1, max_cycles=2, charger_interval_s=120.0)
+        summary = stream_pack(tx, pack_seed=1, max_cycles=2,
+                              options=SendOptions(charger_interval_s=120.0))
         msgs = _drain(rx)
     codec = FrameCodec()
     frames = [codec.decode(m) for m in msgs]
@@ -101,7 +102,7 @@ def test_rate_cap_paces_the_stream() -> None:
     chan = _channel()
     with open_bus("virtual", chan) as tx:
         t0 = time.perf_counter()
-        summary = stream_pack(tx, pack_seed=1, max_cycles=1, rate=20000.0)
+        summary = stream_pack(tx, pack_seed=1, max_cycles=1, options=SendOptions(rate=20000.0))
         wall = time.perf_counter() - t0
     assert wall >= summary.frames_sent / 20000.0 * 0.95
 
@@ -113,4 +114,4 @@ def test_bad_arguments_raise_input_error() -> None:
         with pytest.raises(InputError, match="cycles"):
             stream_pack(tx, 1, max_cycles=0)
         with pytest.raises(InputError, match="rate"):
-            stream_pack(tx, 1, rate=-5.0)
+            stream_pack(tx, 1, options=SendOptions(rate=-5.0))

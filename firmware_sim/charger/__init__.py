@@ -34,7 +34,7 @@ from firmware_sim.charger.stand import (
     StandConfig,
     TestStand,
 )
-from firmware_sim.charger.stream import StreamSummary, stream_pack
+from firmware_sim.charger.stream import SendOptions, StreamHooks, StreamSummary, stream_pack
 
 __all__ = [
     "CHARGE",
@@ -48,7 +48,9 @@ __all__ = [
     "PackParams",
     "PackRecord",
     "Sample",
+    "SendOptions",
     "StandConfig",
+    "StreamHooks",
     "StreamSummary",
     "TestStand",
     "pack_seeds",

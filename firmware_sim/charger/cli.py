@@ -119,14 +119,15 @@ def _run_dataset(args: argparse.Namespace) -> int:
 
 
 def _run_stream(args: argparse.Namespace) -> int:
-    from firmware_sim.charger.stream import open_can_logger, stream_pack
+    from firmware_sim.charger.stream import SendOptions, open_can_logger, stream_pack
 
     design = _design(args)
     if args.log is not None:  # validate the log format before the bus is opened
         open_can_logger(args.log).stop()
     with open_bus(args.can_interface, args.can_channel,
                   allow_non_loopback=args.allow_non_loopback) as bus:
-        summary = stream_pack(bus, args.pack_seed, args.pack_id, args.cycles, rate=args.rate,
-                              realtime=args.realtime, log_path=args.log, design=design)
+        options = SendOptions(rate=args.rate, realtime=args.realtime, log_path=args.log)
+        summary = stream_pack(bus, args.pack_seed, args.pack_id, args.cycles, design=design,
+                              options=options)
     print(summary.line(), file=sys.stdout)
     return 0

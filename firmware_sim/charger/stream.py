@@ -97,21 +97,43 @@ class _Pacer:
             time.sleep(ahead)
 
 
+@dataclass(frozen=True)
+class SendOptions:
+    """How :func:`stream_pack` sends its frames.
+
+    rate : cap on frames per wall-clock second (``None``: as fast as possible); realtime :
+    simulated seconds per wall-clock second (``None``: as fast as possible); charger_interval_s :
+    simulated seconds between ChargerCommand/ChargerStatus pairs; log_path : also record every
+    frame to this python-can log file; codec : the frame codec (a fresh one by default)."""
+
+    rate: float | None = None
+    realtime: float | None = None
+    charger_interval_s: float = 1.0
+    log_path: str | os.PathLike[str] | None = None
+    codec: FrameCodec | None = None
+
+
+@dataclass(frozen=True)
+class StreamHooks:
+    """Control of a running :func:`stream_pack` from outside.
+
+    stop : set this event to stop streaming early (the summary says how far it got);
+    on_sample : called with each stand sample before its frames are sent."""
+
+    stop: threading.Event | None = None
+    on_sample: Callable[[Sample], None] | None = None
+
+
 def stream_pack(
     bus: can.BusABC,
     pack_seed: int,
     pack_id: int = 1,
     max_cycles: int | None = None,
     *,
-    rate: float | None = None,
-    realtime: float | None = None,
-    log_path: str | os.PathLike[str] | None = None,
-    codec: FrameCodec | None = None,
     design: PackDesign | None = None,
     config: StandConfig | None = None,
-    charger_interval_s: float = 1.0,
-    stop: threading.Event | None = None,
-    on_sample: Callable[[Sample], None] | None = None,
+    options: SendOptions | None = None,
+    hooks: StreamHooks | None = None,
 ) -> StreamSummary:
     """Cycle pack ``pack_seed`` on the stand and send its frames on ``bus``.
 
@@ -121,13 +143,15 @@ def stream_pack(
     pack_seed: the pack's seed (the same seed is the same pack as ``TestStand(pack_seed)``).
     pack_id: 0..255, the ``PackId`` of the frames.
     max_cycles: stop after this many cycles (``None``: run until the pack dies).
-    rate: cap on frames per wall-clock second (``None``: as fast as possible).
-    realtime: simulated seconds per wall-clock second (``None``: as fast as possible).
-    log_path: also record every frame to this python-can log file.
-    codec: the frame codec to use (a fresh one by default).
-    stop: set this event to stop streaming early (the summary says how far it got).
-    on_sample: called with each stand sample before its frames are sent.
+    design, config: pack population and stand protocol (defaults by default).
+    options: pacing, charger-frame interval, log file and codec (:class:`SendOptions`).
+    hooks: early stop and a per-sample callback (:class:`StreamHooks`).
     """
+    options = options or SendOptions()
+    hooks = hooks or StreamHooks()
+    rate, realtime, codec = options.rate, options.realtime, options.codec
+    log_path, charger_interval_s = options.log_path, options.charger_interval_s
+    stop, on_sample = hooks.stop, hooks.on_sample
     if not 0 <= pack_id <= 255:
         raise InputError(f"pack id must be in 0..255, got {pack_id}")
     if max_cycles is not None and max_cycles < 1:
