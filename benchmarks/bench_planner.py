@@ -53,6 +53,15 @@ class NumpyFringe(ForwardSearch):
     compiled_fringe = False
 
 
+def _search_k3(cls, depth: int):
+    """``cls`` at ``depth`` with K = 3 branches, unbudgeted; a ``--baseline-rev`` search may
+    predate :class:`SearchParams` and take ``max_branches`` itself."""
+    try:
+        return cls(max_depth=depth, budget_ms=None, params=SearchParams(max_branches=3))
+    except TypeError:
+        return cls(max_depth=depth, max_branches=3, budget_ms=None)
+
+
 def record_problems(planner, env, n_episodes: int, max_problems: int):
     """Fly episodes with ``planner``; keep the decision problems met along the way (with
     their real belief forecasts) and the (wall, cpu) ms each forecast took."""
@@ -135,7 +144,7 @@ def main() -> None:
                 [(f"rev {args.baseline_rev}", old.ForwardSearch)] if old is not None else [])
             res = {}
             for lab, cls in impls:
-                fs = cls(max_depth=depth, max_branches=3, budget_ms=None)
+                fs = _search_k3(cls, depth)
                 rows = [(timed(fs.plan, pb), f) for pb, f in sub]
                 wall = np.array([f[0] + w for (_, w, _), f in rows])
                 cpu = np.array([f[1] + c for (_, _, c), f in rows])
@@ -162,7 +171,7 @@ def main() -> None:
                       f"same Q-values on {same}/{len(sub)} problems")
         # -- baseline: node-by-node expectimax on the same problems --------------------------
         sub = probs[: 5 if args.quick else 10]
-        fs = ForwardSearch(max_depth=3, max_branches=3, budget_ms=None)
+        fs = ForwardSearch(max_depth=3, budget_ms=None, params=SearchParams(max_branches=3))
         tv, tr, agree = [], [], 0
         for pb in sub:
             a, _, cv = timed(fs.plan, pb)

@@ -36,7 +36,8 @@ def tiny_problem(T: int = 2, D: int = 3, seed: int = 0, full: bool = False) -> P
 @pytest.mark.parametrize("depth", [1, 2, 3])
 def test_vectorised_search_equals_brute_force_expectimax(seed, depth):
     pb = tiny_problem(seed=seed)
-    fs = ForwardSearch(max_depth=depth, max_branches=4, budget_ms=None, n_points=32)
+    fs = ForwardSearch(max_depth=depth, budget_ms=None,
+                       params=SearchParams(max_branches=4, n_points=32))
     res = fs.plan(pb)
     ref = expectimax_reference(pb, depth, SearchParams(max_branches=4, n_points=32))
     assert res.depth == depth
@@ -46,7 +47,7 @@ def test_vectorised_search_equals_brute_force_expectimax(seed, depth):
 
 def test_limited_branching_matches_reference_too():
     pb = tiny_problem(T=3, D=2, seed=5)
-    res = ForwardSearch(max_depth=2, max_branches=2, budget_ms=None).plan(pb)
+    res = ForwardSearch(max_depth=2, budget_ms=None, params=SearchParams(max_branches=2)).plan(pb)
     ref = expectimax_reference(pb, 2, SearchParams(max_branches=2))
     assert np.allclose(res.q_values, ref, atol=1e-8)
 
@@ -70,7 +71,8 @@ def test_hand_solved_interception():
         heli=[0.0, 0.0], actions=ACTIONS5, means=[[100.0, 0.0]], covs=[1e-6 * np.eye(2)],
         q=[1.0], dm=np.zeros((2, 1, 2)), dP=np.zeros((2, 1, 2, 2)),
         reward=RewardSpec(r_obs=10.0, r_int=10.0, penalise_intercept_step=False))
-    res = ForwardSearch(max_depth=2, budget_ms=None, gamma=1.0, heuristic_weight=0.0).plan(pb)
+    res = ForwardSearch(max_depth=2, budget_ms=None,
+                        params=SearchParams(gamma=1.0, heuristic_weight=0.0)).plan(pb)
     assert res.action == 1
     assert res.q_values[1] == pytest.approx(-10.0 + 100.0 + 1.0)
     # every other first move cannot intercept within two steps: −10 −10
@@ -152,7 +154,7 @@ def test_shared_nodes_and_fringe_shortcut_match_reference(negative_information):
         dm=rng.normal(0, 15, (D, T, 2)), dP=np.tile(np.eye(2) * 80.0, (D, T, 1, 1)),
         reward=RewardSpec(r_obs=90.0, r_int=30.0, penalise_intercept_step=False),
         negative_information=negative_information, bounds=(0.0, 0.0, 500.0, 500.0))
-    res = ForwardSearch(max_depth=D, max_branches=K, budget_ms=None).plan(pb)
+    res = ForwardSearch(max_depth=D, budget_ms=None, params=SearchParams(max_branches=K)).plan(pb)
     ref = expectimax_reference(pb, D, SearchParams(max_branches=K))
     assert np.allclose(res.q_values, ref, atol=1e-8)
     assert res.action == int(np.argmax(ref))
@@ -214,8 +216,8 @@ def test_compiled_fringe_equals_numpy_fringe(negative_information, spec):
         reward=spec, action_costs=np.array([0.0, -1, -1, -1, -1]),
         negative_information=negative_information, bounds=(0.0, -200.0, 300.0, 200.0))
     for depth in (1, 2, 3):
-        fast = ForwardSearch(max_depth=depth, max_branches=3, budget_ms=None)
-        slow = ForwardSearch(max_depth=depth, max_branches=3, budget_ms=None)
+        fast = ForwardSearch(max_depth=depth, budget_ms=None, params=SearchParams(max_branches=3))
+        slow = ForwardSearch(max_depth=depth, budget_ms=None, params=SearchParams(max_branches=3))
         slow.compiled_fringe = False
         a, b = fast.plan(pb), slow.plan(pb)
         assert np.allclose(a.q_values, b.q_values, rtol=0, atol=1e-9)

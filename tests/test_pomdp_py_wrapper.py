@@ -11,7 +11,7 @@ import pytest
 from ground.planner import pomdp_py_search
 from ground.planner.generative import InterceptionModel
 from ground.planner.problem import PlanningProblem, RewardSpec
-from ground.planner.search import ForwardSearch
+from ground.planner.search import ForwardSearch, SearchParams
 from ground.planner.search_arrays import unique_rows
 from kestrel.cli import InputError
 
@@ -42,7 +42,7 @@ def test_sampled_reward_has_the_search_reward_as_its_mean(spec):
     pb = problem(spec, q=(1.0, 0.0))
     g = InterceptionModel(pb, seed=1)
     roots = g.sample_root(6000)
-    fs = ForwardSearch(max_depth=1, budget_ms=None, n_points=4096)
+    fs = ForwardSearch(max_depth=1, budget_ms=None, params=SearchParams(n_points=4096))
     R = fs._branch(pb, 0, pb.heli[None], pb.means[None], pb.covs[None], pb.q[None],
                    need_cov=False)["R"][0]
     for a in range(len(pb.actions)):

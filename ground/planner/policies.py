@@ -41,7 +41,7 @@ from ground.belief.predictor import (
     psd2,
 )
 from ground.planner.problem import PlanningProblem, RewardSpec
-from ground.planner.search import ForwardSearch
+from ground.planner.search import ForwardSearch, SearchParams
 
 PLANNERS = ("dpgp", "markov", "pursuit", "naive")
 
@@ -264,8 +264,8 @@ def make_planner(name: str, geometry: MissionGeometry, *, depth: int = 3,
     partial track (:func:`ground.motion.partial.add_partial`)."""
     if name not in PLANNERS:
         raise ValueError(f"unknown planner {name!r}; choose from {', '.join(PLANNERS)}")
-    search = ForwardSearch(max_depth=depth, max_branches=max_branches, budget_ms=budget_ms,
-                           seed=seed)
+    search = ForwardSearch(max_depth=depth, budget_ms=budget_ms,
+                           params=SearchParams(max_branches=max_branches, seed=seed))
     q_proc = 0.5 * (geometry.reward.r_int if np.isfinite(geometry.reward.r_int) else 10.0)
     if name == "dpgp":
         from ground.motion.dpgp import DPGP

@@ -232,12 +232,13 @@ class ForwardSearch:
     Parameters
     ----------
     max_depth : deepest lookahead (steps); needs ``problem.horizon >= max_depth``.
-    max_branches : joint observation outcomes kept per AND node (``>= 2**T`` = exact).
     budget_ms : per-decision wall-time budget (``None`` = always search to ``max_depth``).
-    gamma : discount; n_points : integration points per Gaussian (disc masses/moments).
-    heuristic_weight : scale of the fringe heuristic :func:`leaf_value` (0 = none).
-    min_branch_prob : outcomes less likely than this are pruned.
-    seed : seeds the integration points (deterministic search).
+    params : :class:`SearchParams` (default ``SearchParams()``): ``max_branches`` joint
+        observation outcomes kept per AND node (``>= 2**T`` = exact); ``gamma`` discount;
+        ``n_points`` integration points per Gaussian (disc masses/moments);
+        ``heuristic_weight`` scale of the fringe heuristic :func:`leaf_value` (0 = none);
+        ``min_branch_prob`` outcomes less likely than this are pruned; ``seed`` seeds the
+        integration points (deterministic search).
     clock : time source for the budget (injectable for tests).
     """
 
@@ -245,28 +246,23 @@ class ForwardSearch:
     #: numpy version (same values up to float rounding; kept as the tests' reference)
     compiled_fringe: bool = True
 
-    def __init__(self, max_depth: int = 3, max_branches: int = 4,
-                 budget_ms: float | None = 80.0, gamma: float = 0.95, n_points: int = 32,
-                 heuristic_weight: float = 1.0, min_branch_prob: float = 1e-6, seed: int = 0,
+    def __init__(self, max_depth: int = 3, budget_ms: float | None = 80.0,
+                 params: SearchParams | None = None,
                  clock: Callable[[], float] = time.perf_counter) -> None:
+        p = params if params is not None else SearchParams()
         if max_depth < 1:
             raise ValueError(f"max_depth must be >= 1, got {max_depth}")
-        if max_branches < 1:
-            raise ValueError(f"max_branches must be >= 1, got {max_branches}")
+        if p.max_branches < 1:
+            raise ValueError(f"max_branches must be >= 1, got {p.max_branches}")
         if budget_ms is not None and budget_ms <= 0:
             raise ValueError("budget_ms must be positive")
-        if not 0 < gamma <= 1:
+        if not 0 < p.gamma <= 1:
             raise ValueError("gamma must be in (0, 1]")
         self.max_depth = max_depth
-        self.max_branches = max_branches
         self.budget_ms = budget_ms
-        self.gamma = gamma
-        self.n_points = n_points
-        self.heuristic_weight = heuristic_weight
-        self.min_branch_prob = min_branch_prob
-        self.seed = seed
+        self.params = p
         self.clock = clock
-        self.z_ = standard_normal_points(n_points, seed)
+        self.z_ = standard_normal_points(p.n_points, p.seed)
 
     # ---- disc statistics on distinct (belief, position) pairs ----------------------------
     def _disc_stats(self, pb: PlanningProblem, m1: np.ndarray, P1: np.ndarray, h1: np.ndarray,
@@ -370,7 +366,7 @@ class ForwardSearch:
         R = pb.action_costs[None, :] + step_reward(spec, h1, mb, Pb, qb, p_obs, p_int)
         table = outcome_table(T, full)
         probs = outcome_probs(p_obs, table, full)                 # (N, A, C)
-        idx, w = select_branches(probs, self.max_branches, self.min_branch_prob)
+        idx, w = select_branches(probs, self.params.max_branches, self.params.min_branch_prob)
         return {"m1": m1, "P1": P1, "h1": h1, "q": q, "st": st, "p_obs": p_obs,
                 "p_int": p_int, "R": R, "idx": idx, "w": w, "table": table, "full": full}
 
@@ -441,10 +437,11 @@ class ForwardSearch:
             return np.broadcast_to(pb.action_costs, (N, A)).copy(), np.zeros((N, A))
         if self.compiled_fringe and not (pb.full_information or pb.reward.kind == "cell"):
             return fringe_level(pb, d, heli, m, P, q, self.z_, (
-                self.max_branches, self.min_branch_prob, self.heuristic_weight))
+                self.params.max_branches, self.params.min_branch_prob,
+                self.params.heuristic_weight))
         b = self._branch(pb, d, heli, m, P, q, need_cov=False)
         m1, h1, st, w, idx = b["m1"], b["h1"], b["st"], b["w"], b["idx"]
-        wt = self.heuristic_weight
+        wt = self.params.heuristic_weight
         if b["full"]:
             v = leaf_terms(pb, h1, np.broadcast_to(m1[:, None], (N, A, T, 2)),
                            q[:, None] * (1.0 - b["p_int"]), wt).sum(axis=-1)
@@ -469,13 +466,13 @@ class ForwardSearch:
         ``v_leaf`` : values of the deepest level's (deduplicated) children, or ``last`` =
         (R, E[V̂]) of a fringe level expanded by :meth:`_expand_last`."""
         if last is not None:
-            Q = last[0] + self.gamma * last[1]
+            Q = last[0] + self.params.gamma * last[1]
             v, q_root = Q.max(axis=1), Q
         else:
             v = v_leaf
         for lev in reversed(levels):
             ev = np.bincount(lev.parent, weights=lev.w * v[lev.inv], minlength=lev.n * A)
-            Q = lev.R + self.gamma * ev.reshape(lev.n, A)
+            Q = lev.R + self.params.gamma * ev.reshape(lev.n, A)
             v = Q.max(axis=1)
             q_root = Q
         return q_root[0]
@@ -514,7 +511,7 @@ class ForwardSearch:
                     [hc, mc.reshape(-1, 2 * T), qc, Pc.reshape(-1, 4 * T)], axis=1))
                 hc, mc, Pc, qc = hc[first], mc[first], Pc[first], qc[first]
                 levels.append(_Level(R, parent, w, inv, len(m)))
-                v_leaf = leaf_value(problem, hc, mc, qc, self.heuristic_weight)
+                v_leaf = leaf_value(problem, hc, mc, qc, self.params.heuristic_weight)
                 qv = self._backup(levels, v_leaf, A)
                 heli, m, P, q = hc, mc, Pc, qc
             costs.append((len(m) if d == D - 1 else levels[-1].n, (self.clock() - ts) * 1e3))

@@ -32,7 +32,7 @@ from firmware_sim.world.scenarios import get_scenario
 from ground.missions.runner import fly_episode
 from ground.planner.policies import SearchPlanner, geometry_from_config, make_planner
 from ground.planner.pomdp_py_search import PomdpPySearch
-from ground.planner.search import ForwardSearch, SearchResult
+from ground.planner.search import ForwardSearch, SearchParams, SearchResult
 
 
 @dataclass(frozen=True)
@@ -87,8 +87,8 @@ class EqualSims:
     def __init__(self, solver: str, depth: int, max_branches: int, seed: int) -> None:
         self.max_depth = depth
         self.budget_ms: float | None = None
-        self.ref = ForwardSearch(max_depth=depth, max_branches=max_branches, budget_ms=None,
-                                 seed=seed)
+        self.ref = ForwardSearch(max_depth=depth, budget_ms=None,
+                                 params=SearchParams(max_branches=max_branches, seed=seed))
         self.pp = PomdpPySearch(solver, max_depth=depth, budget_ms=None, num_sims=1, seed=seed)
 
     def plan(self, problem: Any) -> SearchResult:
@@ -102,8 +102,8 @@ def _search(name: str, s: CompareSettings, budget: float | None, seed: int) -> A
     if name.endswith("@sims"):
         return EqualSims(base, s.depth, s.max_branches, seed)
     if base == "kestrel":
-        return ForwardSearch(max_depth=s.depth, max_branches=s.max_branches, budget_ms=budget,
-                             seed=seed)
+        return ForwardSearch(max_depth=s.depth, budget_ms=budget,
+                             params=SearchParams(max_branches=s.max_branches, seed=seed))
     return PomdpPySearch(base, max_depth=s.depth, budget_ms=budget, seed=seed)
 
 
