@@ -48,7 +48,7 @@ from kestrel.can import FrameCodec
 from onboard.health.data import CoolingCycle
 from onboard.health.dpmixture import CoolingBehaviourModel
 from onboard.monitor.journal import encode_record
-from onboard.monitor.monitor import Monitor
+from onboard.monitor.monitor import Monitor, MonitorHooks
 from onboard.monitor.state import StateStore, read_state
 
 BENCH_PACK_SEED = 101
@@ -104,7 +104,7 @@ def bench_decode(frames: list[can.Message], repeats: int = 3) -> dict[str, float
 def bench_cycle_update(model: CoolingBehaviourModel, frames: list[can.Message],
                        state_dir: Path | None) -> dict[str, float]:
     reports: list[Any] = []
-    mon = Monitor(model, None, state_dir=state_dir, on_health=reports.append)
+    mon = Monitor(model, None, state_dir=state_dir, hooks=MonitorHooks(on_health=reports.append))
     per_cycle, per_frame = [], []
     for m in frames:
         n = len(reports)

@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 
 from kestrel.can import FrameCodec
 from kestrel.can.e2e import crc8_sae_j1850
-from onboard.monitor.monitor import Monitor
+from onboard.monitor.monitor import Monitor, MonitorHooks, MonitorSettings
 from onboard.monitor.segmenter import (
     RestSegmenter,
     Sample,
@@ -58,9 +58,18 @@ class CountingTracker:
         return cls(int(st["n"]), float(st["acc"]))
 
 
+def monitor_options(**kw: Any) -> dict[str, Any]:
+    """Monitor keyword arguments from flat ones: settings and hooks fields grouped."""
+    names = {f: set(c.__dataclass_fields__) for f, c in (("settings", MonitorSettings),
+                                                         ("hooks", MonitorHooks))}
+    grouped = {g: {k: kw.pop(k) for k in list(kw) if k in n} for g, n in names.items()}
+    return {"settings": MonitorSettings(**grouped["settings"]),
+            "hooks": MonitorHooks(**grouped["hooks"]), **kw}
+
+
 def make_monitor(bus: can.BusABC | None = None, **kw: Any) -> Monitor:
-    return Monitor(None, bus, tracker_factory=CountingTracker,
-                   tracker_loader=CountingTracker.from_state, **kw)
+    return Monitor(None, bus, **monitor_options(tracker_factory=CountingTracker,
+                                                tracker_loader=CountingTracker.from_state, **kw))
 
 
 def frames(pack: int = 1, cycles: int = 6, seed: int = 0, **kw: Any) -> list[can.Message]:

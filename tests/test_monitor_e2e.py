@@ -28,7 +28,7 @@ from test_monitor_support import (
 
 from kestrel.can import FrameCodec, open_bus, socketcan_available
 from onboard.monitor.intake import bus_messages, log_messages
-from onboard.monitor.monitor import Monitor
+from onboard.monitor.monitor import Monitor, MonitorHooks, MonitorSettings
 from onboard.monitor.outputs import HealthReport
 from onboard.monitor.state import read_state
 
@@ -65,7 +65,8 @@ def _live_run(channel: str, log_path: Path | None = None, **kw) -> tuple[Monitor
 
         th = threading.Thread(target=charger, daemon=True)
         th.start()
-        mon = Monitor(trained_model(), mon_bus, on_health=reports.append, **kw)
+        mon = Monitor(trained_model(), mon_bus, settings=MonitorSettings(**kw),
+                      hooks=MonitorHooks(on_health=reports.append))
         msgs = bus_messages(mon_bus, idle_timeout=1.0)  # ends once the charger has finished
         summary = mon.run(msgs)
         th.join(5)
@@ -100,7 +101,7 @@ def test_live_and_replayed_log_give_identical_health(tmp_path: Path) -> None:
     mon, s, (live, _) = _live_run("e2e-replay", log_path=log_path)
     assert len(live) >= CYCLES - 4
     replayed: list[HealthReport] = []
-    mon2 = Monitor(trained_model(), None, on_health=replayed.append)
+    mon2 = Monitor(trained_model(), None, hooks=MonitorHooks(on_health=replayed.append))
     s2 = mon2.run(log_messages(log_path))
     assert replayed == live
     assert s2["packs"] == s["packs"]
@@ -193,7 +194,7 @@ def test_charger_and_monitor_across_processes_over_can_remote(tmp_path: Path) ->
     from onboard.health.dpmixture import CoolingBehaviourModel
 
     ref = Monitor(CoolingBehaviourModel.load(trained_model_path()), None,
-                  threshold_w=alert_threshold(8)).run(log_messages(recorded_log(12)))
+                  settings=MonitorSettings(threshold_w=alert_threshold(8))).run(log_messages(recorded_log(12)))
     rp = ref["packs"]["1"]
     # loopback websocket: nothing lost or corrupted, every cycle accounted for once
     assert s["frames"]["lost"] == 0 and s["frames"]["bad"] == 0
@@ -241,8 +242,9 @@ def _rrd_series(path: Path, entity: str, column: str) -> list[tuple[int, object]
 def test_rrd_written_and_verified(tmp_path: Path) -> None:
     rrd = tmp_path / "monitor.rrd"
     reports: list[HealthReport] = []
-    with Monitor(trained_model(), None, rrd=rrd, threshold_w=alert_threshold(8),
-                 on_health=reports.append) as mon:
+    with Monitor(trained_model(), None, rrd=rrd,
+                 settings=MonitorSettings(threshold_w=alert_threshold(8)),
+                 hooks=MonitorHooks(on_health=reports.append)) as mon:
         s = mon.run(log_messages(recorded_log()))
     assert s["alerts"]
     rerun = shutil.which("rerun", path=str(VENV_BIN)) or str(VENV_BIN / "rerun")

@@ -109,7 +109,7 @@ def alert_threshold(target_cycle: int, cycles: int = 40, p: float = 0.5) -> floa
     mid-stream whatever the trained model predicts)."""
     from onboard.health.life import RemainingLifeTracker
     from onboard.monitor.intake import log_messages
-    from onboard.monitor.monitor import Monitor
+    from onboard.monitor.monitor import Monitor, MonitorHooks
 
     model = trained_model()
     pmfs: dict[int, np.ndarray] = {}
@@ -120,8 +120,9 @@ def alert_threshold(target_cycle: int, cycles: int = 40, p: float = 0.5) -> floa
             pmfs[cycle] = est.pmf
             return est
 
-    Monitor(model, None, tracker_factory=lambda: Capture(model),
-            tracker_loader=lambda s: Capture.from_state(model, s)).run(
+    Monitor(model, None, hooks=MonitorHooks(
+        tracker_factory=lambda: Capture(model),
+        tracker_loader=lambda s: Capture.from_state(model, s))).run(
         log_messages(recorded_log(cycles)))
     order = sorted(pmfs)
     cdf = np.cumsum(np.stack([pmfs[c] for c in order]), axis=1)  # P(l <= x)

@@ -15,7 +15,10 @@ In-process use (e.g. a demo)::
 """
 
 from onboard.monitor.intake import bus_messages, log_messages
-from onboard.monitor.monitor import AlertEvent, Monitor
+from onboard.monitor.monitor import AlertEvent, Monitor, MonitorHooks, MonitorSettings
 from onboard.monitor.outputs import HealthReport
 
-__all__ = ["AlertEvent", "HealthReport", "Monitor", "bus_messages", "log_messages"]
+__all__ = [
+    "AlertEvent", "HealthReport", "Monitor", "MonitorHooks", "MonitorSettings", "bus_messages",
+    "log_messages",
+]

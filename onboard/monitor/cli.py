@@ -90,7 +90,7 @@ def format_summary(s: dict[str, Any]) -> str:
 def main(args: argparse.Namespace) -> int:
     from onboard.health.dpmixture import CoolingBehaviourModel
     from onboard.monitor.intake import LogStats, bus_messages, log_messages
-    from onboard.monitor.monitor import Monitor
+    from onboard.monitor.monitor import Monitor, MonitorHooks, MonitorSettings
 
     if args.idle_timeout is not None and not args.idle_timeout > 0:
         raise InputError("--idle-timeout must be > 0 seconds")
@@ -110,11 +110,11 @@ def main(args: argparse.Namespace) -> int:
                     allow_non_loopback=args.allow_non_loopback) if use_bus else None)
     try:
         try:
-            mon = Monitor(
-                model, bus, state_dir=args.state, rrd=args.rrd, threshold_w=args.threshold_w,
-                alert_probability=args.alert_probability, model_id=_file_sha256(model_path),
-                on_alert=on_alert, durability=args.durability,
-            )
+            settings = MonitorSettings(
+                threshold_w=args.threshold_w, alert_probability=args.alert_probability,
+                model_id=_file_sha256(model_path), durability=args.durability)
+            mon = Monitor(model, bus, settings=settings, hooks=MonitorHooks(on_alert=on_alert),
+                          state_dir=args.state, rrd=args.rrd)
         except ValueError as exc:
             raise InputError(str(exc)) from None
         with mon:

@@ -120,6 +120,52 @@ class PackRuntime:
         }
 
 
+@dataclass(frozen=True)
+class MonitorSettings:
+    """What a :class:`Monitor` decides and how it persists.
+
+    threshold_w, alert_probability:
+        Alert when ``P(remaining < threshold_w) >= alert_probability`` (thesis §4.2.2).
+    model_id:
+        Identity of the model (e.g. the model file's sha256), stored in the state so that a
+        state directory is never resumed with another model.
+    segmenter:
+        Validation limits for the cooling rests (``None``: :class:`SegmenterConfig` defaults).
+    heartbeat:
+        Send MonitorHeartbeat about once per simulated second of traffic: when a sample
+        moves the simulated clock past the next whole second. Where samples are sparser
+        than 1 Hz (the stand samples every 20-60 s) that is one heartbeat per sample -- the
+        monitor never bursts several heartbeats for one sample.
+    durability:
+        ``"power"`` (fdatasync at every commit) or ``"process"`` (write only), see
+        :mod:`onboard.monitor.journal`.
+    """
+
+    threshold_w: float = 50.0
+    alert_probability: float = 0.5
+    model_id: str = ""
+    segmenter: SegmenterConfig | None = None
+    heartbeat: bool = True
+    durability: str = "power"
+
+
+@dataclass(frozen=True)
+class MonitorHooks:
+    """The pluggable parts of a :class:`Monitor`.
+
+    tracker_factory, tracker_loader:
+        Build a fresh tracker / restore one from its state; default
+        ``RemainingLifeTracker(model, ...)`` and ``RemainingLifeTracker.from_state``.
+    on_alert, on_health:
+        Callbacks for each alert sent / each completed cycle's report.
+    """
+
+    tracker_factory: Callable[[], LifeTracker] | None = None
+    tracker_loader: Callable[[dict[str, Any]], LifeTracker] | None = None
+    on_alert: Callable[[AlertEvent], None] | None = None
+    on_health: Callable[[HealthReport], None] | None = None
+
+
 class Monitor:
     """Embedded-style battery monitor for every pack on one bus.
 
@@ -135,23 +181,12 @@ class Monitor:
     rrd:
         Path of a rerun recording to write (per-cycle curves, life band, alerts), an open
         ``rr.RecordingStream``, or ``None``.
-    threshold_w, alert_probability:
-        Alert when ``P(remaining < threshold_w) >= alert_probability`` (thesis §4.2.2).
-    model_id:
-        Identity of the model (e.g. the model file's sha256), stored in the state so that a
-        state directory is never resumed with another model.
-    segmenter:
-        Validation limits for the cooling rests.
-    tracker_factory, tracker_loader:
-        Build a fresh tracker / restore one from its state; default
-        ``RemainingLifeTracker(model, ...)`` and ``RemainingLifeTracker.from_state``.
-    on_alert, on_health:
-        Callbacks for each alert sent / each completed cycle's report.
-    heartbeat:
-        Send MonitorHeartbeat about once per simulated second of traffic: when a sample
-        moves the simulated clock past the next whole second. Where samples are sparser
-        than 1 Hz (the stand samples every 20-60 s) that is one heartbeat per sample -- the
-        monitor never bursts several heartbeats for one sample.
+    settings:
+        What the monitor decides and how it persists (:class:`MonitorSettings`).
+    hooks:
+        Tracker construction and the callbacks (:class:`MonitorHooks`).
+    codec:
+        The frame codec of the bus (a fresh :class:`kestrel.can.FrameCodec` by default).
     """
 
     def __init__(
@@ -159,20 +194,19 @@ class Monitor:
         model: Any,
         bus_out: can.BusABC | None = None,
         *,
+        settings: MonitorSettings | None = None,
+        hooks: MonitorHooks | None = None,
         state_dir: str | Path | None = None,
         rrd: Any = None,
-        threshold_w: float = 50.0,
-        alert_probability: float = 0.5,
-        model_id: str = "",
-        segmenter: SegmenterConfig | None = None,
-        tracker_factory: Callable[[], LifeTracker] | None = None,
-        tracker_loader: Callable[[dict[str, Any]], LifeTracker] | None = None,
-        on_alert: Callable[[AlertEvent], None] | None = None,
-        on_health: Callable[[HealthReport], None] | None = None,
-        heartbeat: bool = True,
         codec: FrameCodec | None = None,
-        durability: str = "power",
     ) -> None:
+        settings = settings or MonitorSettings()
+        hooks = hooks or MonitorHooks()
+        threshold_w, alert_probability = settings.threshold_w, settings.alert_probability
+        model_id, segmenter = settings.model_id, settings.segmenter
+        heartbeat, durability = settings.heartbeat, settings.durability
+        tracker_factory, tracker_loader = hooks.tracker_factory, hooks.tracker_loader
+        on_alert, on_health = hooks.on_alert, hooks.on_health
         if not (math.isfinite(threshold_w) and threshold_w > 0):
             raise ValueError(f"threshold_w must be a finite number > 0, got {threshold_w}")
         if not (0.0 < alert_probability <= 1.0):
