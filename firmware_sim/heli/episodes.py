@@ -35,6 +35,9 @@ texts by the new episode), which a ground station that got the first drops as a 
 of its datagrams a step is then lost with probability 0.09 instead of 0.3, and a four-text
 roster arrives whole with probability 0.91⁴ ≈ 0.69 instead of 0.7⁴ ≈ 0.24. The number of
 copies is chosen here (the thesis has no link); a ``.tlog`` records each message once.
+The roster is repeated in the datagrams of the episode's first :data:`ROSTER_STEPS` steps
+(the texts name their episode, so a repeat is idempotent): a ground station that lost the
+first step's datagrams still has the roster with the first step it joins at.
 The reward is the scenario's reward model (§3.3.2) on
 the true world.
 """
@@ -60,6 +63,9 @@ from kestrel.mavlink.targets import (
     encode_velocity,
     icao_for,
 )
+
+#: the episode's first steps whose datagrams repeat its roster (module docstring)
+ROSTER_STEPS = 3
 
 
 class Episodes:
@@ -88,6 +94,7 @@ class Episodes:
         self._t0 = 0.0
         self._last_xy = np.zeros(2)
         self._step_texts: list[str] = []
+        self._roster_texts: list[str] = []
         self._echoes: list[bytes] = []
 
     @property
@@ -141,8 +148,9 @@ class Episodes:
             if self.reset_position and self.episode > 0:
                 ctx.vehicle.teleport(self.start_xy())
         self._last_xy = ctx.vehicle.heli.xy.copy()
+        self._roster_texts = world.roster(self.episode).texts()  # which targets, when
         self._announce([events.EPISODE_START(episode=self.episode, n_targets=world.n_targets),
-                        *world.roster(self.episode).texts()])  # which targets, when
+                        *self._roster_texts])
         alerts = []
         if cfg.alert_network:
             for i, tr in enumerate(world.tracks):
@@ -161,6 +169,8 @@ class Episodes:
                                        moved)
         self._announce([events.INTERCEPT(callsign=self.callsigns[i])
                         for i in np.flatnonzero(after & ~self.intercepted)])
+        if k < ROSTER_STEPS:  # the roster again, for a ground station that lost step 0
+            self._announce(self._roster_texts)
         self.intercepted = after
         self.ep_reward += float(r)
         self._report_targets()
