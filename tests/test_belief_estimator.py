@@ -189,12 +189,17 @@ def test_mission_planner_uses_the_mission_preset_and_passes_complete_tails():
     """make_planner("dpgp") builds its model from the named mission preset (ρ = 0.04, plain
     Gibbs), overrides on top, and hands ``complete_tails`` to Algorithm 2's online step."""
     from firmware_sim.world.mission_env import MissionEnv
-    from ground.planner.policies import MISSION_DPGP_PRESET, geometry_from_config, make_planner
+    from ground.planner.policies import (
+        MISSION_DPGP_PRESET,
+        PredictorOptions,
+        geometry_from_config,
+        make_planner,
+    )
 
     assert MISSION_DPGP_PRESET == "mission"
     geo = geometry_from_config(MissionEnv("corridor", seed=0).config)
-    pl = make_planner("dpgp", geo, seed=3, dpgp_params={"sampler.n_sweeps": 2},
-                      complete_tails=True)
+    pl = make_planner("dpgp", geo, seed=3, predictor=PredictorOptions(
+        dpgp_params={"sampler.n_sweeps": 2}, complete_tails=True))
     m = pl.predictor.model
     assert m.kernel.track_effect == 0.04 and m.sampler.n_split_merge == 0
     assert m.sampler.n_sweeps == 2 and m.random_state == 3

@@ -11,7 +11,7 @@ import pytest
 from firmware_sim.world.mission_env import MissionEnv
 from ground.missions.results import ci95_halfwidth, sliding_window
 from ground.missions.runner import MissionSettings, fly_episode
-from ground.planner.policies import geometry_from_config, make_planner
+from ground.planner.policies import PredictorOptions, geometry_from_config, make_planner
 from harness.cli import main as lab_main
 from harness.missions.lockstep import run_lockstep
 
@@ -128,9 +128,11 @@ def test_markov_resolution_and_track_effect_options_reach_the_planner(tmp_path, 
     from ground.missions.runner import MissionSettings
 
     geo = geometry_from_config(MissionEnv("corridor", seed=0).config)
-    pl = make_planner("markov", geo, markov_cell_m=20.0, markov_velocity_bins=4)
+    pl = make_planner("markov", geo,
+                      predictor=PredictorOptions(markov_cell_m=20.0, markov_velocity_bins=4))
     assert pl.predictor.model.cell_size == 20.0 and pl.predictor.model.n_velocity_bins == 4
-    dp = make_planner("dpgp", geo, dpgp_params={"kernel.track_effect": 0.0})
+    dp = make_planner("dpgp", geo,
+                      predictor=PredictorOptions(dpgp_params={"kernel.track_effect": 0.0}))
     assert dp.predictor.model.kernel.track_effect == 0.0
     res = run_lockstep(MissionSettings("corridor", "markov", 2, planner_kwargs={
         "markov_cell_m": 20.0, "markov_velocity_bins": 4}))

@@ -25,7 +25,12 @@ from typing import Any
 
 import numpy as np
 
-from ground.planner.policies import SearchPlanner, geometry_from_config, make_planner
+from ground.planner.policies import (
+    PredictorOptions,
+    SearchPlanner,
+    geometry_from_config,
+    make_planner,
+)
 
 
 @dataclass
@@ -225,7 +230,7 @@ def run_mavlink(settings: MissionSettings, url: str, *, signing_key: bytes | Non
         planner = make_planner(settings.planner, geometry_from_config(env.config),
                                depth=settings.depth, budget_ms=settings.budget_ms,
                                max_branches=settings.max_branches, seed=settings.seed,
-                               **settings.planner_kwargs)
+                               predictor=PredictorOptions(**settings.planner_kwargs))
         prog = env.progress
         e = 0
         if prog is not None:

@@ -247,12 +247,9 @@ class NaivePursuit(SearchPlanner):
 MISSION_DPGP_PRESET = "mission"
 
 
-def make_planner(name: str, geometry: MissionGeometry, *, depth: int = 3,
-                 budget_ms: float | None = 80.0, max_branches: int = 3, seed: int = 0,
-                 markov_cell_m: float | None = None, markov_velocity_bins: int = 2,
-                 dpgp_params: Mapping[str, object] | None = None,
-                 complete_tails: bool = False) -> SearchPlanner:
-    """Build planner ``name`` (one of :data:`PLANNERS`) for a mission.
+@dataclass(frozen=True)
+class PredictorOptions:
+    """How :func:`make_planner` builds its motion model.
 
     ``markov_cell_m`` / ``markov_velocity_bins``: the Markov model's position cell
     (default: the interception radius) and velocity bins per axis (default 2, §3.3.3; the
@@ -261,7 +258,23 @@ def make_planner(name: str, geometry: MissionGeometry, *, depth: int = 3,
     ``{"kernel.track_effect": 0.0}`` for the thesis's kernel;
     :func:`ground.motion.dpgp_options.parse_dpgp_options` reads them from ``--dpgp``).
     ``complete_tails``: Algorithm 2 also completes the unobserved head and tail of every
-    partial track (:func:`ground.motion.partial.add_partial`)."""
+    partial track (:func:`ground.motion.partial.add_partial`).
+    """
+
+    markov_cell_m: float | None = None
+    markov_velocity_bins: int = 2
+    dpgp_params: Mapping[str, object] | None = None
+    complete_tails: bool = False
+
+
+def make_planner(name: str, geometry: MissionGeometry, *, depth: int = 3,
+                 budget_ms: float | None = 80.0, max_branches: int = 3, seed: int = 0,
+                 predictor: PredictorOptions | None = None) -> SearchPlanner:
+    """Build planner ``name`` (one of :data:`PLANNERS`) for a mission.
+
+    ``predictor``: how its motion model is built (:class:`PredictorOptions`; default
+    ``PredictorOptions()``)."""
+    opt = predictor if predictor is not None else PredictorOptions()
     if name not in PLANNERS:
         raise ValueError(f"unknown planner {name!r}; choose from {', '.join(PLANNERS)}")
     search = ForwardSearch(max_depth=depth, budget_ms=budget_ms,
@@ -272,16 +285,16 @@ def make_planner(name: str, geometry: MissionGeometry, *, depth: int = 3,
         from ground.motion.moment_matching_kernels import warm_up
 
         warm_up()   # compile the propagation kernels before the first timed decision
-        model = DPGP.from_preset(MISSION_DPGP_PRESET, dpgp_params, random_state=seed)
-        learner = functools.partial(dpgp_add_partial, complete_tails=complete_tails)
+        model = DPGP.from_preset(MISSION_DPGP_PRESET, opt.dpgp_params, random_state=seed)
+        learner = functools.partial(dpgp_add_partial, complete_tails=opt.complete_tails)
         pred: BeliefPredictor = DPGPPredictor(model, process_var=q_proc / geometry.dt_s,
                                               partial_learner=learner)
         return SearchPlanner(name, pred, search, geometry, True, seed)
     if name == "markov":
         from ground.motion.baselines import MarkovModel
 
-        cell = markov_cell_m or geometry.reward.r_int
-        pred = ModelPredictor(MarkovModel(cell_size=cell, n_velocity_bins=markov_velocity_bins),
+        cell = opt.markov_cell_m or geometry.reward.r_int
+        pred = ModelPredictor(MarkovModel(cell_size=cell, n_velocity_bins=opt.markov_velocity_bins),
                               process_var=q_proc / geometry.dt_s)
         return SearchPlanner(name, pred, search, geometry, True, seed)
     q_pursuit = (geometry.reward.r_int if np.isfinite(geometry.reward.r_int) else 10.0)

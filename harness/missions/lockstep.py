@@ -12,7 +12,7 @@ from typing import Any
 
 from firmware_sim.world.mission_env import MissionEnv
 from ground.missions.runner import EpisodeResult, MissionSettings, fly_episode
-from ground.planner.policies import geometry_from_config, make_planner
+from ground.planner.policies import PredictorOptions, geometry_from_config, make_planner
 
 
 def run_lockstep(settings: MissionSettings,
@@ -29,7 +29,7 @@ def run_lockstep(settings: MissionSettings,
         planner = make_planner(settings.planner, geometry_from_config(env.config),
                                depth=settings.depth, budget_ms=settings.budget_ms,
                                max_branches=settings.max_branches, seed=settings.seed + r,
-                               **settings.planner_kwargs)
+                               predictor=PredictorOptions(**settings.planner_kwargs))
         eps = range(settings.episodes)
         results = []
         for e in (progress(eps) if progress else eps):
