@@ -19,7 +19,7 @@ import json
 
 import numpy as np
 
-from ground.motion.evaluate import run_predict_eval
+from ground.motion.evaluate import EvalConfig, run_predict_eval
 from ground.motion.model_io import load_model
 from ground.motion.novelty import novel_routes
 from kestrel.tracks.track_csv import read_tracks
@@ -46,10 +46,11 @@ def main() -> None:
     new, old = load_model(a.model), load_model(a.model)
     old.prediction = dataclasses.replace(old.prediction, new_pattern_mean="zero",
                                          include_new=False)
-    doc = run_predict_eval(train, test, HORIZONS, methods=["dpgp", "cv", "knnv"], seed=0,
+    doc = run_predict_eval(train, test, HORIZONS, EvalConfig(methods=("dpgp", "cv", "knnv")),
                            models={"dpgp": new})
     doc["methods"]["dpgp_thesis_new_term"] = run_predict_eval(
-        train, test, HORIZONS, methods=["dpgp"], seed=0, models={"dpgp": old})["methods"]["dpgp"]
+        train, test, HORIZONS, EvalConfig(methods=("dpgp",)), models={"dpgp": old}
+    )["methods"]["dpgp"]
     doc["radius_m"] = None if a.all else a.radius
     with open(a.json, "w") as f:
         json.dump(doc, f, indent=1)

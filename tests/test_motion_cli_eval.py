@@ -12,7 +12,7 @@ from firmware_sim.world.scenarios import get_scenario
 from ground.cli import main
 from ground.motion.base import Prediction
 from ground.motion.clusters import co_clustering_errors, run_clusters
-from ground.motion.evaluate import make_cuts, run_predict_eval
+from ground.motion.evaluate import EvalConfig, make_cuts, run_predict_eval
 from kestrel.tracks.track_csv import read_tracks, write_labels, write_tracks
 from kestrel.tracks.trajectory import Trajectory
 
@@ -57,8 +57,10 @@ class _Oracle:
 def test_metrics_definitions() -> None:
     tr = Trajectory("a", np.arange(0, 201, 10.0), np.column_stack([np.arange(21) * 30.0,
                                                                    np.zeros(21)]))
-    doc = run_predict_eval([tr], [tr], [30, 60], methods=["pursuit", "cv", "oracle"],
-                           models={"oracle": _Oracle(tr)}, n_cuts=2, ade_step_s=30.0)
+    doc = run_predict_eval([tr], [tr], [30, 60],
+                           EvalConfig(methods=("pursuit", "cv", "oracle"), n_cuts=2,
+                                      ade_step_s=30.0),
+                           models={"oracle": _Oracle(tr)})
     m = doc["methods"]
     # pursuit at constant 3 m/s: FDE = 3 h; ADE(60) = mean(90, 180)
     assert m["pursuit"]["fde"] == {"30": 90.0, "60": 180.0}
@@ -129,7 +131,8 @@ def test_eval_averages_several_model_files(blocks_files, tmp_path: Path) -> None
     assert doc["chains"] == 2 and doc["models"] == [str(m) for m in models]
     ens = DPGPChains.from_models([load_model(m) for m in models])
     want = run_predict_eval(read_tracks(train), read_tracks(test), np.array([60.0]),
-                            methods=["dpgp"], seed=0, models={"dpgp": ens}, quiet=True)
+                            EvalConfig(methods=("dpgp",), seed=0, quiet=True),
+                            models={"dpgp": ens})
     assert doc["ade"] == pytest.approx(want["methods"]["dpgp"]["ade"], rel=1e-12)
     assert doc["inside95"] == pytest.approx(want["methods"]["dpgp"]["inside95"], rel=1e-12)
     assert main(argv + ["--dpgp-model", str(models[0])]) == 0

@@ -307,7 +307,7 @@ def _record_eval_inputs(doc: dict, args: argparse.Namespace, methods: list[str],
 
 
 def _predict_eval(args: argparse.Namespace) -> int:
-    from ground.motion.evaluate import plot_results, run_predict_eval
+    from ground.motion.evaluate import EvalConfig, plot_results, run_predict_eval
 
     horizons = _parse_horizons(args.horizons)
     methods = _parse_methods(args.methods)
@@ -321,11 +321,11 @@ def _predict_eval(args: argparse.Namespace) -> int:
     opts = (_dpgp_options(args.sweeps, args.track_effect, args.dpgp) if "dpgp" in methods
             else {})
     kw = preset_params(DPGP_PRESET, opts)
-    doc = run_predict_eval(train, test, horizons, methods=methods, seed=args.seed,
-                           n_cuts=args.cuts, ade_step_s=args.ade_step_s, models=models,
-                           quiet=args.quiet, dpgp_kwargs=kw, dpgp_chains=args.chains,
-                           n_jobs=args.jobs, calibration=cal,
-                           calibration_level=args.calibration_level)
+    cfg = EvalConfig(methods=tuple(methods), seed=args.seed, n_cuts=args.cuts,
+                     ade_step_s=args.ade_step_s, quiet=args.quiet, dpgp_kwargs=kw,
+                     dpgp_chains=args.chains, n_jobs=args.jobs,
+                     calibration_level=args.calibration_level)
+    doc = run_predict_eval(train, test, horizons, cfg, models=models, calibration=cal)
     _record_eval_inputs(doc, args, methods, opts)
     _write_json(args.json, doc)
     if args.plots:

@@ -228,34 +228,53 @@ def summarise(res: MethodResult) -> dict:
     return out
 
 
+@dataclass(frozen=True)
+class EvalConfig:
+    """Settings of :func:`run_predict_eval` (the ``ground predict-eval`` options).
+
+    ``methods``: method names (:func:`make_method`); ``seed``: seeds every method;
+    ``n_cuts`` / ``ade_step_s``: cut points per test track and the ADE step
+    (:func:`make_cuts`); ``quiet``: no progress bars; ``dpgp_kwargs``: DPGP constructor
+    arguments (e.g. :func:`ground.motion.dpgp.presets.preset_params` of a preset and its
+    overrides); ``dpgp_chains`` > 1: "dpgp" is the average of that many independent chains
+    (:class:`~ground.motion.chains.DPGPChains`, fitted in ``n_jobs`` processes);
+    ``calibration_level``: the coverage the calibrated covariances aim at.
+    """
+
+    methods: Sequence[str] = DEFAULT_METHODS
+    seed: int | None = 0
+    n_cuts: int = 3
+    ade_step_s: float = 30.0
+    quiet: bool = True
+    dpgp_kwargs: dict | None = None
+    dpgp_chains: int = 1
+    n_jobs: int = 1
+    calibration_level: float = 0.95
+
+
 def run_predict_eval(
     train: Sequence[Trajectory],
     test: Sequence[Trajectory],
     horizons: Sequence[float],
-    methods: Sequence[str] = DEFAULT_METHODS,
-    seed: int | None = 0,
-    n_cuts: int = 3,
-    ade_step_s: float = 30.0,
+    config: EvalConfig | None = None,
+    *,
     models: dict[str, object] | None = None,
-    quiet: bool = True,
-    dpgp_kwargs: dict | None = None,
-    dpgp_chains: int = 1,
-    n_jobs: int = 1,
     calibration: Sequence[Trajectory] | None = None,
-    calibration_level: float = 0.95,
 ) -> dict:
     """The whole benchmark; returns the JSON document of ``ground predict-eval``.
 
+    ``config``: the settings (:class:`EvalConfig`; default ``EvalConfig()``).
     ``models`` may supply already fitted models by method name (e.g. a DPGP loaded from a
     model file); those are not refitted, their ``fit_s`` is 0 and ``prefitted`` is true.
-    ``dpgp_kwargs``: DPGP constructor arguments (e.g.
-    :func:`ground.motion.dpgp.presets.preset_params` of a preset and its overrides).
-    ``dpgp_chains`` > 1: "dpgp" is the average of that many independent chains
-    (:class:`~ground.motion.chains.DPGPChains`, fitted in ``n_jobs`` processes).
     ``calibration``: held-out tracks; every method with a covariance is also scored with
     its covariances calibrated on their cuts (:func:`calibrated_summary`, key
     ``"calibrated"``).
     """
+    cfg = config if config is not None else EvalConfig()
+    methods, seed, n_cuts, ade_step_s = cfg.methods, cfg.seed, cfg.n_cuts, cfg.ade_step_s
+    quiet, dpgp_kwargs, dpgp_chains, n_jobs = (cfg.quiet, cfg.dpgp_kwargs, cfg.dpgp_chains,
+                                               cfg.n_jobs)
+    calibration_level = cfg.calibration_level
     from kestrel.progress import progress
 
     h = np.asarray(sorted(set(float(x) for x in horizons)))
