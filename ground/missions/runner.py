@@ -30,6 +30,7 @@ from ground.planner.policies import (
     SearchPlanner,
     geometry_from_config,
     make_planner,
+    warm_up_kernels,
 )
 
 
@@ -216,10 +217,8 @@ def run_mavlink(settings: MissionSettings, url: str, *, signing_key: bytes | Non
     from ground.link.remote_env import LinkTiming, make_remote_env
     from ground.missions.model_state import load_planner_model, persist_learning
 
-    if settings.planner == "dpgp":
-        from ground.motion.moment_matching_kernels import warm_up
-
-        warm_up()   # compile before the link exists: the vehicle does not wait for it
+    warm_up_kernels(settings.planner)   # compile before the link exists: the vehicle
+    # does not wait for it
     env = make_remote_env(url, settings.scenario, settings.seed, signing_key,
                           state_dir=None if state_dir is None else str(state_dir),
                           timing=LinkTiming(vehicle_timeout_s=vehicle_timeout_s),

@@ -198,3 +198,20 @@ def fringe_level(pb: PlanningProblem, d: int, heli: np.ndarray, m: np.ndarray, P
     return fringe_values(np.ascontiguousarray(h1), np.ascontiguousarray(m1), L1,
                          np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(z), table,
                          par, np.ascontiguousarray(pb.action_costs, dtype=float))
+
+
+_warm = False
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) :func:`fringe_values` now, on a one-node,
+    one-target problem, so that the first timed decision does not pay for it (a cold
+    compile takes seconds, during which a real-time vehicle flies on). Later calls in the
+    same process return at once."""
+    global _warm
+    if _warm:
+        return
+    _warm = True
+    fringe_values(np.zeros((1, 1, 2)), np.zeros((1, 1, 2)),
+                  np.tile(np.eye(2), (1, 1, 1, 1)), np.ones((1, 1)), np.zeros((1, 2)),
+                  np.array([[True], [False]]), np.ones(len(PAR)), np.zeros(1))

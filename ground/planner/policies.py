@@ -267,6 +267,20 @@ class PredictorOptions:
     complete_tails: bool = False
 
 
+def warm_up_kernels(planner: str) -> None:
+    """Compile (or load from numba's disk cache) the kernels the timed decisions of
+    ``planner`` use: the search's fringe level and, for DPGP, the moment-matching
+    propagation. A cold compile takes seconds, which an anytime budget would absorb and a
+    real-time vehicle would not wait for; later calls in the process return at once."""
+    from ground.planner.fringe_kernel import warm_up as warm_fringe
+
+    warm_fringe()
+    if planner == "dpgp":
+        from ground.motion.moment_matching_kernels import warm_up as warm_propagation
+
+        warm_propagation()
+
+
 def make_planner(name: str, geometry: MissionGeometry, *, depth: int = 3,
                  budget_ms: float | None = 80.0, max_branches: int = 3, seed: int = 0,
                  predictor: PredictorOptions | None = None) -> SearchPlanner:
@@ -277,14 +291,12 @@ def make_planner(name: str, geometry: MissionGeometry, *, depth: int = 3,
     opt = predictor if predictor is not None else PredictorOptions()
     if name not in PLANNERS:
         raise ValueError(f"unknown planner {name!r}; choose from {', '.join(PLANNERS)}")
+    warm_up_kernels(name)   # compile before the first timed decision
     search = ForwardSearch(max_depth=depth, budget_ms=budget_ms,
                            params=SearchParams(max_branches=max_branches, seed=seed))
     q_proc = 0.5 * (geometry.reward.r_int if np.isfinite(geometry.reward.r_int) else 10.0)
     if name == "dpgp":
         from ground.motion.dpgp import DPGP
-        from ground.motion.moment_matching_kernels import warm_up
-
-        warm_up()   # compile the propagation kernels before the first timed decision
         model = DPGP.from_preset(MISSION_DPGP_PRESET, opt.dpgp_params, random_state=seed)
         learner = functools.partial(dpgp_add_partial, complete_tails=opt.complete_tails)
         pred: BeliefPredictor = DPGPPredictor(model, process_var=q_proc / geometry.dt_s,
