@@ -13,10 +13,11 @@ from pathlib import Path
 
 import pytest
 
-from firmware_sim.heli.sim import HeliSim, LinkConfig
+from firmware_sim.heli.sim import HeliSim
 from ground.link.link import MavLink
 from kestrel.can.bus import BusConfigError, open_bus, remote_server_command
 from kestrel.cli import InputError
+from kestrel.loopback import check_host
 from kestrel.mavlink.connection import check_url
 
 BIN = Path(sys.executable).parent
@@ -91,11 +92,9 @@ def test_command_lines_refuse_with_one_line_and_exit_2(capsys):
         assert main(argv) == 2
         err = capsys.readouterr().err
         assert len(err.strip().splitlines()) == 1 and "--allow-non-loopback" in err, err
-    # with the flag the address is used: here no vehicle answers there (exit 1, not 2)
-    assert ground(["mission", "--scenario", "blocks", "--planner", "pursuit", "--episodes",
-                   "1", "--timeout", "0.5", "--allow-non-loopback", "--mavlink",
-                   f"udpin:0.0.0.0:{free_port()}"]) == 1
-    assert "no vehicle heartbeat" in capsys.readouterr().err
+    # with the flag the address passes the check (nothing is bound here: tests only ever
+    # bind loopback addresses)
+    check_host("0.0.0.0", "--mavlink", allow_non_loopback=True)
     with pytest.raises(BusConfigError, match="--allow-non-loopback"):
         open_bus("remote", "ws://0.0.0.0:54701/")
     with pytest.raises(InputError, match="--allow-non-loopback"):
@@ -116,16 +115,13 @@ def test_vehicle_and_ground_sockets_are_bound_to_loopback():
     finally:
         sim.stop()
         link.close()
-    # the check reads the right thing: an allowed all-interfaces socket shows as 0.0.0.0
-    wide = MavLink(f"udpin:0.0.0.0:{free_port()}", allow_non_loopback=True)
-    try:
-        assert ("00000000", int(wide.url.rsplit(":", 1)[1])) in sockets_of(me)["udp"]
-    finally:
-        wide.close()
+    # the check reads the bound address itself: a socket on another loopback address
+    # (tests never bind outside 127.0.0.0/8) shows as that address, not as 127.0.0.1
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as other:
+        other.bind(("127.0.0.2", 0))
+        assert ("0200007F", other.getsockname()[1]) in sockets_of(me)["udp"]
     with pytest.raises(InputError):
         HeliSim("blocks", 0, "udpout:10.1.2.3:14550").open()
-    HeliSim("blocks", 0, "udpout:10.1.2.3:14550",
-            link=LinkConfig(allow_non_loopback=True)).open().endpoint.close()
 
 
 @pytest.mark.slow
