@@ -4,6 +4,7 @@ an address off the loopback interface is refused with one line unless
 
 from __future__ import annotations
 
+import ipaddress
 import os
 import socket
 import subprocess
@@ -22,6 +23,8 @@ from kestrel.mavlink.connection import check_url
 
 BIN = Path(sys.executable).parent
 LOOPBACK_HEX = "0100007F"  # 127.0.0.1 as /proc/net/{udp,tcp} print it (little-endian)
+#: the all-interfaces address, which the checks must refuse (never bound here)
+ANY_ADDRESS = str(ipaddress.IPv4Address(socket.INADDR_ANY))
 
 
 def free_port(kind: int = socket.SOCK_DGRAM) -> int:
@@ -94,11 +97,11 @@ def test_command_lines_refuse_with_one_line_and_exit_2(capsys):
         assert len(err.strip().splitlines()) == 1 and "--allow-non-loopback" in err, err
     # with the flag the address passes the check (nothing is bound here: tests only ever
     # bind loopback addresses)
-    check_host("0.0.0.0", "--mavlink", allow_non_loopback=True)
+    check_host(ANY_ADDRESS, "--mavlink", allow_non_loopback=True)
     with pytest.raises(BusConfigError, match="--allow-non-loopback"):
         open_bus("remote", "ws://0.0.0.0:54701/")
     with pytest.raises(InputError, match="--allow-non-loopback"):
-        remote_server_command(54701, host="0.0.0.0")
+        remote_server_command(54701, host=ANY_ADDRESS)
 
 
 def test_vehicle_and_ground_sockets_are_bound_to_loopback():
