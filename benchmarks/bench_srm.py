@@ -43,7 +43,8 @@ def main() -> None:
     n_classes = (2, 5)
     env = Toy1DEnv()
     cfg = MFMCConfig(state_low=[-1.0], state_high=[1.0], action_low=[-0.5], action_high=[0.5])
-    search = SearchConfig(n_restarts=16, n_local=1, local_maxfev=60, sup_maxfev=20)
+    search = SearchConfig(n_restarts=16, n_local=1, local_rounds=8, local_moves=8, sup_rounds=3,
+                          sup_moves=8)
     basis = RBFBasis.grid([-1.0], [1.0], [4])
     print(f"{'N':>5} {'Ñ':>4} {'K':>3} {'classes':>7} {'fit s':>8} {'calls':>6} "
           f"{'1 eval ms':>9} {'ratio':>6}")

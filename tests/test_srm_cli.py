@@ -35,8 +35,8 @@ def test_unknown_domain_is_a_usage_error(tmp_path, capsys):
 
 def test_tiny_run_end_to_end(tmp_path):
     domain = get_domain("toy1d")
-    scale = Scale((10, 20), 2, 2, SearchConfig(n_restarts=3, n_local=1, local_maxfev=4,
-                                                sup_maxfev=3))
+    scale = Scale((10, 20), 2, 2, SearchConfig(n_restarts=3, n_local=1, local_rounds=1,
+                                                local_moves=2, sup_rounds=1, sup_moves=2))
     result = run_experiment(domain, scale, Learners(), seed=3)
     cells = result["cells"]
     assert len(cells) == 4 and {c["n_tilde"] for c in cells} == {1, 2}

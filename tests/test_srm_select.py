@@ -15,7 +15,8 @@ from ground.batch.srm import MR, SRM, PolicyStructure, RBFBasis, SearchConfig
 
 # one basis function at 0 with a = θ there: the policy's value at s = 0 reveals θ
 BASIS = RBFBasis(np.zeros((1, 1)), np.ones(1), 0.5)
-FAST = SearchConfig(n_restarts=12, n_local=1, local_maxfev=40, sup_maxfev=25)
+FAST = SearchConfig(n_restarts=12, n_local=1, local_rounds=12, local_moves=2, sup_rounds=8,
+                    sup_moves=2)
 
 
 class LinearLoss:
@@ -37,7 +38,8 @@ class LinearLoss:
 def test_searched_supremum_reaches_the_closed_form():
     est = LinearLoss(n=10, dim=2, seed=1)
     st = PolicyStructure.capped(est.basis, [0.0, 1.0], -np.ones(2), np.ones(2))
-    search = SearchConfig(n_restarts=12, n_local=1, local_maxfev=40, sup_maxfev=60)
+    search = SearchConfig(n_restarts=12, n_local=1, local_rounds=12, local_moves=4,
+                          sup_rounds=12, sup_moves=4)
     srm = SRM(st, (-1.0, 0.0), n_sign_draws=8, search=search, seed=3)
     srm.fit(est, np.zeros((10, 2)))
     n = 10
@@ -94,7 +96,8 @@ def test_srm_end_to_end_on_the_toy_with_mfmc():
     cfg = MFMCConfig(state_low=[-1.0], state_high=[1.0], action_low=[-0.5], action_high=[0.5])
     mfmc = MFMC(data, 6, env.horizon, config=cfg)
     st = PolicyStructure.capped(RBFBasis.grid([-1], [1], [4]), [0, 0.25, 0.5], [-0.5], [0.5])
-    small = SearchConfig(n_restarts=6, n_local=1, local_maxfev=15, sup_maxfev=8)
+    small = SearchConfig(n_restarts=6, n_local=1, local_rounds=2, local_moves=4, sup_rounds=1,
+                         sup_moves=4)
     srm = SRM(st, env.return_range, n_sign_draws=4, search=small, seed=1)
     srm.fit(mfmc, np.zeros((6, 1)))
     r = [c.terms.rademacher_normalised for c in srm.classes_]

@@ -3,13 +3,16 @@
 The thesis fits π̂_k with "standard gradient descent with random restarts" (§6.1.2). An MFMC
 estimate is piecewise constant in the policy's parameters (each stitched step is a nearest
 neighbour), so its gradient is zero almost everywhere; we keep the random restarts and replace
-the gradient step by a derivative-free local search (``scipy.optimize.minimize``, Powell's
-method with bounds by default), stopped after a fixed number of return estimates. The same
-routine — restarts, then local search from the best candidates — takes the supremum over the
-class inside the Rademacher complexity (eq. 6.8), as the chapter's bound requires.
+the gradient step by a derivative-free, batched coordinate search: every round proposes
+``moves`` single-coordinate steps ±h from each search's current point (all 2D of them when
+``moves`` ≥ 2D, a random distinct subset otherwise), evaluates all proposals of all searches
+in one batched MFMC call (:mod:`ground.batch.srm.batch_mfmc`), moves each search to its best
+proposal if that improves it and halves its h otherwise (h starts at the class's cap). The
+same routine takes the supremum over the class inside the Rademacher complexity (eq. 6.8)
+for all K sign draws at once, as the chapter's bound requires.
 
-The budgets (restarts, local searches, estimates per search) are not in the thesis; the
-defaults of :class:`SearchConfig` are ours and every experiment records them.
+The budgets (restarts, rounds, moves per round) are not in the thesis; the defaults of
+:class:`SearchConfig` are ours and every experiment records them.
 """
 
 from __future__ import annotations
@@ -19,8 +22,8 @@ from dataclasses import asdict, dataclass
 from typing import Any, Protocol
 
 import numpy as np
-from scipy.optimize import minimize
 
+from ground.batch.srm.batch_mfmc import PolicyBatchMFMC, supports_batch
 from ground.batch.srm.policies import PolicyClass
 from ground.batch.srm.rademacher import normalised_loss
 
@@ -37,17 +40,18 @@ class ReturnEstimator(Protocol):
 class SearchConfig:
     """Budgets of the search (not given by the thesis; chosen here).
 
-    ``n_restarts`` random parameter vectors per class; ``n_local`` local searches from the best
-    of them when fitting π̂_k, each stopped after ``local_maxfev`` return estimates; each
-    supremum in eq. 6.8 gets one local search of ``sup_maxfev`` estimates from the best
-    candidate already evaluated. ``method`` is any bounded ``scipy.optimize.minimize`` method.
+    ``n_restarts`` random parameter vectors per class (half at the box's vertices); then
+    ``n_local`` coordinate searches from the best of them fit π̂_k, each of ``local_rounds``
+    rounds of ``local_moves`` proposals; each supremum in eq. 6.8 gets ``sup_rounds`` rounds
+    of ``sup_moves`` proposals from the best candidate already evaluated for its sign draw.
     """
 
     n_restarts: int = 32
-    n_local: int = 2
-    local_maxfev: int = 80
-    sup_maxfev: int = 30
-    method: str = "Powell"
+    n_local: int = 1
+    local_rounds: int = 8
+    local_moves: int = 16
+    sup_rounds: int = 3
+    sup_moves: int = 8
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -70,90 +74,91 @@ class Evaluation:
 
 
 class Evaluator:
-    """θ of class k → :class:`Evaluation` through the estimator; keeps every evaluation."""
+    """θ of class k → :class:`Evaluation` through the estimator; keeps every evaluation.
+
+    With an MFMC estimator in the chapter-6 setting (continuous actions, no Lipschitz
+    constants) :meth:`many` evaluates a batch of θ in one pass (same numbers as one call per
+    θ); any other estimator is called once per θ."""
 
     def __init__(self, estimator: ReturnEstimator, start_states: np.ndarray,
                  return_range: tuple[float, float]):
         self.estimator = estimator
         self.start_states = np.atleast_2d(np.asarray(start_states, dtype=float))
         self.return_range = (float(return_range[0]), float(return_range[1]))
+        self.batch = PolicyBatchMFMC(estimator) if supports_batch(estimator) else None
         self.history: list[Evaluation] = []
+        self.n_batches = 0
+
+    def many(self, cls: PolicyClass, k: int, thetas: np.ndarray) -> list[Evaluation]:
+        """Evaluate every row of ``thetas`` (clipped into the class's box)."""
+        thetas = np.clip(np.atleast_2d(np.asarray(thetas, dtype=float)), -cls.cap, cls.cap)
+        self.n_batches += 1
+        if self.batch is not None:
+            rets = self.batch.returns(cls, thetas, self.start_states)
+            disps = np.zeros(len(thetas))
+        else:
+            ests = [self.estimator.evaluate(cls.policy(t), self.start_states) for t in thetas]
+            rets = np.array([np.asarray(e.episode_returns, dtype=float) for e in ests])
+            disps = np.array([float(e.dispersion or 0.0) for e in ests])
+        evs = [Evaluation(k, t, r, normalised_loss(r, self.return_range), float(d))
+               for t, r, d in zip(thetas, rets, disps, strict=True)]
+        self.history.extend(evs)
+        return evs
 
     def __call__(self, cls: PolicyClass, k: int, theta: np.ndarray) -> Evaluation:
-        theta = np.clip(np.asarray(theta, dtype=float), -cls.cap, cls.cap)
-        est = self.estimator.evaluate(cls.policy(theta), self.start_states)
-        returns = np.asarray(est.episode_returns, dtype=float)
-        ev = Evaluation(k, theta, returns, normalised_loss(returns, self.return_range),
-                        float(est.dispersion or 0.0))
-        self.history.append(ev)
-        return ev
+        return self.many(cls, k, theta)[0]
 
     @property
     def n_calls(self) -> int:
         return len(self.history)
 
 
-class _Budget(Exception):
-    """Raised inside the objective when the estimate budget is spent."""
+ScoreMany = Callable[[list[Evaluation], np.ndarray], np.ndarray]
 
 
-def local_search(
-    fun: Callable[[np.ndarray], float], x0: np.ndarray, cap: float, maxfev: int, method: str
-) -> tuple[np.ndarray, float]:
-    """Maximise ``fun`` over the box [−cap, cap]^D from ``x0`` with at most ``maxfev`` calls;
-    returns the best point seen and its value (never worse than ``x0``)."""
-    best = {"x": np.asarray(x0, dtype=float), "f": -np.inf}
-    calls = [0]
-
-    def neg(x: np.ndarray) -> float:
-        if calls[0] >= maxfev:
-            raise _Budget
-        calls[0] += 1
-        f = fun(np.clip(x, -cap, cap))
-        if f > best["f"]:
-            best["x"], best["f"] = np.clip(np.array(x, dtype=float), -cap, cap), f
-        return -f
-
-    if cap <= 0 or maxfev < 1:
-        return best["x"], fun(best["x"])
-    bounds = [(-cap, cap)] * len(best["x"])
-    options: dict[str, float] = {"maxfev": maxfev}
-    if method == "Powell":
-        options.update(xtol=1e-3 * cap, ftol=1e-9)
-    try:
-        minimize(neg, np.clip(best["x"], -cap, cap), method=method, bounds=bounds,
-                 options=options)
-    except _Budget:
-        pass
-    return best["x"], best["f"]
+def _proposals(x: np.ndarray, h: np.ndarray, moves: int, rng: np.random.Generator
+               ) -> np.ndarray:
+    """(S, J, D) single-coordinate steps ±h_s from each x_s: all 2D if moves ≥ 2D."""
+    n_search, dim = x.shape
+    every = np.concatenate([np.eye(dim), -np.eye(dim)])  # (2D, D)
+    if moves >= 2 * dim:
+        pick = np.broadcast_to(np.arange(2 * dim), (n_search, 2 * dim))
+    else:
+        pick = np.argsort(rng.random((n_search, 2 * dim)), axis=1)[:, :moves]
+    return x[:, None, :] + h[:, None, None] * every[pick]
 
 
-def best_local(
-    evaluate: Callable[[np.ndarray], Evaluation],
-    score: Callable[[Evaluation], float],
+def coordinate_search(
+    evaluate: Callable[[np.ndarray], list[Evaluation]],
+    score: ScoreMany,
     starts: list[Evaluation],
+    x0: np.ndarray,
     cls: PolicyClass,
-    config: SearchConfig,
-) -> Evaluation:
-    """Local searches (``config.n_local`` of ``config.local_maxfev`` estimates) from the best
-    ``starts`` by ``score``; returns the best evaluation found."""
-    ranked = sorted(starts, key=score, reverse=True)
-    best = ranked[0]
-    if cls.cap <= 0:
+    budget: tuple[int, int],
+    rng: np.random.Generator,
+) -> list[Evaluation]:
+    """S searches at once, search s maximising ``score(evs, s_of_each_ev)`` from ``starts[s]``
+    whose parameters in ``cls`` are ``x0[s]``; ``budget`` = (rounds, moves per round).
+    Returns the best evaluation of each search."""
+    rounds, moves = budget
+    best = list(starts)
+    if cls.cap <= 0 or rounds < 1 or moves < 1 or not starts:
         return best
-    for start in ranked[: config.n_local]:
-        seen: dict[str, Evaluation] = {}
-
-        def f(x: np.ndarray, seen: dict[str, Evaluation] = seen) -> float:
-            ev = evaluate(x)
-            s = score(ev)
-            if "best" not in seen or s > score(seen["best"]):
-                seen["best"] = ev
-            return s
-
-        local_search(f, start.theta, cls.cap, config.local_maxfev, config.method)
-        if "best" in seen and score(seen["best"]) > score(best):
-            best = seen["best"]
+    owner = np.arange(len(starts))
+    x = np.array(x0, dtype=float).reshape(len(starts), cls.n_params)
+    f = score(starts, owner)
+    h = np.full(len(starts), float(cls.cap))
+    for _ in range(rounds):
+        cand = np.clip(_proposals(x, h, moves, rng), -cls.cap, cls.cap)
+        n_move = cand.shape[1]
+        evs = evaluate(cand.reshape(-1, cls.n_params))
+        fc = score(evs, np.repeat(owner, n_move)).reshape(len(starts), n_move)
+        j = np.argmax(fc, axis=1)
+        better = fc[owner, j] > f
+        for s in np.flatnonzero(better):
+            best[s] = evs[s * n_move + j[s]]
+            x[s], f[s] = best[s].theta, fc[s, j[s]]
+        h[~better] /= 2.0
     return best
 
 
@@ -168,8 +173,15 @@ def fit_class(
 ) -> Evaluation:
     """π̂_k = argmax over Π_k of ``score`` (eq. 6.15 with score V_MFMC − d; MR with V_MFMC):
     ``n_restarts`` draws in the box (half at its vertices, :meth:`PolicyClass.sample`) plus
-    ``seeds`` (parameters already in Π_k), then local search from the best."""
+    ``seeds`` (parameters already in Π_k), then coordinate search from the best."""
     thetas = [np.zeros(cls.n_params)] if cls.cap <= 0 else list(cls.sample(config.n_restarts, rng))
     thetas.extend(seeds)
-    starts = [evaluator(cls, k, t) for t in thetas]
-    return best_local(lambda x: evaluator(cls, k, x), score, starts, cls, config)
+    starts = evaluator.many(cls, k, np.stack(thetas))
+    ranked = sorted(starts, key=score, reverse=True)
+    local = ranked[: max(config.n_local, 1)]
+    found = coordinate_search(
+        lambda th: evaluator.many(cls, k, th),
+        lambda evs, _owner: np.array([score(ev) for ev in evs]),
+        local, np.stack([ev.theta for ev in local]), cls,
+        (config.local_rounds, config.local_moves), rng)
+    return max([ranked[0], *found], key=score)

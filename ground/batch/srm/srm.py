@@ -41,8 +41,8 @@ from ground.batch.srm.search import (
     Evaluator,
     ReturnEstimator,
     SearchConfig,
+    coordinate_search,
     fit_class,
-    local_search,
 )
 from kestrel.cli import InputError
 
@@ -65,8 +65,9 @@ class ClassResult:
 
 
 def _rngs(seed: int, n_classes: int) -> list[np.random.Generator]:
-    """One generator per class (restarts) and a last one for the sign draws."""
-    return [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(n_classes + 1)]
+    """One generator per class (restarts and π̂_k's search), one for the sign draws (index
+    ``n_classes``) and one for the suprema's searches (the last)."""
+    return [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(n_classes + 2)]
 
 
 class SRM:
@@ -120,9 +121,9 @@ class SRM:
             fitted.append(best.theta)
             n = len(best.returns)
             if signs is None:
-                signs = sign_draws(self.n_sign_draws, n, rngs[-1])
+                signs = sign_draws(self.n_sign_draws, n, rngs[len(self.structure)])
                 floor = np.zeros(self.n_sign_draws)
-            per_draw = self._complexity(evaluator, cls, k, signs, floor)
+            per_draw = self._complexity(evaluator, cls, k, signs, floor, rngs[-1])
             floor = np.maximum(floor, per_draw) if self.complexity == "eq6.8" else floor
             r_hat = float(per_draw.mean())
             terms = bound_terms(best.value, best.dispersion, r_hat, n, self.delta,
@@ -140,8 +141,12 @@ class SRM:
     def _candidates(self, evaluator: Evaluator, k: int) -> list[Evaluation]:
         return [ev for ev in evaluator.history if ev.k <= k]
 
-    def _complexity(self, evaluator, cls: PolicyClass, k: int, signs, floor) -> np.ndarray:
-        """Per sign draw: sup over Π_k of (2/Ñ)|σ·ℓ(π)| (eq. 6.8) or the eq. 6.9 variant."""
+    def _complexity(self, evaluator, cls: PolicyClass, k: int, signs, floor,
+                    rng: np.random.Generator) -> np.ndarray:
+        """Per sign draw: sup over Π_k of (2/Ñ)|σ·(ℓ(π) − ℓ(π_0))| (eq. 6.8, centred) or the
+        eq. 6.9 variant. Every θ evaluated so far in Π_1 … Π_k is a member of Π_k, so the
+        supremum of each draw starts as the maximum over all of them; then one batched
+        coordinate search per draw (all K draws in the same MFMC calls) from its best."""
         if self.complexity == "eq6.9":
             a, b = self.return_range
             cands = self._candidates(evaluator, k)
@@ -150,24 +155,26 @@ class SRM:
             value = rademacher_eq69(values, disp, signs, self.delta)
             return np.full(len(signs), value)
         n = signs.shape[1]
-        out = np.array(floor, dtype=float)
-        for j, sigma in enumerate(signs):
+
+        def pool_scores() -> tuple[list[Evaluation], np.ndarray]:
             cands = self._candidates(evaluator, k)
             losses = np.stack([ev.loss for ev in cands]) - self._ref
-            scores = (2.0 / n) * np.abs(losses @ sigma)
-            i = int(np.argmax(scores))
-            out[j] = max(out[j], float(scores[i]))
-            if cls.cap <= 0 or self.search.sup_maxfev < 1:
-                continue
-            start = cls.lift(cands[i].theta, self.structure[cands[i].k])
+            return cands, (2.0 / n) * np.abs(signs @ losses.T)  # (K, H)
 
-            def f(x: np.ndarray, sigma: np.ndarray = sigma) -> float:
-                return (2.0 / n) * abs(float((evaluator(cls, k, x).loss - self._ref) @ sigma))
+        cands, scores = pool_scores()
+        if cls.cap > 0 and self.search.sup_rounds > 0:
+            best = np.argmax(scores, axis=1)
+            starts = [cands[i] for i in best]
+            x0 = np.stack([cls.lift(ev.theta, self.structure[ev.k]) for ev in starts])
 
-            _, found = local_search(f, start, cls.cap, self.search.sup_maxfev,
-                                    self.search.method)
-            out[j] = max(out[j], found)
-        return out
+            def score(evs: list[Evaluation], owner: np.ndarray) -> np.ndarray:
+                losses = np.stack([ev.loss for ev in evs]) - self._ref
+                return (2.0 / n) * np.abs(np.einsum("hn,hn->h", losses, signs[owner]))
+
+            coordinate_search(lambda th: evaluator.many(cls, k, th), score, starts, x0, cls,
+                              (self.search.sup_rounds, self.search.sup_moves), rng)
+            cands, scores = pool_scores()
+        return np.maximum(np.asarray(floor, dtype=float), scores.max(axis=1))
 
     def describe(self) -> dict:
         """The settings (for results JSON)."""
