@@ -2,9 +2,9 @@
 
     onboard train --cycles FILE --packs FILE --out MODEL [--seed S] [--sweeps N] [--quiet]
     onboard evaluate --cycles FILE --packs FILE [--seed S] --json OUT [--plots DIR]
-                     [--sweeps N] [--jobs J] [--ks 1,2,5,...] [--quiet]
+                     [--sweeps N] [--jobs J] [--ray auto|local|ADDRESS] [--ks 1,2,5,...]
     onboard evaluate-nested --stand DIR [--stand DIR ...] --json OUT [--seed S] [--sweeps N]
-                     [--train-stride S] [--jobs J] [--cache DIR] [--quiet]
+                     [--train-stride S] [--jobs J] [--ray auto|local|ADDRESS] [--cache DIR]
     onboard alert-check --model MODEL --cycles FILE --packs FILE --json OUT
                      [--threshold-w W] [--persistence L] [--quiet]
 """
@@ -18,6 +18,7 @@ from typing import Any
 
 from kestrel.atomic import write_json_atomic
 from kestrel.cli import InputError, common_options
+from kestrel.executor import add_executor_options, executor_from_args
 from kestrel.progress import progress
 
 
@@ -44,7 +45,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     _add_data_args(p)
     p.add_argument("--json", required=True, help="write the metrics JSON here")
     p.add_argument("--plots", help="directory for PNG plots (Figs. 4-5..4-7)")
-    p.add_argument("--jobs", type=int, default=1, help="parallel folds (default 1)")
+    add_executor_options(p, what="folds")
     p.add_argument("--ks", default=None,
                    help="comma-separated k sweep for k-NN and k-means "
                         "(default 1,2,5,10,20,50,100,200,300)")
@@ -61,7 +62,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sweeps", type=int, default=15, help="Gibbs sweeps (default 15)")
     p.add_argument("--train-stride", type=int, default=3,
                    help="train the DP model on every S-th cycle of each pack (default 3)")
-    p.add_argument("--jobs", type=int, default=1, help="parallel training jobs (default 1)")
+    add_executor_options(p, what="training jobs")
     p.add_argument("--cache", help="directory caching each training job's results (.npz)")
     p.add_argument("--plots", help="directory for PIT histograms, one PNG per stand")
     p.set_defaults(func=cmd_evaluate_nested)
@@ -114,8 +115,6 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from onboard.health.evaluate import EvaluationSettings, evaluate, point_predictions
 
     _check_sweeps(args)
-    if args.jobs < 1:
-        raise InputError(f"--jobs must be >= 1, got {args.jobs}")
     from onboard.health.baselines import DEFAULT_KS
 
     ks = DEFAULT_KS
@@ -130,9 +129,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if len({c.pack_id for c in cycles}) < 2:
         raise InputError(f"{args.cycles}: leave-one-pack-out needs at least two packs")
     settings = EvaluationSettings(seed=args.seed, dp_params={"n_sweeps": args.sweeps}, ks=ks)
-    summary, folds = evaluate(
-        cycles, rem, settings, jobs=args.jobs,
-        progress=lambda it, total: progress(it, total=total, desc="folds", quiet=args.quiet))
+    with executor_from_args(args) as ex:
+        summary, folds = evaluate(
+            cycles, rem, settings, executor=ex,
+            progress=lambda it, total: progress(it, total=total, desc="folds",
+                                                quiet=args.quiet))
     _write_json_atomic(args.json, summary)
     if args.plots:
         from onboard.health.plots import plot_all
@@ -157,18 +158,19 @@ def cmd_evaluate_nested(args: argparse.Namespace) -> int:
     from onboard.health.seeds import evaluate_stands
 
     _check_sweeps(args)
-    if args.jobs < 1 or args.train_stride < 1:
-        raise InputError("--jobs and --train-stride must be >= 1")
+    if args.train_stride < 1:
+        raise InputError("--train-stride must be >= 1")
     for d in args.stand:
         for f in ("cooling_cycles.csv", "packs.csv"):
             if not os.path.isfile(os.path.join(d, f)):
                 raise InputError(f"{d}: no {f}")
     settings = TrainSettings(seed=args.seed, n_sweeps=args.sweeps,
                              train_stride=args.train_stride)
-    out = evaluate_stands(
-        args.stand, settings, jobs=args.jobs, cache_dir=args.cache,
-        progress=lambda it, total: progress(it, total=total, desc="training jobs",
-                                            quiet=args.quiet))
+    with executor_from_args(args) as ex:
+        out = evaluate_stands(
+            args.stand, settings, executor=ex, cache_dir=args.cache,
+            progress=lambda it, total: progress(it, total=total, desc="training jobs",
+                                                quiet=args.quiet))
     _write_json_atomic(args.json, out)
     if args.plots:
         from onboard.health.plots import plot_pit

@@ -21,12 +21,13 @@ folds* (lowest overall MAE); this favours the baselines. Each sweep entry is rep
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
 
+from kestrel.executor import Executor, make_executor
 from onboard.health.baselines import (
     DEFAULT_KS,
     CurveFeatures,
@@ -119,8 +120,12 @@ def evaluate(
     cycles: Sequence[CoolingCycle], remaining: np.ndarray,
     settings: EvaluationSettings | None = None, *,
     jobs: int = 1, progress: Callable[..., Any] | None = None,
+    executor: Executor | None = None,
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """Leave-one-pack-out over all packs → (JSON-ready summary, per-fold raw predictions)."""
+    """Leave-one-pack-out over all packs → (JSON-ready summary, per-fold raw predictions).
+
+    One task per held-out pack (key ``"pack <id>"``), on ``executor`` (default: ``jobs``
+    local processes); every fold uses ``settings.seed``, whoever runs it."""
     settings = EvaluationSettings() if settings is None else settings
     seed, ks, thresholds = settings.seed, settings.ks, settings.thresholds
     cycles = list(cycles)
@@ -131,14 +136,9 @@ def evaluate(
     kmeans_ks = tuple(ks if settings.kmeans_ks is None else settings.kmeans_ks)
     kw = {"seed": seed, "dp_params": dict(settings.dp_params), "ks": tuple(ks),
           "kmeans_ks": kmeans_ks}
-    if jobs > 1:
-        with ProcessPoolExecutor(max_workers=jobs) as ex:
-            futs = [ex.submit(run_fold, cycles, remaining, p, **kw) for p in packs]
-            it = (f.result() for f in futs)
-            folds = list(progress(it, total=len(packs)) if progress else it)
-    else:
-        it = (run_fold(cycles, remaining, p, **kw) for p in packs)
-        folds = list(progress(it, total=len(packs)) if progress else it)
+    ex = make_executor(jobs=jobs) if executor is None else executor
+    folds = ex.map(partial(run_fold, cycles, remaining, **kw), {f"pack {p}": p for p in packs},
+                   progress=progress).values()
     summary = summarise(folds, ks, kmeans_ks, thresholds)
     summary["settings"] = {
         "seed": seed,

@@ -1,23 +1,23 @@
 """The nested evaluation over several stands (stand seeds), parallel over training jobs.
 
 Every training job of every stand (:class:`~onboard.health.folds.FoldTask`: 13 outer folds
-plus one per inner group for a 13-pack stand) is independent: they run in one process pool of
-``jobs`` workers, each result cached on disk, then all filters and metrics are computed in the
-parent from the cached posteriors. Any subset of jobs can be run elsewhere and its ``.npz``
-files dropped into the cache.
+plus one per inner group for a 13-pack stand) is independent: they run as the tasks of one
+sweep (:mod:`kestrel.executor`: local processes or a Ray cluster), each result cached on
+disk, then all filters and metrics are computed in the parent from the cached posteriors.
+Any subset of jobs can be run elsewhere and its ``.npz`` files dropped into the cache.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from kestrel.executor import Executor, make_executor
 from onboard.health.data import load_packs
 from onboard.health.folds import FoldTask, TrainSettings, cached_task, settings_dict
 from onboard.health.nested import DEFAULT_KAPPAS, NestedPlan, run_plan
@@ -26,17 +26,17 @@ from onboard.health.report import across_stands, stand_summary
 DEFAULT_THRESHOLDS: tuple[int, ...] = (10, 20, 30, 50, 75, 100, 150, 200)
 
 
-def _run_all(tasks: list[FoldTask], jobs: int, cache_dir: str | None,
+def _label(task: FoldTask) -> str:
+    """The task key a failure is reported under: stand and held-out packs."""
+    return f"{task.stand_dir}: without {'+'.join(task.held_out)}"
+
+
+def _run_all(tasks: list[FoldTask], executor: Executor, cache_dir: str | None,
              progress: Callable[..., Any] | None) -> dict[str, dict[str, np.ndarray]]:
     work = partial(cached_task, cache_dir=cache_dir)
-    if jobs > 1:
-        with ProcessPoolExecutor(max_workers=jobs) as ex:
-            it = ex.map(work, tasks)
-            done = list(progress(it, total=len(tasks)) if progress else it)
-    else:
-        it = map(work, tasks)
-        done = list(progress(it, total=len(tasks)) if progress else it)
-    return {t.key(): r for t, r in zip(tasks, done, strict=True)}
+    keyed = {_label(t): t for t in tasks}
+    done = executor.map(work, keyed, progress=progress).values()
+    return {t.key(): r for t, r in zip(keyed.values(), done, strict=True)}
 
 
 def _stand_summary(plan: NestedPlan, cache_dir: str | None, kappas: tuple[float, ...],
@@ -50,20 +50,26 @@ def _stand_summary(plan: NestedPlan, cache_dir: str | None, kappas: tuple[float,
     return stand_summary(run_plan(plan, run, kappas), thresholds)
 
 
-def evaluate_stands(stand_dirs: Sequence[str], settings: TrainSettings, *, jobs: int = 1,
+def evaluate_stands(stand_dirs: Sequence[str], settings: TrainSettings, *,
                     cache_dir: str | None = None, kappas: tuple[float, ...] = DEFAULT_KAPPAS,
                     thresholds: Sequence[int] = DEFAULT_THRESHOLDS, n_groups: int = 4,
-                    progress: Callable[..., Any] | None = None) -> dict[str, Any]:
-    """Nested leave-one-pack-out on every stand → JSON-ready results (per stand and across)."""
+                    progress: Callable[..., Any] | None = None,
+                    executor: Executor | None = None) -> dict[str, Any]:
+    """Nested leave-one-pack-out on every stand → JSON-ready results (per stand and across).
+
+    The training jobs run on ``executor`` (default: one after another here), one task per
+    :class:`FoldTask` keyed by its stand and held-out packs; with ``cache_dir`` (a folder
+    every worker can read, e.g. on a shared disk) each stand's summary is a task too."""
     t0 = time.monotonic()
     plans = [NestedPlan.make(str(d), load_packs(Path(d) / "packs.csv"), settings, n_groups)
              for d in stand_dirs]
     tasks = [t for p in plans for t in p.tasks()]
-    results = _run_all(tasks, jobs, cache_dir, progress)
+    ex = make_executor() if executor is None else executor
+    results = _run_all(tasks, ex, cache_dir, progress)
     work = partial(_stand_summary, cache_dir=cache_dir, kappas=kappas, thresholds=thresholds)
-    if jobs > 1 and cache_dir is not None:
-        with ProcessPoolExecutor(max_workers=jobs) as ex:
-            summaries = list(ex.map(work, plans))
+    if cache_dir is not None:
+        summaries = ex.map(work, {f"stand {i}: {p.stand_dir}": p
+                                  for i, p in enumerate(plans)}).values()
     else:
         summaries = [_stand_summary(p, cache_dir, kappas, thresholds, results) for p in plans]
     per_stand = {p.stand_dir: s for p, s in zip(plans, summaries, strict=True)}
