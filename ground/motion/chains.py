@@ -14,7 +14,8 @@ Each chain's prediction is its moment-matched pattern mixture (eq. 3.5 pushed th
 sweeps of one chain: after its first sweeps a chain's state barely moves, while chains
 from different seeds settle in different partitions (docs/results/ch3.md measures both).
 
-Cost: C fits (in parallel with ``n_jobs`` > 1, one process each) and C predictions.
+Cost: C fits (one task each on :mod:`kestrel.executor`: ``n_jobs`` local processes or a Ray
+cluster) and C predictions.
 Chains fitted elsewhere (e.g. ``ground train --seed S`` in separate processes, saved as
 model files) are averaged with :meth:`DPGPChains.from_models`.
 """
@@ -22,13 +23,14 @@ model files) are averaged with :meth:`DPGPChains.from_models`.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
+from functools import partial
 
 import numpy as np
 
 from ground.motion.base import Prediction
 from ground.motion.dpgp import DPGP
 from ground.motion.moment_matching import mix_gaussians
+from kestrel.executor import Executor, make_executor
 from kestrel.tracks.trajectory import Trajectory
 
 
@@ -51,6 +53,10 @@ class DPGPChains:
         :func:`ground.motion.dpgp.presets.preset_params` of a preset.
     n_jobs : int
         Processes used to fit the chains (1: in this process, one after another).
+    executor : kestrel.executor.Executor or None
+        Where the chains are fitted, one task per chain (e.g. a Ray cluster); None: ``n_jobs``
+        local processes. The chains are the same wherever they run (chain c: seed
+        ``random_state + c``).
 
     Attributes
     ----------
@@ -59,11 +65,13 @@ class DPGPChains:
     """
 
     def __init__(self, n_chains: int = 3, random_state: int | None = None,
-                 dpgp_params: dict | None = None, n_jobs: int = 1) -> None:
+                 dpgp_params: dict | None = None, n_jobs: int = 1,
+                 executor: Executor | None = None) -> None:
         self.n_chains = n_chains
         self.random_state = random_state
         self.dpgp_params = dpgp_params
         self.n_jobs = n_jobs
+        self.executor = executor
         self._validate()
 
     def _validate(self) -> None:
@@ -109,12 +117,10 @@ class DPGPChains:
         trajs = list(trajectories)
         params = dict(self.dpgp_params or {})
         seeds = self._seeds()
-        if int(self.n_jobs) > 1 and len(seeds) > 1:
-            with ProcessPoolExecutor(max_workers=min(int(self.n_jobs), len(seeds))) as ex:
-                futs = [ex.submit(_fit_one, params, s, trajs) for s in seeds]
-                self.chains_ = [f.result() for f in futs]
-        else:
-            self.chains_ = [_fit_one(params, s, trajs) for s in seeds]
+        ex = make_executor(jobs=min(int(self.n_jobs), len(seeds))) if self.executor is None \
+            else self.executor
+        tasks = {f"chain {c} (seed {s})": s for c, s in enumerate(seeds)}
+        self.chains_ = ex.map(partial(_fit_one, params, trajectories=trajs), tasks).values()
         self.n_patterns_ = [m.n_patterns_ for m in self.chains_]
         return self
 

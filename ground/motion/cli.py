@@ -1,10 +1,12 @@
 """``ground`` motion-model commands: train, predict-eval, clusters, tracks-from-ais.
 
-- ``ground train --tracks FILE --out MODEL [--seed S] [--sweeps N]`` — fit a DPGP
-  (thesis §3.2.2, Algorithm 1) and save the versioned model file.
+- ``ground train --tracks FILE --out MODEL [--seed S] [--sweeps N] [--chains C]`` — fit a
+  DPGP (thesis §3.2.2, Algorithm 1) and save the versioned model file (C chains: one file
+  each, fitted as the tasks of one sweep, ``--jobs J`` / ``--ray``: :mod:`kestrel.executor`).
 - ``ground predict-eval --train FILE --test FILE --horizons 60,300,600,1200
   [--methods dpgp,markov,knn,knnv,gp,pursuit,cv] [--seed S] --json OUT [--plots DIR]
-  [--cuts N] [--chains C --jobs J] [--calibration FILE]`` — the prediction benchmark of
+  [--cuts N] [--chains C [--jobs J] [--ray auto|local|ADDRESS]] [--calibration FILE]`` — the
+  prediction benchmark of
   :mod:`ground.motion.evaluate` (``--chains``: :mod:`ground.motion.chains`;
   ``--calibration``: :mod:`ground.motion.calibration`).
 - ``ground clusters --tracks FILE [--labels FILE] [--seed S] --json OUT [--plots DIR]`` —
@@ -29,6 +31,7 @@ import numpy as np
 
 from ground.motion.dpgp_options import add_dpgp_argument, parse_dpgp_options
 from kestrel.cli import InputError, common_options
+from kestrel.executor import add_executor_options, executor_from_args
 
 log = logging.getLogger(__name__)
 
@@ -54,6 +57,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--track-effect", type=float, default=None, metavar="RHO",
                    help="DPGP per-trajectory flow deviation, variance as a fraction of the "
                         "pattern's signal variance (default: model's; 0 = thesis kernel)")
+    p.add_argument("--chains", type=int, default=1, metavar="C",
+                   help="fit C independent chains (seeds S, S+1, …), one model file each: "
+                        "OUT with .seedS before its suffix (for predict-eval --dpgp-model)")
+    add_executor_options(p, what="chains")
     add_dpgp_argument(p)
     p.set_defaults(func=_train)
 
@@ -89,8 +96,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "2, all on the same tracks)")
     p.add_argument("--chains", type=int, default=1,
                    help="DPGP: average this many independent Gibbs chains (seeds S, S+1, …)")
-    p.add_argument("--jobs", type=int, default=1,
-                   help="processes for fitting the chains")
+    add_executor_options(p, what="chains")
     p.add_argument("--sweeps", type=int, default=None, help="DPGP Gibbs sweeps when fitting")
     p.add_argument("--track-effect", type=float, default=None, metavar="RHO",
                    help="DPGP per-trajectory flow deviation, variance as a fraction of the "
@@ -207,11 +213,28 @@ def _train(args: argparse.Namespace) -> int:
 
     tracks = _subset(read_tracks(args.tracks), args.max_tracks, args.subset_seed, "tracks")
     opts = _dpgp_options(args.sweeps, args.track_effect, args.dpgp)
-    model = DPGP.from_preset(DPGP_PRESET, opts, random_state=args.seed).fit(tracks)
-    save_model(model, args.out)
-    if not args.quiet:
-        sys.stderr.write(f"trained DPGP on {len(tracks)} tracks: {model.n_patterns_} "
-                         f"patterns → {args.out}\n")
+    if args.chains < 1:
+        raise InputError("--chains must be >= 1")
+    if args.chains == 1:
+        model = DPGP.from_preset(DPGP_PRESET, opts, random_state=args.seed).fit(tracks)
+        fitted = [(model, args.out)]
+    else:
+        from pathlib import Path
+
+        from ground.motion.chains import DPGPChains
+        from ground.motion.dpgp.presets import preset_params
+
+        out = Path(args.out)
+        with executor_from_args(args) as ex:
+            chains = DPGPChains(args.chains, args.seed, preset_params(DPGP_PRESET, opts),
+                                executor=ex).fit(tracks)
+        fitted = [(m, out.with_name(f"{out.stem}.seed{args.seed + c}{out.suffix}"))
+                  for c, m in enumerate(chains.chains_)]
+    for model, path in fitted:
+        save_model(model, path)
+        if not args.quiet:
+            sys.stderr.write(f"trained DPGP on {len(tracks)} tracks: {model.n_patterns_} "
+                             f"patterns → {path}\n")
     return 0
 
 
@@ -243,8 +266,8 @@ def _check_eval_counts(args: argparse.Namespace) -> None:
         raise InputError("--cuts must be >= 1")
     if args.ade_step_s <= 0:
         raise InputError("--ade-step-s must be > 0")
-    if args.chains < 1 or args.jobs < 1:
-        raise InputError("--chains and --jobs must be >= 1")
+    if args.chains < 1:
+        raise InputError("--chains must be >= 1")
     if args.chains > 1 and args.dpgp_model:
         raise InputError("--chains fits its own chains; it cannot be used with --dpgp-model")
 
@@ -321,11 +344,12 @@ def _predict_eval(args: argparse.Namespace) -> int:
     opts = (_dpgp_options(args.sweeps, args.track_effect, args.dpgp) if "dpgp" in methods
             else {})
     kw = preset_params(DPGP_PRESET, opts)
-    cfg = EvalConfig(methods=tuple(methods), seed=args.seed, n_cuts=args.cuts,
-                     ade_step_s=args.ade_step_s, quiet=args.quiet, dpgp_kwargs=kw,
-                     dpgp_chains=args.chains, n_jobs=args.jobs,
-                     calibration_level=args.calibration_level)
-    doc = run_predict_eval(train, test, horizons, cfg, models=models, calibration=cal)
+    with executor_from_args(args) as ex:
+        cfg = EvalConfig(methods=tuple(methods), seed=args.seed, n_cuts=args.cuts,
+                         ade_step_s=args.ade_step_s, quiet=args.quiet, dpgp_kwargs=kw,
+                         dpgp_chains=args.chains, calibration_level=args.calibration_level,
+                         executor=ex)
+        doc = run_predict_eval(train, test, horizons, cfg, models=models, calibration=cal)
     _record_eval_inputs(doc, args, methods, opts)
     _write_json(args.json, doc)
     if args.plots:

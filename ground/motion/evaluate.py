@@ -40,6 +40,7 @@ import numpy as np
 
 from ground.motion.calibration import CovarianceCalibration, chi2_2_ppf
 from kestrel.cli import InputError
+from kestrel.executor import Executor
 from kestrel.tracks.trajectory import Trajectory
 
 log = logging.getLogger(__name__)
@@ -237,7 +238,8 @@ class EvalConfig:
     (:func:`make_cuts`); ``quiet``: no progress bars; ``dpgp_kwargs``: DPGP constructor
     arguments (e.g. :func:`ground.motion.dpgp.presets.preset_params` of a preset and its
     overrides); ``dpgp_chains`` > 1: "dpgp" is the average of that many independent chains
-    (:class:`~ground.motion.chains.DPGPChains`, fitted in ``n_jobs`` processes);
+    (:class:`~ground.motion.chains.DPGPChains`, fitted in ``n_jobs`` processes, or on
+    ``executor`` when given, e.g. a Ray cluster: one task per chain);
     ``calibration_level``: the coverage the calibrated covariances aim at.
     """
 
@@ -250,6 +252,7 @@ class EvalConfig:
     dpgp_chains: int = 1
     n_jobs: int = 1
     calibration_level: float = 0.95
+    executor: Executor | None = None
 
 
 def run_predict_eval(
@@ -298,7 +301,7 @@ def run_predict_eval(
         elif name == "dpgp" and dpgp_chains > 1:
             from ground.motion.chains import DPGPChains
 
-            model = DPGPChains(dpgp_chains, seed, dpgp_kwargs, n_jobs)
+            model = DPGPChains(dpgp_chains, seed, dpgp_kwargs, n_jobs, cfg.executor)
         else:
             model = make_method(name, seed, dpgp_kwargs)
         log.info("evaluating %s", name)

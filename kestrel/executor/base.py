@@ -23,8 +23,8 @@ log = logging.getLogger(__name__)
 
 R = TypeVar("R")
 
-Progress = Callable[[Iterable[str], int], Iterable[str]]
-"""``progress(keys, total)`` wraps the keys of the finished tasks (in the order they finish),
+Progress = Callable[..., Iterable[str]]
+"""``progress(keys, total=n)`` wraps the keys of the finished tasks (in the order they finish),
 e.g. ``lambda it, total: kestrel.progress.progress(it, total=total, desc="folds")``; the
 executor drains what it returns."""
 
@@ -138,7 +138,7 @@ class Executor(ABC):
                 yield key
 
         stream = finished()
-        for _ in progress(stream, len(keys)) if progress is not None else stream:
+        for _ in progress(stream, total=len(keys)) if progress is not None else stream:
             pass
         return result
 
