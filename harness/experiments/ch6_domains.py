@@ -51,8 +51,8 @@ def _toy() -> Domain:
     basis = RBFBasis.grid([-1.0], [1.0], [4])  # four evenly spaced RBFs (§6.2.1)
     structure = PolicyStructure.capped(basis, [0.0, 0.125, 0.25, 0.375, 0.5],
                                        rig.action_space.low, rig.action_space.high)
-    search = SearchConfig(n_restarts=16, n_local=1, local_rounds=8, local_moves=8, sup_rounds=3,
-                          sup_moves=8)
+    search = SearchConfig(n_restarts=32, n_local=1, local_rounds=12, local_moves=8,
+                          sup_rounds=6, sup_moves=8)  # moves = 2D: full compass steps
     return Domain(
         "toy1d", rig, structure,
         full=Scale((10, 20, 50, 100, 200, 500, 1000, 2000), 10, 20, search),
@@ -68,8 +68,8 @@ def _pendulum() -> Domain:
     basis = RBFBasis.grid([-np.pi / 2, -3.0], [np.pi / 2, 3.0], [4, 4])
     structure = PolicyStructure.capped(basis, [0.0, 50.0], rig.action_space.low,
                                        rig.action_space.high)
-    search = SearchConfig(n_restarts=24, n_local=1, local_rounds=8, local_moves=16, sup_rounds=3,
-                          sup_moves=8)
+    search = SearchConfig(n_restarts=32, n_local=1, local_rounds=12, local_moves=16,
+                          sup_rounds=6, sup_moves=8)
     return Domain(
         "pendulum", rig, structure,
         full=Scale((20, 50, 100, 200, 500, 1000), 10, 20, search),
@@ -89,8 +89,8 @@ def _intruder() -> Domain:
     basis = RBFBasis.grid([-1.0, -1.0], [1.0, 1.0], [4, 4], projection=relative)
     structure = PolicyStructure.capped(basis, [0.0, 0.1], rig.action_space.low,
                                        rig.action_space.high)
-    search = SearchConfig(n_restarts=24, n_local=1, local_rounds=8, local_moves=16, sup_rounds=3,
-                          sup_moves=8)
+    search = SearchConfig(n_restarts=32, n_local=1, local_rounds=12, local_moves=16,
+                          sup_rounds=6, sup_moves=8)
     return Domain(
         "intruder", rig, structure,
         full=Scale((20, 50, 100, 200, 500, 1000), 10, 20, search),

@@ -52,9 +52,11 @@ def n_stitched(n_data: int) -> int:
     return n
 
 
-def _true(domain: Domain, policy, seed: int) -> float:
+def _true(domain: Domain, policy, seed: int) -> dict:
+    """Mean return and mean episode length (steps before failure on the pendulum, L&P's
+    "balancing steps") of 1,000 real rollouts."""
     rig = domain.rig
-    return true_return(rig.dynamics(), policy, N_ROLLOUTS, rig.horizon, seed)["return"]
+    return true_return(rig.dynamics(), policy, N_ROLLOUTS, rig.horizon, seed)
 
 
 def run_cell(domain: Domain, scale: Scale, learners: Learners, n_data: int, seed: int) -> dict:
@@ -75,13 +77,16 @@ def run_cell(domain: Domain, scale: Scale, learners: Learners, n_data: int, seed
     mr.fit(mfmc, starts)
     classes = []
     for c in srm.classes_:
-        pol = domain.structure[c.k].policy(c.theta)
-        classes.append({**c.as_dict(), "true_return": _true(domain, pol, roll_seed)})
+        real = _true(domain, domain.structure[c.k].policy(c.theta), roll_seed)
+        classes.append({**c.as_dict(), "true_return": real["return"],
+                        "true_length": real["length"]})
+    mr_real = _true(domain, mr.policy_, roll_seed)
     return {
         "n_data": n_data, "n_tilde": n_tilde, "n_transitions": len(data), "k_hat": srm.k_,
         "srm_true": classes[srm.k_]["true_return"], "srm_bound": srm.bound_,
         "srm_v_mfmc": classes[srm.k_]["v_mfmc"],
-        "mr_true": _true(domain, mr.policy_, roll_seed), "mr_v_mfmc": mr.value_,
+        "srm_length": classes[srm.k_]["true_length"], "mr_length": mr_real["length"],
+        "mr_true": mr_real["return"], "mr_v_mfmc": mr.value_, "mr_theta": mr.theta_.tolist(),
         "classes": classes, "n_evaluations": srm.n_evaluations_ + mr.n_evaluations_,
         "seconds": time.perf_counter() - t0,
     }
@@ -94,6 +99,8 @@ def summarise(cells: list[dict], sizes: tuple[int, ...], delta: float) -> dict:
         cs = [c for c in cells if c["n_data"] == n]
         srm, mr = ci95([c["srm_true"] for c in cs]), ci95([c["mr_true"] for c in cs])
         rows.append({"n_data": n, "srm": srm, "mr": mr,
+                     "srm_length": ci95([c.get("srm_length", np.nan) for c in cs]),
+                     "mr_length": ci95([c.get("mr_length", np.nan) for c in cs]),
                      "k_hat": ci95([c["k_hat"] for c in cs]),
                      "bound": ci95([c["srm_bound"] for c in cs]),
                      "srm_above_mr_ci_disjoint": bool(srm["lo"] > mr["hi"]),

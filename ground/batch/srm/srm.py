@@ -78,7 +78,8 @@ class SRM:
     (20, not given by the thesis). Learned attributes
     after :meth:`fit`: ``k_`` (k̂, 0-based),
     ``theta_``, ``policy_``, ``bound_``, ``classes_`` (a :class:`ClassResult` per class) and
-    ``n_evaluations_`` (MFMC calls) and ``signs_`` (the K × Ñ sign draws).
+    ``n_evaluations_`` (MFMC estimates), ``n_batches_`` (batched calls that made them) and
+    ``signs_`` (the K × Ñ sign draws).
     """
 
     def __init__(
@@ -135,6 +136,7 @@ class SRM:
         self.policy_: LinearPolicy = self.structure[self.k_].policy(self.theta_)
         self.bound_ = results[self.k_].terms.bound
         self.n_evaluations_ = evaluator.n_calls
+        self.n_batches_ = evaluator.n_batches
         self.signs_ = signs
         return self
 
