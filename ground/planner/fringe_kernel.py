@@ -21,15 +21,18 @@ Compiled on first use and cached on disk (``cache=True``).
 
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 from numba import njit
 
 from ground.belief.disc import chol2
-from ground.planner.problem import PlanningProblem
+from ground.planner.problem import PlanningProblem, RewardSpec
+from ground.planner.search_arrays import unique_rows
 
-#: positions of the scalar parameters in the ``par`` array of :func:`fringe_values`
+#: columns of the per-pair statistics: p_obs, p_int, seen mean (2), unseen mean (2), and the
+#: fringe heuristic's two distances in steps for the seen and for the unseen mean (2 + 2)
+NST = 10
+
+#: positions of the scalar parameters in the ``par`` array of the kernels
 PAR = ("r_obs2", "r_int2", "step_penalty", "intercept_bonus", "track_bonus", "delta",
        "track_only_after", "negative_information", "max_branches", "min_prob", "v", "weight",
        "r_int", "r_obs")
@@ -76,31 +79,136 @@ def _target_stats(h: np.ndarray, m: np.ndarray, g: np.ndarray, g2: np.ndarray,
 
 
 @njit(cache=True)
-def _leaf_term(h: np.ndarray, mx: float, my: float, q: float, par: np.ndarray) -> float:
-    """One target's term of the fringe heuristic (:func:`ground.planner.search.leaf_terms`)."""
+def _leaf_steps(h: np.ndarray, mx: float, my: float, par: np.ndarray, out: np.ndarray) -> None:
+    """The two distances of one target's fringe-heuristic term
+    (:func:`ground.planner.search.leaf_terms`), in steps:
+    out = ((d - r_int)_+ / v, (d - r_obs)_+ / v) with d = ‖m − h‖."""
     dx = mx - h[0]
     dy = my - h[1]
     d = np.sqrt(dx * dx + dy * dy)
-    s_int = max(d - par[12], 0.0) / par[10]
-    s_obs = max(d - par[13], 0.0) / par[10]
+    out[0] = max(d - par[12], 0.0) / par[10]
+    out[1] = max(d - par[13], 0.0) / par[10]
+
+
+@njit(cache=True)
+def _leaf_term(s_int: float, s_obs: float, q: float, par: np.ndarray) -> float:
+    """One target's term of the fringe heuristic from its two distances in steps."""
     return -par[11] * (q * abs(par[2]) * s_int + (1.0 - q) * par[4] * s_obs)
 
 
 @njit(cache=True)
+def pair_index(bid: np.ndarray, hid: np.ndarray, order: np.ndarray, n_pos: int
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Distinct (belief, position) pairs of a level, grouped by belief.
+
+    bid (N, T) global belief id of each node's target; hid (N, A) position id after each
+    action; order (T, N) the nodes sorted by ``bid[:, t]``. Returns pidx (N, A, T) pair of
+    each (node, action, target) and, per pair, its belief and position ids (Q,) — pairs of
+    one belief are consecutive. A mark table over positions, reset after each belief's
+    group, finds the distinct pairs in O(N A T) without a sort."""
+    N, A = hid.shape[0], hid.shape[1]
+    T = bid.shape[1]
+    pidx = np.empty((N, A, T), dtype=np.int64)
+    pair_b = np.empty(N * A * T, dtype=np.int64)
+    pair_h = np.empty(N * A * T, dtype=np.int64)
+    slot = np.full(n_pos, -1, dtype=np.int64)
+    touched = np.empty(n_pos, dtype=np.int64)
+    Q = 0
+    for t in range(T):
+        i = 0
+        while i < N:
+            b = bid[order[t, i], t]
+            n_touched = 0
+            j = i
+            while j < N and bid[order[t, j], t] == b:
+                n = order[t, j]
+                for a in range(A):
+                    h = hid[n, a]
+                    if slot[h] < 0:
+                        slot[h] = Q
+                        pair_b[Q] = b
+                        pair_h[Q] = h
+                        Q += 1
+                        touched[n_touched] = h
+                        n_touched += 1
+                    pidx[n, a, t] = slot[h]
+                j += 1
+            for k in range(n_touched):
+                slot[touched[k]] = -1
+            i = j
+    return pidx, pair_b[:Q], pair_h[:Q]
+
+
+@njit(cache=True)
+def pair_stats(pair_b: np.ndarray, pair_h: np.ndarray, bm: np.ndarray, bL: np.ndarray,
+               hpos: np.ndarray, z: np.ndarray, par: np.ndarray) -> np.ndarray:
+    """(Q, NST) statistics of every distinct pair: :func:`_target_stats`, then the
+    :func:`_leaf_steps` of its seen and unseen means; the points :math:`g_s = L z_s`
+    of a belief are computed once for its consecutive pairs."""
+    Q, S = pair_b.shape[0], z.shape[0]
+    st = np.empty((Q, NST))
+    g = np.empty((S, 2))
+    g2 = np.empty(S)
+    gsum = np.empty(2)
+    cur = -1
+    gmax = 0.0
+    for k in range(Q):
+        b = pair_b[k]
+        if b != cur:
+            cur = b
+            gsum[0] = 0.0
+            gsum[1] = 0.0
+            for s in range(S):
+                g[s, 0] = bL[b, 0, 0] * z[s, 0] + bL[b, 0, 1] * z[s, 1]
+                g[s, 1] = bL[b, 1, 0] * z[s, 0] + bL[b, 1, 1] * z[s, 1]
+                g2[s] = g[s, 0] ** 2 + g[s, 1] ** 2
+                gsum[0] += g[s, 0]
+                gsum[1] += g[s, 1]
+            gmax = np.sqrt(g2.max())
+        h = hpos[pair_h[k]]
+        _target_stats(h, bm[b], g, g2, gsum, gmax, par, st[k])
+        _leaf_steps(h, st[k, 2], st[k, 3], par, st[k, 6:8])
+        _leaf_steps(h, st[k, 4], st[k, 5], par, st[k, 8:10])
+    return st
+
+
+@njit(cache=True)
+def _outcome_probs(p_seen: np.ndarray, probs: np.ndarray) -> None:
+    """Joint outcome probabilities :math:`\\prod_t p_t^{s_t}(1-p_t)^{1-s_t}` of the T targets
+    in :func:`ground.planner.search.outcome_table`'s order (outcome ``c``: bit ``T-1-t`` of
+    ``c`` is 0 when target ``t`` is seen), built target by target (2C products, not C T)."""
+    probs[0] = 1.0
+    size = 1
+    for t in range(p_seen.shape[0]):
+        p = p_seen[t]
+        for i in range(size - 1, -1, -1):
+            x = probs[i]
+            probs[2 * i] = x * p
+            probs[2 * i + 1] = x * (1.0 - p)
+        size *= 2
+
+
+@njit(cache=True)
 def _top_k(probs: np.ndarray, K: int, min_prob: float, idx: np.ndarray, w: np.ndarray) -> None:
-    """The ``K`` largest of ``probs`` (ties to the lower index), pruned at ``min_prob`` and
-    renormalised (:func:`ground.planner.search.select_branches`)."""
-    C = probs.shape[0]
-    used = np.zeros(C, dtype=np.bool_)
+    """The ``K`` largest of ``probs`` (ties to the lower index, as the stable sort of
+    :func:`ground.planner.search.select_branches`), pruned at ``min_prob`` and renormalised;
+    one pass, inserting into the sorted list of the K best so far."""
+    nk = 0
+    for c in range(probs.shape[0]):
+        pc = probs[c]
+        if nk == K and not pc > probs[idx[K - 1]]:
+            continue
+        j = nk if nk < K else K - 1
+        while j > 0 and pc > probs[idx[j - 1]]:
+            idx[j] = idx[j - 1]
+            j -= 1
+        idx[j] = c
+        if nk < K:
+            nk += 1
     total = 0.0
     for k in range(K):
-        best = -1
-        for c in range(C):
-            if not used[c] and (best < 0 or probs[c] > probs[best]):
-                best = c
-        used[best] = True
-        idx[k] = best
-        w[k] = probs[best] if probs[best] > min_prob else 0.0
+        pc = probs[idx[k]]
+        w[k] = pc if pc > min_prob else 0.0
         total += w[k]
     for k in range(K):
         w[k] = w[k] / total if total > 0 else 0.0
@@ -109,64 +217,74 @@ def _top_k(probs: np.ndarray, K: int, min_prob: float, idx: np.ndarray, w: np.nd
 
 
 @njit(cache=True)
-def fringe_values(h1: np.ndarray, m1: np.ndarray, L1: np.ndarray, q: np.ndarray,
-                  z: np.ndarray, table: np.ndarray, par: np.ndarray, costs: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray]:
-    """(R, E[V̂]) both (N, A) of the fringe level (module docstring).
+def _few_outcomes(p_seen: np.ndarray, v_seen: np.ndarray, v_uns: np.ndarray, n_unc: int,
+                  t_unc: int, min_prob: float) -> float:
+    """E[V̂] over the kept outcomes when every target but at most one (``t_unc``) is seen
+    with probability exactly 0 or 1: at most two outcomes have a positive probability and
+    both are among the K kept (K >= 2**n_unc), so the top-K selection is not needed —
 
-    h1 (N, A, 2) helicopter after each action; m1 (N, T, 2) propagated means, L1 (N, T, 2, 2)
-    Cholesky factors of the propagated covariances; q (N, T); z (S, 2) standard points;
-    table (C, T) joint outcomes; par: the scalars named in :data:`PAR`; costs (A,)."""
-    N, A = h1.shape[0], h1.shape[1]
-    T, S, C = m1.shape[1], z.shape[0], table.shape[0]
+    .. math:: E[\\hat V] = \\sum_{t \\ne u} \\hat v_t(s_t)
+              + \\frac{w_s \\hat v_u(\\text{seen}) + w_n \\hat v_u(\\text{unseen})}{w_s + w_n}
+
+    with :math:`w_s = p_u`, :math:`w_n = 1 - p_u`, each set to 0 at or below ``min_prob``
+    (the same value as the general path up to float rounding)."""
+    ev = 0.0
+    for t in range(p_seen.shape[0]):
+        if t != t_unc:
+            ev += v_seen[t] if p_seen[t] >= 1.0 else v_uns[t]
+    if n_unc == 0:
+        return ev
+    p = p_seen[t_unc]
+    ws = p if p > min_prob else 0.0
+    wn = 1.0 - p if 1.0 - p > min_prob else 0.0
+    return ev + (ws * v_seen[t_unc] + wn * v_uns[t_unc]) / (ws + wn)
+
+
+@njit(cache=True)
+def combine(pidx: np.ndarray, st: np.ndarray, q: np.ndarray, par: np.ndarray,
+            costs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(R, E[V̂]) both (N, A) from the pair statistics (module docstring)."""
+    N, A, T = pidx.shape[0], pidx.shape[1], pidx.shape[2]
+    C = 1 << T
     K = min(int(par[8]), C)
     R = np.empty((N, A))
     EV = np.empty((N, A))
-    g = np.empty((T, S, 2))
-    g2 = np.empty((T, S))
-    gsum = np.empty((T, 2))
-    gmax = np.empty(T)
-    st = np.empty((T, 6))
     probs = np.empty(C)
     idx = np.empty(K, dtype=np.int64)
     w = np.empty(K)
     v_seen = np.empty(T)
     v_uns = np.empty(T)
+    p_seen = np.empty(T)
     for n in range(N):
-        for t in range(T):
-            gsum[t, 0] = 0.0
-            gsum[t, 1] = 0.0
-            for s in range(S):
-                g[t, s, 0] = L1[n, t, 0, 0] * z[s, 0] + L1[n, t, 0, 1] * z[s, 1]
-                g[t, s, 1] = L1[n, t, 1, 0] * z[s, 0] + L1[n, t, 1, 1] * z[s, 1]
-                g2[t, s] = g[t, s, 0] ** 2 + g[t, s, 1] ** 2
-                gsum[t, 0] += g[t, s, 0]
-                gsum[t, 1] += g[t, s, 1]
-            gmax[t] = np.sqrt(g2[t].max())
         for a in range(A):
-            h = h1[n, a]
             r = costs[a]
+            n_unc = 0                     # targets whose seen probability is not 0 or 1
+            t_unc = -1
             for t in range(T):
-                _target_stats(h, m1[n, t], g[t], g2[t], gsum[t], gmax[t], par, st[t])
-                p_obs, p_int, qt = st[t, 0], st[t, 1], q[n, t]
+                s = st[pidx[n, a, t]]
+                p_obs, p_int, qt = s[0], s[1], q[n, t]
                 r += qt * (1.0 - par[5] * p_int) * par[2] + qt * p_int * par[3]
                 beta = (1.0 - qt * (1.0 - p_int)) if par[6] > 0 else 1.0
                 r += beta * p_obs * par[4]
                 ratio = p_int / p_obs if p_obs > 0 else 0.0
-                v_seen[t] = _leaf_term(h, st[t, 2], st[t, 3], qt * (1.0 - ratio), par)
-                v_uns[t] = _leaf_term(h, st[t, 4], st[t, 5], qt, par)
+                v_seen[t] = _leaf_term(s[6], s[7], qt * (1.0 - ratio), par)
+                v_uns[t] = _leaf_term(s[8], s[9], qt, par)
+                p_seen[t] = p_obs
+                if 0.0 < p_obs < 1.0:
+                    n_unc += 1
+                    t_unc = t
             R[n, a] = r
-            for c in range(C):
-                p = 1.0
-                for t in range(T):
-                    p *= st[t, 0] if table[c, t] else 1.0 - st[t, 0]
-                probs[c] = p
+            if n_unc <= 1 and (1 << n_unc) <= K:
+                EV[n, a] = _few_outcomes(p_seen, v_seen, v_uns, n_unc, t_unc, par[9])
+                continue
+            _outcome_probs(p_seen, probs)
             _top_k(probs, K, par[9], idx, w)
             ev = 0.0
             for k in range(K):
+                c = idx[k]
                 vk = 0.0
                 for t in range(T):
-                    vk += v_seen[t] if table[idx[k], t] else v_uns[t]
+                    vk += v_uns[t] if (c >> (T - 1 - t)) & 1 else v_seen[t]
                 ev += w[k] * vk
             EV[n, a] = ev
     return R, EV
@@ -177,12 +295,50 @@ def fringe_level(pb: PlanningProblem, d: int, heli: np.ndarray, m: np.ndarray, P
                  ) -> tuple[np.ndarray, np.ndarray]:
     """(R, E[V̂]) (N, A) of the fringe level at depth index ``d`` for N nodes (heli (N, 2),
     m (N, T, 2), P (N, T, 2, 2), q (N, T)) of a partial-information interception problem;
-    ``settings`` = (max_branches, min_branch_prob, heuristic_weight) of the search."""
-    spec = pb.reward
+    ``settings`` = (max_branches, min_branch_prob, heuristic_weight) of the search.
+
+    The sample-point work is done once per distinct (belief of target t, helicopter
+    position) pair (:func:`pair_index`, :func:`pair_stats`), as the numpy levels do; the
+    arithmetic of each pair is the same, so the values are those of one loop per (node,
+    action, target)."""
     T = m.shape[1]
+    N = m.shape[0]
     m1 = m + pb.dm[d]
-    L1 = chol2(P + pb.dP[d])
-    h1 = pb.move(heli)
+    P1 = P + pb.dP[d]
+    # positions after each move: distinct node positions x actions, then distinct results
+    hf, hinv = unique_rows(heli)
+    h1u = pb.move(heli[hf])                                   # (Hn, A, 2)
+    A = h1u.shape[1]
+    pf, pinv = unique_rows(h1u.reshape(-1, 2))
+    hpos = np.ascontiguousarray(h1u.reshape(-1, 2)[pf])       # (H, 2)
+    hid = np.ascontiguousarray(pinv.reshape(-1, A)[hinv])     # (N, A)
+    bid = np.empty((N, T), dtype=np.int64)
+    bms, bPs = [], []
+    off = 0
+    for t in range(T):
+        bf, binv = unique_rows(np.concatenate([m1[:, t], P1[:, t].reshape(N, 4)], axis=1))
+        # beliefs numbered by first occurrence, so pairs follow the node order (locality)
+        by_first = np.argsort(bf, kind="stable")
+        rank = np.empty_like(by_first)
+        rank[by_first] = np.arange(len(bf))
+        bf = bf[by_first]
+        bid[:, t] = rank[binv] + off
+        off += len(bf)
+        bms.append(m1[bf, t])
+        bPs.append(P1[bf, t])
+    bm = np.ascontiguousarray(np.concatenate(bms))
+    bL = chol2(np.concatenate(bPs))
+    order = np.ascontiguousarray(np.argsort(bid, axis=0, kind="stable").T)
+    par = _par(pb, settings)
+    pidx, pair_b, pair_h = pair_index(bid, hid, order, len(hpos))
+    st = pair_stats(pair_b, pair_h, bm, bL, hpos, np.ascontiguousarray(z), par)
+    return combine(pidx, st, np.ascontiguousarray(q, dtype=float), par,
+                   np.ascontiguousarray(pb.action_costs, dtype=float))
+
+
+def _par(pb: PlanningProblem, settings: tuple[int, float, float]) -> np.ndarray:
+    """The scalars of :data:`PAR` for ``pb`` and the search ``settings``."""
+    spec = pb.reward
     v = max(float(np.max(np.linalg.norm(pb.actions, axis=1))), 1e-9)
     K, min_prob, weight = settings
     named = {"r_obs2": spec.r_obs**2, "r_int2": spec.r_int**2,
@@ -193,25 +349,23 @@ def fringe_level(pb: PlanningProblem, d: int, heli: np.ndarray, m: np.ndarray, P
              "negative_information": float(pb.negative_information),
              "max_branches": float(K), "min_prob": min_prob, "v": v, "weight": weight,
              "r_int": spec.r_int, "r_obs": spec.r_obs}
-    par = np.array([named[k] for k in PAR])
-    table = np.array(list(itertools.product([True, False], repeat=T)), dtype=np.bool_)
-    return fringe_values(np.ascontiguousarray(h1), np.ascontiguousarray(m1), L1,
-                         np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(z), table,
-                         par, np.ascontiguousarray(pb.action_costs, dtype=float))
+    return np.array([named[k] for k in PAR])
 
 
 _warm = False
 
 
 def warm_up() -> None:
-    """Compile (or load from numba's cache) :func:`fringe_values` now, on a one-node,
-    one-target problem, so that the first timed decision does not pay for it (a cold
-    compile takes seconds, during which a real-time vehicle flies on). Later calls in the
-    same process return at once."""
+    """Compile (or load from numba's cache) the kernels of :func:`fringe_level` now, on a
+    one-node, one-target problem, so that the first timed decision does not pay for it (a
+    cold compile takes seconds, during which a real-time vehicle flies on). Later calls in
+    the same process return at once."""
     global _warm
     if _warm:
         return
     _warm = True
-    fringe_values(np.zeros((1, 1, 2)), np.zeros((1, 1, 2)),
-                  np.tile(np.eye(2), (1, 1, 1, 1)), np.ones((1, 1)), np.zeros((1, 2)),
-                  np.array([[True], [False]]), np.ones(len(PAR)), np.zeros(1))
+    pb = PlanningProblem(heli=[0.0, 0.0], actions=[[0.0, 0.0], [1.0, 0.0]], means=[[5.0, 0.0]],
+                         covs=[np.eye(2)], q=[1.0], dm=np.zeros((1, 1, 2)),
+                         dP=np.zeros((1, 1, 2, 2)), reward=RewardSpec(r_obs=2.0, r_int=1.0))
+    fringe_level(pb, 0, pb.heli[None], pb.means[None], pb.covs[None], pb.q[None],
+                 np.zeros((8, 2)), (2, 1e-6, 1.0))

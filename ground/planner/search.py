@@ -511,9 +511,12 @@ class ForwardSearch:
                     [hc, mc.reshape(-1, 2 * T), qc, Pc.reshape(-1, 4 * T)], axis=1))
                 hc, mc, Pc, qc = hc[first], mc[first], Pc[first], qc[first]
                 levels.append(_Level(R, parent, w, inv, len(m)))
+                heli, m, P, q = hc, mc, Pc, qc
+                if self.budget_ms is None:      # no early stop: only depth D's answer is used
+                    costs.append((levels[-1].n, (self.clock() - ts) * 1e3))
+                    continue
                 v_leaf = leaf_value(problem, hc, mc, qc, self.params.heuristic_weight)
                 qv = self._backup(levels, v_leaf, A)
-                heli, m, P, q = hc, mc, Pc, qc
             costs.append((len(m) if d == D - 1 else levels[-1].n, (self.clock() - ts) * 1e3))
             a = int(np.argmax(qv))
             best = SearchResult(a, float(qv[a]), qv, d + 1, nodes)
