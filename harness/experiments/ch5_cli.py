@@ -29,6 +29,7 @@ from harness.experiments.ch5_run import METHODS, Settings
 from harness.experiments.ch5_sweep import Sweep, knob_sweep, size_sweep
 from kestrel.atomic import write_json_atomic
 from kestrel.cli import InputError, common_options
+from kestrel.executor import add_executor_options, executor_from_args
 
 
 @dataclass(frozen=True)
@@ -135,15 +136,17 @@ def _run(args: argparse.Namespace) -> int:
                 write_json_atomic(Path(args.json), result)
         return save
 
-    if args.panel in ("a", "both") and preset.knobs:
-        result["panels"]["a"] = knob_sweep(
-            build, preset.n_episodes, Sweep("a", probe.knob, preset.knobs, seeds, metric),
-            preset.settings, methods, args.quiet, partial("a"))
-    if args.panel in ("b", "both"):
-        result["panels"]["b"] = size_sweep(
-            probe, Sweep("b", "episodes", tuple(float(s) for s in preset.sizes), seeds, metric),
-            preset.settings, methods, args.quiet, partial("b"))
-        result["panels"]["b"][probe.knob] = preset.knob_b
+    with executor_from_args(args) as ex:
+        if args.panel in ("a", "both") and preset.knobs:
+            result["panels"]["a"] = knob_sweep(
+                build, preset.n_episodes, Sweep("a", probe.knob, preset.knobs, seeds, metric),
+                preset.settings, methods, args.quiet, partial("a"), executor=ex)
+        if args.panel in ("b", "both"):
+            result["panels"]["b"] = size_sweep(
+                probe, Sweep("b", "episodes", tuple(float(s) for s in preset.sizes), seeds,
+                             metric),
+                preset.settings, methods, args.quiet, partial("b"), executor=ex)
+            result["panels"]["b"][probe.knob] = preset.knob_b
     if args.json:
         write_json_atomic(Path(args.json), result)
     if args.plots:
@@ -205,5 +208,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--halvings", type=int, default=None, help="RBMS step sizes")
     p.add_argument("--json", default=None, help="write results here")
     p.add_argument("--plots", default=None, help="write PNG plots into this directory")
+    add_executor_options(p, what="runs (panel a: knob × seed; panel b: seeds)")
     p.set_defaults(func=_run)
     ch5_mfmc_check.register(sub)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import time
 from dataclasses import dataclass, replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +31,7 @@ from harness.experiments.ch6_domains import DOMAINS, Domain, Scale, domain_setti
 from harness.experiments.ch6_plots import plot_results
 from kestrel.atomic import write_json_atomic
 from kestrel.cli import InputError, common_options
+from kestrel.executor import Executor, add_executor_options, executor_from_args, make_executor
 
 STITCH_RATIO = 0.1  # Ñ = 0.1·N (§6.2)
 N_ROLLOUTS = 1000  # true return from 1,000 real rollouts
@@ -113,22 +115,32 @@ def summarise(cells: list[dict], sizes: tuple[int, ...], delta: float) -> dict:
             "bound_coverage_target": 1 - 3 * delta, "n_cells": len(cells)}
 
 
+def _cell_task(domain: Domain, scale: Scale, learners: Learners, cell: tuple[int, int, int]
+               ) -> dict:
+    """One (N, trial) task: :func:`run_cell` with the seed its key derives."""
+    n, trial, cell_seed = cell
+    return {**run_cell(domain, scale, learners, n, seed=cell_seed), "trial": trial}
+
+
 def run_experiment(domain: Domain, scale: Scale, learners: Learners, seed: int,
-                   quiet: bool = True) -> dict:
-    """Every (N, trial) cell of the run, its summary and its settings."""
-    cells = []
+                   quiet: bool = True, executor: Executor | None = None) -> dict:
+    """Every (N, trial) cell of the run, its summary and its settings. The cells are the
+    tasks of one sweep on ``executor`` (default: one after another here), keyed
+    ``"N=… trial=…"``; cell (N, trial) is seeded by ``SeedSequence([seed, N, trial])``."""
     for n in scale.sizes:
         n_stitched(n)
-    for n in scale.sizes:
-        for trial in range(scale.n_trials):
-            cell_seed = int(np.random.SeedSequence([seed, n, trial]).generate_state(1)[0])
-            cell = run_cell(domain, scale, learners, n, seed=cell_seed)
-            cell["trial"] = trial
-            cells.append(cell)
-            if not quiet:
-                print(f"{domain.name} N={n} trial={trial} k̂={cell['k_hat']} "
-                      f"SRM {cell['srm_true']:.3f} MR {cell['mr_true']:.3f} "
-                      f"bound {cell['srm_bound']:.2f} ({cell['seconds']:.1f} s)", flush=True)
+    tasks = {f"N={n} trial={trial}":
+             (n, trial, int(np.random.SeedSequence([seed, n, trial]).generate_state(1)[0]))
+             for n in scale.sizes for trial in range(scale.n_trials)}
+
+    def said(_key: str, cell: dict) -> None:
+        if not quiet:
+            print(f"{domain.name} N={cell['n_data']} trial={cell['trial']} k̂={cell['k_hat']} "
+                  f"SRM {cell['srm_true']:.3f} MR {cell['mr_true']:.3f} "
+                  f"bound {cell['srm_bound']:.2f} ({cell['seconds']:.1f} s)", flush=True)
+
+    ex = make_executor() if executor is None else executor
+    cells = ex.map(partial(_cell_task, domain, scale, learners), tasks, on_result=said).values()
     settings = {**domain_settings(domain, scale), "seed": seed, "delta": learners.delta,
                 "complexity": learners.complexity, "centred": True,
                 "stitch_ratio": STITCH_RATIO, "n_rollouts": N_ROLLOUTS,
@@ -174,7 +186,9 @@ def cmd_srm(args: argparse.Namespace) -> int:
     scale = _scale(args, domain)
     for n in scale.sizes:
         n_stitched(n)
-    result = run_experiment(domain, scale, learners, args.seed, quiet=args.quiet)
+    with executor_from_args(args) as ex:
+        result = run_experiment(domain, scale, learners, args.seed, quiet=args.quiet,
+                                executor=ex)
     result["settings"]["command"] = _command(args)
     write_json_atomic(args.json, result, indent=1)
     if args.plots:
@@ -203,4 +217,5 @@ def register(subparsers) -> None:
     p.add_argument("--sign-draws", type=int, help="Monte Carlo σ draws in eq. 6.8")
     p.add_argument("--delta", type=float, default=0.05, help="confidence δ in (0, 1)")
     p.add_argument("--complexity", choices=("eq6.8", "eq6.9"), default="eq6.8")
+    add_executor_options(p, what="cells (N × trial)")
     p.set_defaults(func=cmd_srm)
