@@ -96,7 +96,8 @@ class MissionSync:
     def episode_of(self, t_ms: int, repeat: bool) -> tuple[int, int]:
         """(episode, step) of a world step at ``t_ms`` (a repeated time starts an episode)."""
         e = max(0, self.current)
-        while t_ms < self.t0_ms(e) and e > 0:
+        # a time equal to t0_e without the repeat is episode e−1's last step
+        while e > 0 and (t_ms < self.t0_ms(e) or (t_ms == self.t0_ms(e) and not repeat)):
             e -= 1
         while True:
             t0 = self.t0_ms(e)
