@@ -134,7 +134,8 @@ def test_decoder_puts_arbitrary_frames_in_the_right_bucket(arb, data, ext):
     if not ext:
         arb &= 0x7FF
     msg = can.Message(arbitration_id=arb, data=data, is_extended_id=ext)
-    m = rx._by_id.get((arb, ext))
+    found = rx._by_id.get((arb, ext))
+    m = None if found is None else found[0]
     got = rx.decode(msg)
     buckets = {k: v for k, v in rx.stats.as_dict().items() if v}
     if m is None:
@@ -142,7 +143,7 @@ def test_decoder_puts_arbitrary_frames_in_the_right_bucket(arb, data, ext):
     elif len(data) != m.length:
         want = "bad_dlc"
     elif "CRC" in [sig.name for sig in m.signals] and crc8_sae_j1850(
-            m.frame_id.to_bytes(4, "big") + data[:-1]) != data[-1]:
+            arb.to_bytes(4, "big") + data[:-1]) != data[-1]:
         want = "bad_crc"
     else:  # intact: decoded, or a value outside its DBC range
         want = "ok" if got is not None else "out_of_range"

@@ -1,4 +1,5 @@
-"""The monitor's state journal: torn tails, snapshots, group commit, and durable-before-send."""
+"""The monitor's state journal: cycle records replayed on the last full record, torn tails,
+rolling checkpoints, group commit, and durable-before-send."""
 
 from __future__ import annotations
 
@@ -10,94 +11,159 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_monitor_core import frames, make_monitor
+from test_monitor_core import LIFE, frames, make_monitor, monitor_options
 
 from kestrel.can import FrameCodec
 from onboard.monitor import journal as journal_mod
-from onboard.monitor.journal import Journal, decode_records, encode_record
-from onboard.monitor.state import read_state
+from onboard.monitor.journal import Journal, decode_records
+from onboard.monitor.monitor import Monitor
+from onboard.monitor.state import TrackerIO, read_state
 from onboard.monitor.testsignals import SignalShape, interleave, pack_frames
 
 
-def _state(pid: int, k: int) -> dict[str, Any]:
-    return {"last_cycle": k, "tracker": {"n": k, "blob": "x" * (k % 7)}, "pid": pid}
+class BigTracker:
+    """A stand-in whose state (600 floats, > 4 KB) depends on every sample of every cycle fed
+    to it, so the monitor journals cycle records (the rest) and recovery must replay them."""
+
+    def __init__(self, acc: list[float] | None = None, n: int = 0) -> None:
+        self.acc = np.zeros(600) if acc is None else np.asarray(acc, float)
+        self.n = n
+
+    def update(self, t: np.ndarray, v: np.ndarray, e: np.ndarray, cycle: int) -> Any:
+        self.n += 1
+        self.acc = 0.5 * self.acc + np.sin(np.arange(600) * float(v.mean()) + float(e.sum()))
+        median = float(LIFE - self.n)
+        prob = 1.0 / (1.0 + np.exp(median - 5.0))
+        from types import SimpleNamespace
+
+        return SimpleNamespace(cycle=cycle, behaviour_id=self.n % 3, posterior=None,
+                               median=median, p10=median - 2, prob_below_w=float(prob))
+
+    def to_state(self) -> dict[str, Any]:
+        return {"acc": [float(x) for x in self.acc], "n": self.n}
+
+    @classmethod
+    def from_state(cls, st: dict[str, Any]) -> BigTracker:
+        return cls(st["acc"], int(st["n"]))
 
 
-def _write(d: Path, n: int, **kw: Any) -> list[dict[int, dict[str, Any]]]:
-    """Append n records (packs 0..2 in turn), one commit each; the state after each."""
-    j = Journal(d, **kw)
-    j.open()
-    after = [{}]
-    for k in range(n):
-        j.stage(k % 3, _state(k % 3, k))
-        j.commit()
-        after.append(dict(j.states))
-    j.close()
-    return after
+BIG = TrackerIO(BigTracker, BigTracker.from_state)
+
+
+def big_monitor(**kw: Any) -> Monitor:
+    return Monitor(None, None, **monitor_options(tracker_factory=BigTracker,
+                                                 tracker_loader=BigTracker.from_state, **kw))
+
+
+def _commits(d: Path, msgs: list[Any], **kw: Any) -> list[tuple[int, dict[int, Any]]]:
+    """Run a monitor frame by frame; (journal size, every pack's state) after each commit."""
+    mon = big_monitor(state_dir=d, heartbeat=False, **kw)
+    seg = d / "journal-0.log"
+    out = [(seg.stat().st_size, read_state(d, BIG))]
+    for m in msgs:
+        mon.process(m)
+        if seg.stat().st_size != out[-1][0]:
+            out.append((seg.stat().st_size, read_state(d, BIG)))
+    return out
 
 
 def test_truncation_at_every_byte_of_the_last_records_recovers_the_state_before(tmp_path
                                                                                ) -> None:
-    after = _write(tmp_path / "src", 12)
-    buf = (tmp_path / "src" / "journal-0.log").read_bytes()
-    ends = [0]
-    for pid, st in [(k % 3, _state(k % 3, k)) for k in range(12)]:
-        ends.append(ends[-1] + len(encode_record(pid, st)))
-    assert ends[-1] == len(buf)
-    first = ends[-4]  # every byte offset of the last three records
+    src = tmp_path / "src"
+    short = SignalShape(rest_s=300.0)  # ten-odd samples a rest: a ~600 B cycle record
+    msgs = list(pack_frames(FrameCodec(), 1, 4, seed=1, shape=short))
+    commits = _commits(src, msgs)
+    buf = (src / "journal-0.log").read_bytes()
+    records, end = decode_records(buf)
+    assert end == len(buf) and commits[-1][0] == len(buf)
+    assert sum(not r.full for r in records) >= 4  # cycle records, replayed on recovery
+    assert any(r.input is not None and "rest" in r.input for r in records)
+    sizes = [c[0] for c in commits]
+    first = sizes[-4]  # every byte offset of the last three commits
+    d = tmp_path / "cut"
+    d.mkdir()
     for cut in range(first, len(buf) + 1):
-        d = tmp_path / f"c{cut}"
-        d.mkdir()
         (d / "journal-0.log").write_bytes(buf[:cut])
-        whole = max(i for i, e in enumerate(ends) if e <= cut)
-        j = Journal(d)
-        assert j.open() == after[whole], cut
-        assert j.torn_bytes == cut - ends[whole]
-        # the torn tail is cut: a record appended now is read back after it
-        j.stage(9, {"last_cycle": 99})
-        j.close()
-        assert Journal(d).open() == {**after[whole], 9: {"last_cycle": 99}}, cut
+        whole = max(i for i, e in enumerate(sizes) if e <= cut)
+        assert read_state(d, BIG) == commits[whole][1], cut
+        if cut % 97 == 0 or cut in sizes:  # the torn tail is cut when the monitor resumes
+            j = Journal(d)
+            j.open()
+            assert j.torn_bytes == cut - sizes[whole]
+            j.close()
+            assert (d / "journal-0.log").stat().st_size == sizes[whole]
 
 
 def test_a_flipped_byte_ends_recovery_at_that_record(tmp_path) -> None:
-    after = _write(tmp_path, 6)
-    p = tmp_path / "journal-0.log"
-    buf = bytearray(p.read_bytes())
-    records, _ = decode_records(bytes(buf))
-    off4 = sum(len(encode_record(pid, st)) for pid, st in records[:4])
-    at = bytes(buf).index(b'"last_cycle":4', off4) + len(b'"last_cycle":')
-    buf[at] ^= 0x01  # record 5 still parses (last_cycle 4 -> 5); only its CRC tells
-    p.write_bytes(bytes(buf))
-    assert Journal(tmp_path).open() == after[4]
+    commits = _commits(tmp_path / "src", frames(cycles=6))
+    buf = bytearray((tmp_path / "src" / "journal-0.log").read_bytes())
+    at = commits[4][0] + 20  # inside the record after the 4th commit
+    buf[at] ^= 0x01
+    d = tmp_path / "d"
+    d.mkdir()
+    (d / "journal-0.log").write_bytes(bytes(buf))
+    assert read_state(d, BIG) == commits[4][1]
 
 
-def test_snapshots_bound_the_journal_and_recover_the_same_state(tmp_path) -> None:
-    after = _write(tmp_path, 300, min_journal_bytes=2000)
-    j = Journal(tmp_path, min_journal_bytes=2000)
-    assert j.open() == after[-1]
-    assert j.generation > 3
-    assert (tmp_path / f"journal-{j.generation}.log").stat().st_size <= 2000 + 200
-    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
-        ["snapshot.json", f"journal-{j.generation}.log"])
+def test_a_gap_in_the_sequence_numbers_ends_recovery(tmp_path) -> None:
+    commits = _commits(tmp_path / "src", frames(cycles=6))
+    buf = (tmp_path / "src" / "journal-0.log").read_bytes()
+    a, b = commits[3][0], commits[4][0]
+    d = tmp_path / "d"
+    d.mkdir()
+    (d / "journal-0.log").write_bytes(buf[:a] + buf[b:])  # one whole record missing
+    assert read_state(d, BIG) == commits[3][1]
 
 
-def test_a_kill_inside_the_snapshot_switch_loses_nothing(tmp_path, monkeypatch) -> None:
-    j = Journal(tmp_path, min_journal_bytes=10**9)
-    j.open()
-    for k in range(20):
-        j.stage(k % 4, _state(k % 4, k))
-        j.commit()
-    want = dict(j.states)
-    # the snapshot of generation 1 is on disk, the old journal not yet removed
-    monkeypatch.setattr(Path, "unlink", lambda self, missing_ok=False: None)
-    j.snapshot()
-    monkeypatch.undo()
-    assert (tmp_path / "journal-0.log").exists()
-    assert Journal(tmp_path).open() == want
-    assert not (tmp_path / "journal-0.log").exists()  # the stale journal is removed
-    # snapshot renamed into place but its journal never created
-    (tmp_path / "journal-1.log").unlink()
-    assert Journal(tmp_path).open() == want
+def test_checkpoints_bound_the_journal_and_recover_the_same_state(tmp_path) -> None:
+    short = SignalShape(rest_s=600.0)
+    msgs = list(interleave(*[pack_frames(FrameCodec(), p, 16, seed=p, shape=short)
+                             for p in range(4)]))
+    ref = big_monitor(heartbeat=False)
+    ref.run(msgs)
+    mon = big_monitor(state_dir=tmp_path, heartbeat=False, durability="process")
+    mon.store.journal.min_records = 8
+    mon.store.journal.records_per_pack = 2
+    segments = set()
+    for m in msgs:
+        mon.process(m)
+        segments.add(len(list(tmp_path.glob("journal-*.log"))))
+    j = mon.store.journal
+    assert j.checkpoints >= 5 and max(segments) == 2
+    got = read_state(tmp_path, BIG)
+    assert {p: st["tracker"] for p, st in got.items()} == {
+        p: pr.tracker.to_state() for p, pr in ref.packs.items()}
+    assert {p: st["last_cycle"] for p, st in got.items()} == {p: 15 for p in range(4)}
+    records, _ = decode_records((tmp_path / f"journal-{j.generation}.log").read_bytes())
+    assert len(records) <= 8 + 2 * 4 + 4 + 4  # a checkpoint's full records and what follows
+
+
+def test_a_kill_inside_a_checkpoint_loses_nothing(tmp_path) -> None:
+    short = SignalShape(rest_s=600.0)
+    msgs = list(interleave(*[pack_frames(FrameCodec(), p, 12, seed=p, shape=short)
+                             for p in range(4)]))
+    ref = big_monitor(heartbeat=False)
+    mon = big_monitor(state_dir=tmp_path, heartbeat=False, durability="process")
+    mon.store.journal.min_records = 10
+    mon.store.journal.records_per_pack = 2
+    for i, m in enumerate(msgs):
+        mon.process(m)
+        ref.process(m)
+        j = mon.store.journal
+        if i > len(msgs) // 2 and j._pending and len(j._pending) < 4:
+            break  # "killed": two segments, the checkpoint half written
+    assert len(list(tmp_path.glob("journal-*.log"))) == 2
+    got = read_state(tmp_path, BIG)
+    assert {p: st["tracker"] for p, st in got.items()} == {
+        p: pr.tracker.to_state() for p, pr in ref.packs.items()}
+    again = big_monitor(state_dir=tmp_path, heartbeat=False, durability="process")
+    assert again.store.journal._pending  # the restarted monitor finishes the checkpoint
+    again.run(msgs[i + 1:])
+    assert again.store.journal.checkpoints == 1
+    assert len(list(tmp_path.glob("journal-*.log"))) == 1
+    got = {p: {k: v for k, v in st.items() if k not in ("format", "version")}
+           for p, st in read_state(tmp_path, BIG).items()}
+    assert got == {p: pr.state(again._settings) for p, pr in again.packs.items()}
 
 
 def _count_syncs(monkeypatch: pytest.MonkeyPatch) -> list[int]:
@@ -187,5 +253,5 @@ def test_float_arrays_are_packed_exactly(tmp_path) -> None:
     j.open()
     j.stage(1, st)
     j.close()
-    assert Journal(tmp_path).open()[1] == st  # bit for bit
+    assert Journal(tmp_path).open()[0].state == st  # bit for bit
     assert (tmp_path / "journal-0.log").stat().st_size < len(json.dumps(st)) // 2

@@ -10,6 +10,12 @@ bucket (``ok`` or one of the fault kinds); faulty frames are dropped and logged 
 few of each kind at WARNING, the rest at DEBUG). A frame that arrives after a counter gap is
 kept (its content is valid) and the gap is counted in ``lost``; a frame whose counter is behind
 its stream (a replay of an earlier frame) is dropped as ``stale``.
+
+Several senders of one message: a message with the DBC attribute ``KestrelNodes`` = N is
+accepted from N consecutive J1939 source addresses, the one in its DBC id and the N - 1
+above it (node n sends with id ``frame_id + n``; a rack's DAQ nodes, one per shelf of up to
+256 packs). :class:`DecodedFrame` says which ``node`` sent a frame, the CRC covers the id
+actually sent, and every node has its own counter streams.
 """
 
 from __future__ import annotations
@@ -69,6 +75,7 @@ class DecodedFrame:
     signals: Mapping[str, float]
     timestamp: float
     counter_status: CounterStatus = CounterStatus.OK
+    node: int = 0  # sender offset from the DBC id's source address (KestrelNodes)
 
 
 @dataclass
@@ -92,8 +99,17 @@ class FrameCodec:
         return cantools.database.load_file(str(self.dbc_path), strict=True)
 
     @cached_property
-    def _by_id(self) -> dict[tuple[int, bool], DbcMessage]:
-        return {(m.frame_id, m.is_extended_frame): m for m in self.db.messages}
+    def _by_id(self) -> dict[tuple[int, bool], tuple[DbcMessage, int]]:
+        out = {}
+        for m in self.db.messages:
+            for node in range(self.nodes(m.name)):
+                out[(m.frame_id + node, m.is_extended_frame)] = (m, node)
+        return out
+
+    def nodes(self, name: str) -> int:
+        """How many consecutive source addresses may send message ``name``."""
+        attr = self.message(name).dbc.attributes.get("KestrelNodes")
+        return 1 if attr is None else int(attr.value)
 
     @cached_property
     def _protected(self) -> frozenset[str]:
@@ -129,18 +145,23 @@ class FrameCodec:
         *,
         timestamp: float = 0.0,
         counter: int | None = None,
+        node: int = 0,
     ) -> can.Message:
-        """Encode ``signals`` as message ``name``.
+        """Encode ``signals`` as message ``name`` sent by ``node`` (its id is the DBC id
+        plus ``node``, see the module docstring).
 
-        For protected messages the counter (per message and ``PackId``) is advanced and the
-        CRC computed; pass ``counter`` to force a value (tests, replays of faults).
+        For protected messages the counter (per message, node and ``PackId``) is advanced
+        and the CRC computed; pass ``counter`` to force a value (tests, replays of faults).
         Raises ``cantools`` encode errors for values outside the DBC ranges.
         """
         m = self.message(name)
+        if not 0 <= node < self.nodes(name):
+            raise ValueError(f"{name}: node {node} outside 0..{self.nodes(name) - 1}")
+        frame_id = m.frame_id + node
         values = dict(signals)
         protected = name in self._protected
         if protected:
-            key = (name, int(values.get("PackId", 0)))
+            key = (name, node, int(values.get("PackId", 0)))
             if counter is None:
                 counter = (self._tx_counters.get(key, -1) + 1) % 16
             self._tx_counters[key] = counter
@@ -148,9 +169,9 @@ class FrameCodec:
             values["CRC"] = 0
         data = bytearray(m.encode(values, scaling=True, padding=False, strict=True))
         if protected:
-            data[-1] = crc8_sae_j1850(m.frame_id.to_bytes(4, "big") + bytes(data[:-1]))
+            data[-1] = crc8_sae_j1850(frame_id.to_bytes(4, "big") + bytes(data[:-1]))
         return can.Message(
-            arbitration_id=m.frame_id,
+            arbitration_id=frame_id,
             is_extended_id=m.is_extended_frame,
             data=bytes(data),
             timestamp=timestamp,
@@ -170,16 +191,18 @@ class FrameCodec:
         if msg.is_error_frame or msg.is_remote_frame:
             self._fault("not_data", msg)
             return None
-        m = self._by_id.get((msg.arbitration_id, bool(msg.is_extended_id)))
-        if m is None:
+        found = self._by_id.get((msg.arbitration_id, bool(msg.is_extended_id)))
+        if found is None:
             self._fault("unknown_id", msg)
             return None
+        m, node = found
         data = bytes(msg.data or b"")
         if len(data) != m.length:
             self._fault("bad_dlc", msg, f"expected {m.length}")
             return None
         protected = m.name in self._protected
-        if protected and crc8_sae_j1850(m.frame_id.to_bytes(4, "big") + data[:-1]) != data[-1]:
+        if protected and crc8_sae_j1850(msg.arbitration_id.to_bytes(4, "big") + data[:-1]) \
+                != data[-1]:
             self._fault("bad_crc", msg)
             return None
         try:
@@ -195,7 +218,7 @@ class FrameCodec:
         status = CounterStatus.OK
         if protected:
             status, lost = self._rx_counters.check(
-                (m.name, int(values.get("PackId", 0))), int(values["Counter"])
+                (m.name, node, int(values.get("PackId", 0))), int(values["Counter"])
             )
             if status is CounterStatus.DUPLICATE:
                 self._fault("duplicate", msg)
@@ -205,4 +228,4 @@ class FrameCodec:
                 return None
             self.stats.lost += lost
         self.stats.ok += 1
-        return DecodedFrame(m.name, values, float(msg.timestamp or 0.0), status)
+        return DecodedFrame(m.name, values, float(msg.timestamp or 0.0), status, node)

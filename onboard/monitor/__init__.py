@@ -11,14 +11,14 @@
 In-process use (e.g. a demo)::
 
     with open_bus("virtual", "kestrel") as bus, Monitor(model, bus, rrd="m.rrd") as mon:
-        summary = mon.run(bus_messages(bus, idle_timeout=2.0), exit_on_dead=True)
+        summary = mon.run_batches(bus_batches(bus, idle_timeout=2.0), exit_on_dead=True)
 """
 
-from onboard.monitor.intake import bus_messages, log_messages
+from onboard.monitor.intake import bus_batches, bus_messages, log_messages
 from onboard.monitor.monitor import AlertEvent, Monitor, MonitorHooks, MonitorSettings
 from onboard.monitor.outputs import HealthReport
 
 __all__ = [
-    "AlertEvent", "HealthReport", "Monitor", "MonitorHooks", "MonitorSettings", "bus_messages",
-    "log_messages",
+    "AlertEvent", "HealthReport", "Monitor", "MonitorHooks", "MonitorSettings", "bus_batches",
+    "bus_messages", "log_messages",
 ]

@@ -79,7 +79,8 @@ def format_summary(s: dict[str, Any]) -> str:
                                       f"{lh['median']:.0f} p10 {lh['p10']:.0f}")
         lines.append(
             f"pack {pid}: cycles processed {p['cycles_processed']} (this run "
-            f"{p['cycles_this_run']}, rejected {rej}, repeated {p['repeated']}), first alert "
+            f"{p['cycles_this_run']}, rejected {rej}, repeated {p['repeated']}, missed "
+            f"{p['cycles_missed']}), first alert "
             f"cycle {first if first is not None else '-'}{', dead' if p['dead'] else ''}{life}"
         )
     lines.append(f"alerts sent {len(s['alerts'])}, heartbeats {s['heartbeats']}, "
@@ -89,7 +90,7 @@ def format_summary(s: dict[str, Any]) -> str:
 
 def main(args: argparse.Namespace) -> int:
     from onboard.health.dpmixture import CoolingBehaviourModel
-    from onboard.monitor.intake import LogStats, bus_messages, log_messages
+    from onboard.monitor.intake import LogStats, batched, bus_batches, log_messages
     from onboard.monitor.monitor import Monitor, MonitorHooks, MonitorSettings
 
     if args.idle_timeout is not None and not args.idle_timeout > 0:
@@ -120,12 +121,12 @@ def main(args: argparse.Namespace) -> int:
         with mon:
             log_stats = LogStats()
             if replay is not None:
-                messages = log_messages(replay, log_stats)
+                batches = batched(log_messages(replay, log_stats))
             else:
                 assert bus is not None
-                messages = bus_messages(bus, idle_timeout=args.idle_timeout)
+                batches = bus_batches(bus, idle_timeout=args.idle_timeout)
             try:
-                summary = mon.run(messages, exit_on_dead=args.exit_on_dead)
+                summary = mon.run_batches(batches, exit_on_dead=args.exit_on_dead)
             except KeyboardInterrupt:
                 summary = mon.summary()
             if replay is not None:

@@ -1,9 +1,12 @@
 """Frame intake: a live python-can bus or a recorded log, as one iterator of ``can.Message``.
 
 The monitor has exactly one code path for frames: whatever the source, it consumes an
-``Iterator[can.Message]``. :func:`bus_messages` polls a bus (``kestrel.can.open_bus``) until a
-stop condition or an idle timeout; :func:`log_messages` reads a python-can log file
-(candump ``.log``, ``.asc``, ``.blf``, ... -- anything ``can.LogReader`` knows).
+``Iterator[can.Message]``, or receive batches of them. :func:`bus_messages` polls a bus
+(``kestrel.can.open_bus``) until a stop condition or an idle timeout; :func:`bus_batches`
+does the same and hands over everything the bus has buffered at once (one group commit per
+batch, :meth:`onboard.monitor.monitor.Monitor.run_batches`); :func:`log_messages` reads a
+python-can log file (candump ``.log``, ``.asc``, ``.blf``, ... -- anything ``can.LogReader``
+knows) and :func:`batched` cuts any iterator into batches.
 
 Log files are bus input too: a malformed line in a candump ``.log`` is counted and skipped
 (:class:`LogStats`), never a crash. Formats whose reader cannot resume after a bad record
@@ -15,7 +18,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -113,3 +116,46 @@ def bus_messages(
             continue
         last = now
         yield msg
+
+
+MAX_BATCH = 4096
+"""Frames per receive batch at most (kestrel's choice: bounds the latency of a batch's first
+frame when the bus is flooded)."""
+
+
+def bus_batches(
+    bus: can.BusABC,
+    *,
+    stop: Callable[[], bool] | None = None,
+    idle_timeout: float | None = None,
+    poll_s: float = 0.05,
+    max_batch: int = MAX_BATCH,
+) -> Iterator[list[can.Message]]:
+    """Yield receive batches from ``bus``: wait (``poll_s`` at a time) for a frame, then take
+    every frame already buffered (``recv(timeout=0)``) up to ``max_batch``. Stops like
+    :func:`bus_messages`."""
+    first = bus_messages(bus, stop=stop, idle_timeout=idle_timeout, poll_s=poll_s)
+    for msg in first:
+        batch = [msg]
+        while len(batch) < max_batch:
+            try:
+                more = bus.recv(timeout=0.0)
+            except (can.CanError, OSError) as exc:
+                log.warning("bus receive error: %s", exc)
+                more = None
+            if more is None:
+                break
+            batch.append(more)
+        yield batch
+
+
+def batched(messages: Iterable[can.Message], size: int = 512) -> Iterator[list[can.Message]]:
+    """``messages`` in lists of ``size`` (the last one shorter): a log replay in batches."""
+    batch: list[can.Message] = []
+    for m in messages:
+        batch.append(m)
+        if len(batch) >= size:
+            yield batch
+            batch = []
+    if batch:
+        yield batch

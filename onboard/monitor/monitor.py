@@ -8,9 +8,17 @@ clock that paces the heartbeat.
 
 Per completed cooling rest (the heavy work, once per cycle): the pack's remaining-life tracker
 (thesis §4.1.2, eq. 4.10: the behaviour posterior of eqs. 4.7-4.8 mixes the per-behaviour
-life distributions of eq. 4.9, shifted by -1 per observed cycle) is updated; the state is
-persisted (:mod:`onboard.monitor.state` describes the crash-consistency protocol); PackHealth
-+ PackLife are sent; and, the first time ``P(remaining < w) >= p``, a ReplacementAlert.
+life distributions of eq. 4.9, shifted by -1 per observed cycle) is updated; what the cycle
+adds is journaled (:mod:`onboard.monitor.state` describes the crash-consistency protocol);
+PackHealth + PackLife are sent; and, the first time ``P(remaining < w) >= p``, a
+ReplacementAlert.
+
+A rack: every pack on the bus is tracked, keyed by ``256 * shelf + PackId`` (the shelf is the
+DAQ node that sent the frame, ``kestrel.dbc``); the outputs carry both. Frames are handled in
+receive batches (:meth:`Monitor.run_batches`, :func:`~onboard.monitor.intake.bus_batches`):
+everything the bus has buffered is processed, the cycles it completes are made durable by
+one commit, then their frames are sent -- so the flush cost is shared by every cycle of the
+batch whatever the number of packs.
 
 A rejected rest (too few samples, a gap, a missed start, too long) is not classified, but it
 still counts as elapsed life: the tracker shifts its distribution by the cycle-number
@@ -37,7 +45,13 @@ import can
 import numpy as np
 
 from kestrel.can import FrameCodec
-from onboard.monitor.outputs import HealthReport, alert_frame, health_frames, heartbeat_frame
+from onboard.monitor.outputs import (
+    HealthReport,
+    alert_frame,
+    health_frames,
+    heartbeat_frame,
+    status_frame,
+)
 from onboard.monitor.segmenter import (
     PHASE_DEAD,
     CompletedRest,
@@ -46,7 +60,13 @@ from onboard.monitor.segmenter import (
     SamplePairer,
     SegmenterConfig,
 )
-from onboard.monitor.state import StateStore
+from onboard.monitor.state import (
+    SMALL_STATE_BYTES,
+    StateStore,
+    TrackerIO,
+    pack_index,
+    tracker_input,
+)
 
 log = logging.getLogger(__name__)
 
@@ -99,25 +119,32 @@ class PackRuntime:
     alert_prob: float | None = None
     dead: bool = False
     dead_this_run: bool = False
+    small: bool = False  # the tracker's state is small: journal full records only
     # simulated clock from PhaseTime increments
     clock_key: tuple[int, int] | None = None
     clock_last: float = 0.0
     elapsed_s: float = 0.0
 
-    def state(self, settings: dict[str, Any]) -> dict[str, Any]:
-        assert self.tracker is not None
+    def fields(self, settings: dict[str, Any]) -> dict[str, Any]:
+        """The pack's state without the tracker (what a cycle record holds)."""
         return {
             **settings,
-            "pack_id": self.pack_id,
+            "pack_id": self.pack_id % 256,
+            "shelf": self.pack_id // 256,
             "last_cycle": self.last_cycle,
+            "last_seen_cycle": self.last_seen_cycle,
             "cycles_processed": self.cycles_processed,
             "cycles_missed": self.cycles_missed,
-            "tracker": self.tracker.to_state(),
             "last_health": None if self.last_health is None else self.last_health.as_dict(),
             "alert": {"status": self.alert_status, "cycle": self.alert_cycle,
                       "prob": self.alert_prob},
             "dead": self.dead,
         }
+
+    def state(self, settings: dict[str, Any]) -> dict[str, Any]:
+        """The pack's full state (a full record)."""
+        assert self.tracker is not None
+        return {**self.fields(settings), "tracker": self.tracker.to_state()}
 
 
 @dataclass(frozen=True)
@@ -234,6 +261,8 @@ class Monitor:
         self._alert_ts = 0.0
         self._drops_reported = 0
         self._bad_at_hb = 0
+        self._missed_total = 0  # over all packs, for MonitorStatus
+        self._rejected_total = 0
         self._settings = {
             "model_id": model_id,
             "threshold_w": self.threshold_w,
@@ -259,7 +288,20 @@ class Monitor:
         self.store = StateStore(state_dir, durability) if state_dir is not None else None
         self._rerun, self._own_rerun = _open_rerun(rrd, model)
         if self.store is not None:
-            self._resume(self.store.load_all())
+            self._resume(*self._load_all(self.store))
+
+    def _load_all(self, store: StateStore) -> tuple[dict[int, dict[str, Any]], dict[int, Any]]:
+        from kestrel.cli import InputError
+
+        def load(st: dict[str, Any]) -> LifeTracker:
+            try:
+                return self._load_tracker(st)
+            except InputError:
+                raise
+            except Exception as exc:  # noqa: BLE001 - any restore failure is a bad state
+                raise InputError(f"cannot restore tracker state: {exc}") from None
+
+        return store.load_all(TrackerIO(self._new_tracker, load))
 
     # ------------------------------------------------------------------ lifecycle
     def __enter__(self) -> Monitor:
@@ -277,7 +319,7 @@ class Monitor:
             self._rerun.close()
         self._rerun = None
 
-    def _resume(self, states: dict[int, dict[str, Any]]) -> None:
+    def _resume(self, states: dict[int, dict[str, Any]], live: dict[int, Any]) -> None:
         from kestrel.cli import InputError
 
         for pid, st in states.items():
@@ -287,14 +329,18 @@ class Monitor:
                     raise InputError(f"{where}: state was written with {key}={st[key]!r}, "
                                      f"this run uses {want!r} (use another --state dir)")
             pr = self._pack(pid)
-            try:
-                pr.tracker = self._load_tracker(st["tracker"])
-            except Exception as exc:  # noqa: BLE001 - any restore failure is a bad state file
-                raise InputError(f"{where}: cannot restore tracker state: {exc}") from None
+            pr.tracker = live.get(pid)
+            pr.small = pid not in live
+            if pr.tracker is None:
+                try:
+                    pr.tracker = self._load_tracker(st["tracker"])
+                except Exception as exc:  # noqa: BLE001 - any restore failure is a bad state
+                    raise InputError(f"{where}: cannot restore tracker state: {exc}") from None
             pr.last_cycle = int(st["last_cycle"])
             pr.cycles_processed = int(st.get("cycles_processed", 0))
             pr.cycles_missed = int(st.get("cycles_missed", 0))
-            pr.last_seen_cycle = pr.last_cycle
+            self._missed_total += pr.cycles_missed
+            pr.last_seen_cycle = max(pr.last_cycle, int(st.get("last_seen_cycle", -1)))
             lh = st.get("last_health")
             pr.last_health = HealthReport(**lh) if lh else None
             al = st["alert"]
@@ -305,7 +351,8 @@ class Monitor:
         # Re-broadcast each pack's last health (at-least-once) and finish pending alerts.
         for pr in self.packs.values():
             if pr.last_health is not None:
-                self._send(health_frames(self.out_codec, pr.last_health, timestamp=0.0))
+                self._send(health_frames(self.out_codec, pr.last_health, timestamp=0.0,
+                                         missed=pr.cycles_missed))
             if pr.alert_status == "pending":
                 self._alert_due.append(pr)
         self.flush(resent=True)
@@ -324,12 +371,32 @@ class Monitor:
             self._process_one(msg)
         self.flush()
 
+    def run_batches(
+        self,
+        batches: Iterable[list[can.Message]],
+        *,
+        stop: Callable[[], bool] | None = None,
+        exit_on_dead: bool = False,
+    ) -> dict[str, Any]:
+        """Process receive batches (e.g. :func:`~onboard.monitor.intake.bus_batches`) with
+        one group commit each, until they end, ``stop()`` is true, or (``exit_on_dead``)
+        every pack seen in this run has reported phase 4; returns :meth:`summary`."""
+        for batch in batches:
+            self.process_batch(batch)
+            if stop is not None and stop():
+                break
+            if exit_on_dead and self.all_dead():
+                break
+        return self.summary()
+
     def flush(self, resent: bool = False) -> None:
         """Commit the staged state, then send the frames that depend on it, then the due
         alerts (each recorded as sent right after its frame left)."""
         if not (self._out or self._alert_due or (self.store is not None and self.store.pending)):
             return
         if self.store is not None:
+            for pid in self.store.capture_due():  # the running checkpoint's next packs
+                self.store.stage(pid, self.packs[pid].state(self._settings))
             self.store.commit()
         self._fail("durable")
         out, self._out = self._out, []
@@ -350,9 +417,10 @@ class Monitor:
         name = frame.name
         self.ok_by_kind[name] += 1
         if name == "PackTiming":
-            self.pairer.timing(frame.signals)
+            self.pairer.timing(frame.signals, pack_index(frame.node, frame.signals["PackId"]))
         elif name == "PackTelemetry":
-            sample = self.pairer.telemetry(frame.signals)
+            sample = self.pairer.telemetry(frame.signals,
+                                           pack_index(frame.node, frame.signals["PackId"]))
             if sample is not None:
                 self._on_sample(sample, frame.timestamp)
 
@@ -363,15 +431,10 @@ class Monitor:
         stop: Callable[[], bool] | None = None,
         exit_on_dead: bool = False,
     ) -> dict[str, Any]:
-        """Process ``messages`` until they end, ``stop()`` is true, or (``exit_on_dead``)
-        every pack seen in this run has reported phase 4; returns :meth:`summary`."""
-        for msg in messages:
-            self.process(msg)
-            if stop is not None and stop():
-                break
-            if exit_on_dead and self.all_dead():
-                break
-        return self.summary()
+        """Process ``messages`` one frame at a time (a commit per frame that completes a
+        cycle) until they end, ``stop()`` is true, or (``exit_on_dead``) every pack seen in
+        this run has reported phase 4; returns :meth:`summary`."""
+        return self.run_batches(([m] for m in messages), stop=stop, exit_on_dead=exit_on_dead)
 
     def all_dead(self) -> bool:
         seen = [p for p in self.packs.values() if p.cycles_this_run or p.dead_this_run
@@ -395,8 +458,7 @@ class Monitor:
             pr.dead_this_run = True
             if not pr.dead:
                 pr.dead = True
-                if self.store is not None and pr.tracker is not None:
-                    self.store.stage(pr.pack_id, pr.state(self._settings))
+                self._persist(pr, None)
         if self.heartbeat and self.uptime_s >= self._next_hb:
             self._send_heartbeat(timestamp)
 
@@ -422,11 +484,13 @@ class Monitor:
             if pr.last_seen_cycle >= 0 and rest.cycle > pr.last_seen_cycle + 1:
                 missed = rest.cycle - pr.last_seen_cycle - 1
                 pr.cycles_missed += missed
+                self._missed_total += missed
                 log.warning("pack %d: %d cycle(s) missed (%d..%d never seen on the bus)",
                             pr.pack_id, missed, pr.last_seen_cycle + 1, rest.cycle - 1)
             pr.last_seen_cycle = rest.cycle
         if not rest.ok:
             pr.rejected[rest.status] += 1
+            self._rejected_total += 1
             log.info("pack %d cycle %d: rest rejected (%s, %d samples)", pr.pack_id,
                      rest.cycle, rest.status, rest.n_received)
             if self._rerun is not None:
@@ -456,9 +520,9 @@ class Monitor:
             pr.alert_status = "pending"
             pr.alert_cycle = rest.cycle
             pr.alert_prob = report.prob_below_w
-        if self.store is not None:
-            self.store.stage(pr.pack_id, pr.state(self._settings))  # durable before any frame
-        self._send(health_frames(self.out_codec, report, timestamp=timestamp))
+        self._persist(pr, tracker_input(pr.tracker, est, rest.t, rest.v, rest.e))
+        self._send(health_frames(self.out_codec, report, timestamp=timestamp,
+                                 missed=pr.cycles_missed))  # queued: sent after the commit
         if self.on_health is not None:
             self.on_health(report)
         if self._rerun is not None:
@@ -481,8 +545,19 @@ class Monitor:
             self._rerun.log_alert(ev)
         pr.alert_status = "sent"
         if self.store is not None and pr.tracker is not None:
-            self.store.stage(pr.pack_id, pr.state(self._settings))
+            self._persist(pr, None)
             self.store.commit(sync=False)  # survives a kill now, a power cut at the next flush
+
+    def _persist(self, pr: PackRuntime, inp: dict[str, Any] | None) -> None:
+        """Stage what changed: a cycle record (the fields and the tracker's input), or the
+        full state for a pack without a live full record or with a small tracker state."""
+        if self.store is None or pr.tracker is None:
+            return
+        if pr.small or self.store.needs_full(pr.pack_id):
+            size = self.store.stage(pr.pack_id, pr.state(self._settings))
+            pr.small = size <= SMALL_STATE_BYTES
+        else:
+            self.store.stage_cycle(pr.pack_id, pr.fields(self._settings), inp)
 
     # ------------------------------------------------------------------ output
     def _send(self, msgs: list[can.Message]) -> None:
@@ -515,6 +590,10 @@ class Monitor:
         self._send([heartbeat_frame(
             self.out_codec, packs=len(self.packs), bad_frames=bad, uptime_s=self.uptime_s,
             degraded=bad > self._bad_at_hb, started=True, timestamp=timestamp)])
+        self._send([status_frame(
+            self.out_codec, packs=len(self.packs),
+            missed=self._missed_total, rejected=self._rejected_total,
+            timestamp=timestamp)])
         self._bad_at_hb = bad
         self.heartbeats += 1
         self._next_hb = math.floor(self.uptime_s) + 1.0

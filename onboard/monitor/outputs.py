@@ -1,4 +1,7 @@
-"""The monitor's frames (PackHealth, PackLife, ReplacementAlert, MonitorHeartbeat).
+"""The monitor's frames (PackHealth, PackLife, ReplacementAlert, MonitorHeartbeat, MonitorStatus).
+
+A pack index ``p`` (``256 * shelf + PackId``) goes on the wire as ``PackId = p % 256`` and
+``Shelf = p // 256``. Counts saturate at their field's maximum.
 
 Values are clipped into the DBC ranges before encoding, so a model output such as a negative
 or huge remaining life can never make the encoder raise: remaining cycles are rounded and
@@ -51,22 +54,29 @@ def wire_behaviour(bid: int) -> int:
     return NEW_BEHAVIOUR_ID if bid < 0 else min(int(bid), NEW_BEHAVIOUR_ID - 1)
 
 
-def health_frames(codec: FrameCodec, r: HealthReport, *, timestamp: float) -> list[can.Message]:
-    """PackHealth followed by PackLife (same PackId; their counters advance together)."""
-    pid = int(r.pack_id)
+def _address(pack: int) -> dict[str, int]:
+    return {"PackId": int(pack) % 256, "Shelf": int(pack) // 256}
+
+
+def health_frames(codec: FrameCodec, r: HealthReport, *, timestamp: float, missed: int = 0
+                  ) -> list[can.Message]:
+    """PackHealth followed by PackLife (same PackId; their counters advance together);
+    ``missed`` is the pack's count of cycles never seen on the bus."""
     health = codec.encode(
         "PackHealth",
         {
-            "PackId": pid,
+            **_address(r.pack_id),
             "Cycle": _u16(r.cycle),
             "BehaviourId": wire_behaviour(r.behaviour_id),
             "ProbReplace": _prob(r.prob_below_w),
+            "MissedCycles": min(int(missed), 0xFF),
         },
         timestamp=timestamp,
     )
     life = codec.encode(
         "PackLife",
-        {"PackId": pid, "RemainingMedian": _u16(r.median), "RemainingP10": _u16(r.p10)},
+        {**_address(r.pack_id), "RemainingMedian": _u16(r.median),
+         "RemainingP10": _u16(r.p10)},
         timestamp=timestamp,
     )
     return [health, life]
@@ -79,7 +89,7 @@ def alert_frame(
     return codec.encode(
         "ReplacementAlert",
         {
-            "PackId": int(pack_id),
+            **_address(pack_id),
             "Cycle": _u16(cycle),
             "ProbReplace": _prob(prob),
             "ThresholdCycles": _u16(threshold_w),
@@ -101,5 +111,16 @@ def heartbeat_frame(
             "Uptime": min(int(uptime_s), 0xFFFFFF),
             "State": state,
         },
+        timestamp=timestamp,
+    )
+
+
+def status_frame(codec: FrameCodec, *, packs: int, missed: int, rejected: int,
+                 timestamp: float) -> can.Message:
+    """MonitorStatus: packs tracked, cycles missed (all packs), rests rejected."""
+    return codec.encode(
+        "MonitorStatus",
+        {"PacksTracked": min(int(packs), 0xFFF), "CyclesMissed": min(int(missed), 0xFFFFFF),
+         "RestsRejected": min(int(rejected), 0xFFFF)},
         timestamp=timestamp,
     )

@@ -76,16 +76,17 @@ class PairStats:
 class SamplePairer:
     """Join PackTiming + PackTelemetry with the same (PackId, Counter) into samples.
 
-    Holds at most one pending PackTiming per pack id (at most 256), so memory is bounded.
+    Holds at most one pending PackTiming per pack (at most 16 x 256), so memory is bounded.
     """
 
     def __init__(self) -> None:
         self.stats = PairStats()
         self._pending: dict[int, tuple[int, int, float]] = {}
 
-    def timing(self, s: Mapping[str, float]) -> None:
-        """A valid PackTiming arrived; wait for its telemetry half."""
-        pack = int(s["PackId"])
+    def timing(self, s: Mapping[str, float], pack: int | None = None) -> None:
+        """A valid PackTiming arrived; wait for its telemetry half. ``pack`` is the pack's
+        index (default its PackId)."""
+        pack = int(s["PackId"]) if pack is None else pack
         if pack in self._pending:
             self.stats.unpaired_timing += 1
         self._pending[pack] = (
@@ -94,9 +95,9 @@ class SamplePairer:
             float(s["PhaseTime"]),
         )
 
-    def telemetry(self, s: Mapping[str, float]) -> Sample | None:
+    def telemetry(self, s: Mapping[str, float], pack: int | None = None) -> Sample | None:
         """A valid PackTelemetry arrived; the sample, if its timing half is pending."""
-        pack = int(s["PackId"])
+        pack = int(s["PackId"]) if pack is None else pack
         pending = self._pending.pop(pack, None)
         if pending is None:
             self.stats.unpaired_telemetry += 1
