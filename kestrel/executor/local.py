@@ -3,8 +3,10 @@
 The pool is :class:`concurrent.futures.ProcessPoolExecutor` with the platform's default
 start method (fork on Linux), so the task function and the data it closes over reach each
 worker once, when the worker starts (pool initializer), not once per task. A worker that dies
-(killed, out of memory) breaks the pool: the tasks it took down are run again in a fresh pool,
-``retries`` times at most, and then recorded as failed; finished results are kept.
+(killed, out of memory) breaks the pool and takes down every task not finished by then: each
+of those is run again alone in a fresh one-worker pool (so a task that kills its worker takes
+no other with it), ``retries`` times at most, and then recorded as failed; finished results
+are kept.
 """
 
 from __future__ import annotations
@@ -51,23 +53,29 @@ class LocalExecutor(Executor):
             for key, item in tasks:
                 yield key, run_task(fn, key, item)
             return
-        pending, attempt = list(tasks), 0
-        while pending:
-            attempt += 1
-            lost = yield from self._pool_round(fn, pending)
-            if lost and attempt > self.retries:
-                for key, _ in lost:
-                    yield key, (False, TaskFailure(
-                        key, "WorkerDied", f"its worker process died ({attempt} attempts)"))
-                return
-            pending = lost
+        lost = yield from self._pool_round(fn, tasks, self.jobs)
+        for task in lost:   # each alone, so one task that kills its worker takes no other
+            yield from self._isolated(fn, task)
 
-    def _pool_round(self, fn: Callable[[Any], Any], tasks: list[tuple[str, Any]]
+    def _isolated(self, fn: Callable[[Any], Any], task: tuple[str, Any]
+                  ) -> Iterator[tuple[str, Outcome]]:
+        """Run one task lost with a dead worker again in a pool of its own, ``retries``
+        times at most."""
+        for _ in range(self.retries):
+            if not (yield from self._pool_round(fn, [task], 1)):
+                return
+        key = task[0]
+        yield key, (False, TaskFailure(
+            key, "WorkerDied", f"its worker process died ({self.retries + 1} attempts)"))
+
+    @staticmethod
+    def _pool_round(fn: Callable[[Any], Any], tasks: list[tuple[str, Any]], jobs: int
                     ) -> Generator[tuple[str, Outcome], None, list[tuple[str, Any]]]:
-        """Run ``tasks`` in one pool; return those lost with a broken pool, in task order."""
+        """Run ``tasks`` in one pool of ``jobs`` workers; return those lost with a broken
+        pool (a worker died: every task not finished by then), in task order."""
         order = {key: i for i, (key, _) in enumerate(tasks)}
         lost: list[tuple[str, Any]] = []
-        with ProcessPoolExecutor(max_workers=min(self.jobs, len(tasks)),
+        with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)),
                                  initializer=_init_worker, initargs=(fn,)) as pool:
             futures = {pool.submit(_pool_task, key, item): (key, item) for key, item in tasks}
             for fut in as_completed(futures):

@@ -44,16 +44,24 @@ FLEET_HINT = "pip install 'kestrel[fleet]'"
 LOCAL_ONLY_ENV = {"RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0", "RAY_USAGE_STATS_ENABLED": "0"}
 
 
-def import_ray(local_only: bool) -> Any:
-    """The ``ray`` module; :class:`InputError` naming the extra when it is not installed.
-    ``local_only``: configure a first import for a cluster on 127.0.0.1 only."""
-    if local_only and "ray" not in sys.modules:
-        os.environ.update(LOCAL_ONLY_ENV)
+def import_ray() -> Any:
+    """The ``ray`` module; :class:`InputError` naming the extra when it is not installed."""
     try:
         import ray
     except ImportError:
         raise InputError(f"--ray needs Ray, which is not installed: {FLEET_HINT}") from None
     return ray
+
+
+def prefer_loopback() -> None:
+    """Before a cluster is started on this machine: make Ray take 127.0.0.1 as the node
+    address (:data:`LOCAL_ONLY_ENV`, read by Ray at import and by its child processes)."""
+    os.environ.update(LOCAL_ONLY_ENV)
+    constants = sys.modules.get("ray._private.ray_constants")
+    if constants is not None:
+        # Ray was imported before the variable was set: the flag it derived, as the variable
+        # would have set it (the node address is checked after start-up either way)
+        constants.ENABLE_RAY_CLUSTER = False
 
 
 def _address_host(address: str) -> str:
@@ -91,8 +99,9 @@ class RayExecutor(Executor):
         if explicit or env_address:
             target = self.address if explicit else str(env_address)
             check_host(_address_host(target), f"--ray {target}", self.allow_non_loopback)
-        ray = import_ray(local_only=self.address == "local" or (
-            self.address == "auto" and not env_address))
+        if self.address == "local":
+            prefer_loopback()
+        ray = import_ray()
         if ray.is_initialized():
             return ray   # this process is connected already (e.g. by a test fixture)
         if self.address == "local":
@@ -110,6 +119,7 @@ class RayExecutor(Executor):
         return ray
 
     def _start_local(self, ray: Any) -> None:
+        prefer_loopback()
         ray.init(address="local", num_cpus=self.jobs, include_dashboard=False,
                  configure_logging=False)
         self._started = True
