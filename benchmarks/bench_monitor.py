@@ -9,12 +9,12 @@
    remaining-life update eq. 4.10, health frames), without and with ``--state`` persistence
    (two fsyncs per cycle). Target < 5 ms.
 3. Durable state per cycle at the store layer, K = 1 .. 512 packs of real state on one
-   monitor: today's whole-file rewrite (the pack's JSON file written atomically: temp file,
-   fsync, rename, fsync of the directory -- the baseline, measured in the same run) against the
-   journal (one checksummed record + one fdatasync per cycle; group commit of a receive batch
-   that completes a cycle of every pack; process-only durability without a flush). Snapshots
-   are included in the timings (mean) when the journal crosses its size bound. Target median
-   < 5 ms, flat in K.
+   monitor, three methods interleaved cycle by cycle: the whole-file rewrite of 0.1.0 (temp
+   file, fsync, rename, fsync of the directory), a journal record of the pack's whole state
+   per cycle (the journal before cycle records), and the cycle record (the pack's fields and
+   the tracker's input, one fdatasync; the rolling checkpoint's full records included when
+   they fall due); group commit of a receive batch that completes a cycle of every pack;
+   process-only durability without a flush. Target median < 5 ms, flat in K.
 4. Peak memory (max RSS) of ``onboard monitor`` replaying a short and a full-life candump log
    in a subprocess (``resource.getrusage(RUSAGE_CHILDREN)``), against the named baseline of a
    bare interpreter importing the same modules. Target < 150 MB, and flat in run length.
@@ -47,9 +47,10 @@ from kestrel.atomic import write_json_atomic
 from kestrel.can import FrameCodec
 from onboard.health.data import CoolingCycle
 from onboard.health.dpmixture import CoolingBehaviourModel
-from onboard.monitor.journal import encode_record
+from onboard.health.life import RemainingLifeTracker
+from onboard.monitor.journal import encode_cycle_record, encode_record
 from onboard.monitor.monitor import Monitor, MonitorHooks
-from onboard.monitor.state import StateStore, read_state
+from onboard.monitor.state import StateStore, TrackerIO, read_state
 
 BENCH_PACK_SEED = 101
 
@@ -124,53 +125,92 @@ def _stats_ms(dt: list[float]) -> dict[str, float]:
             "mean_ms": float(a.mean())}
 
 
-def bench_store(template: dict[str, Any], root: Path, k: int, cycles: int) -> dict[str, Any]:
-    """Per-cycle cost of making one pack's new state durable, with ``k`` packs' state."""
-    states = {p: {**template, "pack_id": p} for p in range(k)}
+def _timed(dt: list[float], fn: Any, *args: Any) -> None:
+    t0 = time.perf_counter()
+    fn(*args)
+    dt.append(time.perf_counter() - t0)
+
+
+def bench_store(template: dict[str, Any], tracker: Any, root: Path, k: int, cycles: int
+                ) -> dict[str, Any]:
+    """Per-cycle cost of making one pack's new cycle durable, with ``k`` packs' state, by
+    three methods measured interleaved (cycle c of each method back to back, so the disk's
+    mood is the same for all): the whole-file rewrite of 0.1.0, a journal record of the
+    pack's whole state (``tracker.to_state()`` and its encoding included), and a cycle record
+    (the pack's fields and the tracker's input; the rolling checkpoint's full records
+    included when they fall due)."""
+    fields = {kk: v for kk, v in template.items() if kk not in ("tracker", "format", "version")}
+    inp = {"posterior": [1.0 / 20] * 20}
     out: dict[str, Any] = {"packs": k, "cycles": cycles,
                            "state_bytes": len(json.dumps(template)),
-                           "record_bytes": len(encode_record(0, template))}
+                           "full_record_bytes": len(encode_record(0, template)),
+                           "cycle_record_bytes": len(encode_cycle_record(0, fields, inp, 0))}
     d = root / f"rewrite{k}"
     d.mkdir(parents=True)
-    for p, st in states.items():
-        write_json_atomic(d / f"pack_{p}.json", st, sync_dir=True, sort_keys=True)
-    dt = []
+    stores = {}
+    for name, mode in (("full", "power"), ("cycle", "power"), ("cycle_process", "process")):
+        st = StateStore(root / f"{name}{k}", durability=mode)
+        st.load_all(None)
+        stores[name] = st
+    for p in range(k):
+        state = {**template, "pack_id": p % 256, "shelf": p // 256}
+        write_json_atomic(d / f"pack_{p}.json", state, sync_dir=True, sort_keys=True)
+        for st in stores.values():
+            st.stage(p, state)
+    for st in stores.values():
+        st.commit()
+    dt: dict[str, list[float]] = {n: [] for n in ("rewrite", "full", "cycle", "cycle_process")}
+
+    def full_state(p: int, c: int) -> dict[str, Any]:
+        return {**fields, "pack_id": p % 256, "shelf": p // 256, "last_cycle": c,
+                "tracker": tracker.to_state()}
+
+    def rewrite(p: int, c: int) -> None:
+        write_json_atomic(d / f"pack_{p}.json", full_state(p, c), sync_dir=True,
+                          sort_keys=True, allow_nan=False)
+
+    def full(p: int, c: int) -> None:
+        stores["full"].stage(p, full_state(p, c))
+        stores["full"].commit()
+
+    def cycle(name: str, p: int, c: int) -> None:
+        st = stores[name]
+        st.stage_cycle(p, {**fields, "pack_id": p % 256, "shelf": p // 256, "last_cycle": c},
+                       inp)
+        for q in st.capture_due():
+            st.stage(q, full_state(q, c))
+        st.commit()
+
     for c in range(cycles):
         p = c % k
-        states[p]["last_cycle"] = c
-        t0 = time.perf_counter()
-        write_json_atomic(d / f"pack_{p}.json", states[p], sync_dir=True, sort_keys=True,
-                          allow_nan=False)
-        dt.append(time.perf_counter() - t0)
-    out["rewrite"] = _stats_ms(dt)
-    for mode in ("power", "process"):
-        store = StateStore(root / f"journal-{mode}{k}", durability=mode)
-        store.load_all()
-        for p, st in states.items():
-            store.stage(p, st)
-        store.commit()
-        dt = []
-        for c in range(cycles):
-            p = c % k
-            states[p]["last_cycle"] = c
-            t0 = time.perf_counter()
-            store.stage(p, states[p])
-            store.commit()
-            dt.append(time.perf_counter() - t0)
-        out[f"journal_{mode}"] = _stats_ms(dt)
-        out[f"journal_{mode}"]["snapshots"] = store.journal.snapshots
-        if mode == "power":  # group commit: one batch completes a cycle of every pack
-            dt = []
-            for b in range(max(1, cycles // k)):
-                t0 = time.perf_counter()
-                for p in range(k):
-                    states[p]["last_cycle"] = cycles + b
-                    store.stage(p, states[p])
-                store.commit()
-                dt.append((time.perf_counter() - t0) / k)
-            out["journal_group_commit"] = _stats_ms(dt)
-        store.close()
+        _timed(dt["rewrite"], rewrite, p, c)
+        _timed(dt["full"], full, p, c)
+        _timed(dt["cycle"], cycle, "cycle", p, c)
+        _timed(dt["cycle_process"], cycle, "cycle_process", p, c)
+    for name, v in dt.items():
+        out[name] = _stats_ms(v)
+    st = stores["cycle"]
+    out["cycle_group_commit"] = _group_commit(st, fields, inp, full_state, k, cycles)
+    out["checkpoints"] = st.journal.checkpoints
+    for st in stores.values():
+        st.close()
     return out
+
+
+def _group_commit(st: StateStore, fields: dict[str, Any], inp: dict[str, Any],
+                  full_state: Any, k: int, cycles: int) -> dict[str, float]:
+    """Per-cycle cost when one receive batch completes a cycle of every pack."""
+    gc = []
+    for b in range(max(1, cycles // k)):
+        t0 = time.perf_counter()
+        for p in range(k):
+            st.stage_cycle(p, {**fields, "pack_id": p % 256, "shelf": p // 256,
+                               "last_cycle": cycles + b}, inp)
+        for q in st.capture_due():
+            st.stage(q, full_state(q, cycles + b))
+        st.commit()
+        gc.append((time.perf_counter() - t0) / k)
+    return _stats_ms(gc)
 
 
 def max_rss_child_mb(cmd: list[str]) -> tuple[float, float]:
@@ -234,21 +274,24 @@ def main() -> int:
               f"other frames {u['other_frames_us_mean']:.1f} us each; target < 5 ms "
               f"-> {'OK' if u['median_ms'] < 5 else 'MISSED'} (median)")
 
-    template = read_state(tmp / "state")[1]
+    trackers = TrackerIO(lambda: RemainingLifeTracker(model),
+                         lambda st: RemainingLifeTracker.from_state(model, st))
+    template = read_state(tmp / "state", trackers)[1]
+    tracker = RemainingLifeTracker.from_state(model, template["tracker"])
     results["store"] = []
     for k in (1, 8, 64, 512):
-        r = bench_store(template, tmp / "store", k, cycles=200)
+        r = bench_store(template, tracker, tmp / "store", k, cycles=200)
         results["store"].append(r)
-        rw, jp, jq, gc = (r["rewrite"], r["journal_power"], r["journal_process"],
-                          r["journal_group_commit"])
-        print(f"durable state, {k:3d} packs ({r['state_bytes']} B as JSON, "
-              f"{r['record_bytes']} B as a record): whole-file rewrite "
-              f"median {rw['median_ms']:.2f} ms (mean {rw['mean_ms']:.2f}); journal "
-              f"median {jp['median_ms']:.2f} ms (mean {jp['mean_ms']:.2f}, "
-              f"{jp['snapshots']} snapshots) = {rw['median_ms'] / jp['median_ms']:.1f}x faster;"
-              f" group commit {gc['median_ms']:.3f} ms/cycle; process-only "
-              f"{jq['median_ms']:.3f} ms; target < 5 ms -> "
-              f"{'OK' if jp['median_ms'] < 5 else 'MISSED'}")
+        rw, fu, cy, cp, gc = (r["rewrite"], r["full"], r["cycle"], r["cycle_process"],
+                              r["cycle_group_commit"])
+        print(f"durable state, {k:3d} packs (records: whole state {r['full_record_bytes']} B, "
+              f"cycle {r['cycle_record_bytes']} B): median (mean) ms per cycle: whole-file "
+              f"rewrite {rw['median_ms']:.2f} ({rw['mean_ms']:.2f}); whole-state record "
+              f"{fu['median_ms']:.2f} ({fu['mean_ms']:.2f}); cycle record {cy['median_ms']:.2f}"
+              f" ({cy['mean_ms']:.2f}) = {fu['median_ms'] / cy['median_ms']:.1f}x faster than "
+              f"the whole-state record; group commit {gc['median_ms']:.3f}; process-only "
+              f"{cp['median_ms']:.3f}; {r['checkpoints']} checkpoints; target < 5 ms -> "
+              f"{'OK' if cy['median_ms'] < 5 else 'MISSED'}", flush=True)
 
     if args.store_only:
         _finish(args, results, tmp)

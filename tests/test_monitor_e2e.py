@@ -22,6 +22,7 @@ from test_monitor_support import (
     have_charger_stream,
     recorded_log,
     stream,
+    tracker_io,
     trained_model,
     trained_model_path,
 )
@@ -205,7 +206,7 @@ def test_charger_and_monitor_across_processes_over_can_remote(tmp_path: Path) ->
     alert_lines = [ln for ln in out.splitlines() if ln.startswith("ALERT")]
     assert len(alert_lines) == len(s["alerts"]) == len(ref["alerts"]) == 1
     assert s["alerts"][0]["cycle"] == ref["alerts"][0]["cycle"]
-    assert read_state(tmp_path / "state")[1]["last_cycle"] == pack["last_cycle"]
+    assert read_state(tmp_path / "state", tracker_io())[1]["last_cycle"] == pack["last_cycle"]
 
 
 def test_socketcan_vcan0() -> None:

@@ -136,3 +136,13 @@ def alert_threshold(target_cycle: int, cycles: int = 40, p: float = 0.5) -> floa
             best_w, best_err = w, err
     assert best_w is not None
     return float(best_w)
+
+
+def tracker_io() -> Any:
+    """How to replay the trained model's trackers from a ``--state`` journal (read_state)."""
+    from onboard.health.life import RemainingLifeTracker
+    from onboard.monitor.state import TrackerIO
+
+    model = trained_model()
+    return TrackerIO(lambda: RemainingLifeTracker(model),
+                     lambda st: RemainingLifeTracker.from_state(model, st))

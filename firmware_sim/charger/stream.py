@@ -18,6 +18,15 @@ All frames are built by :class:`kestrel.can.FrameCodec` from ``kestrel.dbc`` (no
 bytes) and carry the *simulated* time in ``timestamp``. Values outside the DBC ranges are
 saturated as a real sensor front end would (e.g. a temperature spike above 120 °C).
 
+A rack (:func:`stream_rack`): K packs cycled at once and their pack frames interleaved on
+one bus in simulated-time order, as a rack's data acquisition would send them. Pack k (index
+``first_index + k``) is PackId ``index % 256`` from DAQ node ``index // 256`` (a shelf of up
+to 256 packs per node, at J1939 source address ``0x50 + node``, ``kestrel.dbc``), each pack
+with its own counter streams; pack k's clock starts at a seeded offset in
+``[0, stagger_s)`` so the packs are at different points of their cycles, as in a rack that
+was not loaded all at once. No charger frames are sent in rack mode: the Elcon/TC charger
+frames carry fixed addresses (one charger per bus), so a rack's chargers are not on this bus.
+
 By default frames go out as fast as the host allows. ``rate`` caps the frame rate (frames per
 wall-clock second) and ``realtime`` paces simulated time at ``realtime`` × wall-clock time.
 ``log_path`` records the traffic with ``can.Logger`` (format from the extension: candump
@@ -26,14 +35,16 @@ wall-clock second) and ``realtime`` paces simulated time at ``realtime`` × wall
 
 from __future__ import annotations
 
+import heapq
 import math
 import os
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import can
+import numpy as np
 
 from firmware_sim.charger.pack import PackDesign
 from firmware_sim.charger.stand import CHARGE, DEAD, Sample, StandConfig, TestStand
@@ -66,6 +77,29 @@ class StreamSummary:
 
 def _clip(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
+
+
+def sample_frames(codec: FrameCodec, s: Sample, pack: int, counter: int, timestamp: float
+                  ) -> list[can.Message]:
+    """PackTiming + PackTelemetry of one stand sample of pack index ``pack`` (PackId
+    ``pack % 256`` from DAQ node ``pack // 256``), both with ``counter``; values outside the
+    DBC ranges saturate as a sensor front end would."""
+    ident = {"PackId": pack % 256}
+    node = pack // 256
+    return [
+        codec.encode("PackTiming", {
+            **ident,
+            "Cycle": min(s.cycle, 65535),
+            "PhaseTime": _clip(s.phase_time_s, 0.0, 167772.15),
+        }, timestamp=timestamp, counter=counter, node=node),
+        codec.encode("PackTelemetry", {
+            **ident,
+            "Phase": s.phase,
+            "Voltage": _clip(s.voltage_v, 0.0, 40.0),
+            "Temperature": _clip(s.temp_c, -40.0, 120.0),
+            "Current": _clip(s.current_a, -12.8, 12.7),
+        }, timestamp=timestamp, counter=counter, node=node),
+    ]
 
 
 def open_can_logger(path: str | os.PathLike[str]) -> can.Listener:
@@ -207,19 +241,8 @@ def stream_pack(
                     "BatteryNotConnected": 0,
                     "CommunicationTimeout": 0,
                 }, timestamp=sim_t))
-            counter = samples % 16
-            send(codec.encode("PackTiming", {
-                "PackId": pack_id,
-                "Cycle": min(s.cycle, 65535),
-                "PhaseTime": _clip(s.phase_time_s, 0.0, 167772.15),
-            }, timestamp=sim_t, counter=counter))
-            send(codec.encode("PackTelemetry", {
-                "PackId": pack_id,
-                "Phase": s.phase,
-                "Voltage": v,
-                "Temperature": temp,
-                "Current": _clip(s.current_a, -12.8, 12.7),
-            }, timestamp=sim_t, counter=counter))
+            for msg in sample_frames(codec, s, pack_id, samples % 16, sim_t):
+                send(msg)
             samples += 1
             if s.phase == DEAD:
                 break
@@ -228,3 +251,137 @@ def stream_pack(
             logger.stop()
     return StreamSummary(pack_id, frames, samples, cycle, stand.death_cycle, sim_t,
                          time.perf_counter() - wall0)
+
+
+MAX_RACK_PACKS = 16 * 256
+"""Pack indices a rack can address: 16 DAQ nodes of 256 PackIds (``kestrel.dbc``)."""
+
+
+@dataclass(frozen=True)
+class RackSpec:
+    """Which packs a rack streams.
+
+    packs : K; first_seed : pack k's seed is ``first_seed + k``; first_index : pack k's
+    index is ``first_index + k`` (PackId ``index % 256`` from DAQ node ``index // 256``);
+    stagger_s : pack k's clock starts at a seeded offset in ``[0, stagger_s)`` simulated
+    seconds; seed : seed of those offsets."""
+
+    packs: int
+    first_seed: int = 0
+    first_index: int = 0
+    stagger_s: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.packs < 1:
+            raise InputError(f"--packs must be >= 1, got {self.packs}")
+        if self.first_seed < 0:
+            raise InputError(f"pack seeds must be >= 0, got {self.first_seed}")
+        if not (0 <= self.first_index and self.first_index + self.packs <= MAX_RACK_PACKS):
+            raise InputError(f"pack indices {self.first_index}..{self.first_index + self.packs - 1}"
+                             f" do not fit 0..{MAX_RACK_PACKS - 1} (16 DAQ nodes x 256 PackIds)")
+        if not (math.isfinite(self.stagger_s) and self.stagger_s >= 0):
+            raise InputError(f"stagger must be a number of seconds >= 0, got {self.stagger_s}")
+
+    def offsets(self) -> np.ndarray:
+        """Each pack's start offset in simulated seconds."""
+        return np.random.default_rng(self.seed).uniform(0.0, self.stagger_s, self.packs) \
+            if self.stagger_s > 0 else np.zeros(self.packs)
+
+
+@dataclass(frozen=True)
+class RackSummary:
+    """What :func:`stream_rack` sent."""
+
+    packs: int
+    frames_sent: int
+    samples: int
+    deaths: int
+    sim_time_s: float
+    wall_s: float
+
+    @property
+    def frames_per_s(self) -> float:
+        return self.frames_sent / self.wall_s if self.wall_s > 0 else math.inf
+
+    def line(self) -> str:
+        return (f"rack of {self.packs} packs: {self.frames_sent} frames, {self.samples} "
+                f"samples, {self.deaths} packs died; {self.sim_time_s / 86400:.1f} simulated "
+                f"days in {self.wall_s:.1f} s ({self.frames_per_s:.0f} frames/s)")
+
+
+def rack_samples(rack: RackSpec, max_cycles: int | None = None, *,
+                 design: PackDesign | None = None, config: StandConfig | None = None
+                 ) -> Iterator[tuple[float, int, Sample]]:
+    """``(rack time, pack index, sample)`` of every pack of ``rack`` merged in rack-time
+    order (ties: lower index first); a pack's stream ends after its phase-4 sample."""
+    design = design or PackDesign()
+    config = config or StandConfig()
+    offsets = rack.offsets()
+    heap: list[tuple[float, int, Sample, Iterator[Sample]]] = []
+    for k in range(rack.packs):
+        idx = rack.first_index + k
+        it = TestStand(rack.first_seed + k, idx, design, config, max_cycles=max_cycles).samples()
+        first = next(it, None)
+        if first is not None:
+            heap.append((first.sim_time_s + float(offsets[k]), idx, first, it))
+    heapq.heapify(heap)
+    while heap:
+        t, idx, s, it = heap[0]
+        yield t, idx, s
+        nxt = None if s.phase == DEAD else next(it, None)
+        if nxt is None:
+            heapq.heappop(heap)
+        else:
+            heapq.heapreplace(heap, (nxt.sim_time_s + float(offsets[idx - rack.first_index]),
+                                     idx, nxt, it))
+
+
+def stream_rack(
+    bus: can.BusABC,
+    rack: RackSpec,
+    max_cycles: int | None = None,
+    *,
+    design: PackDesign | None = None,
+    config: StandConfig | None = None,
+    options: SendOptions | None = None,
+    hooks: StreamHooks | None = None,
+) -> RackSummary:
+    """Cycle the packs of ``rack`` at once and send their frames on ``bus``, interleaved in
+    simulated-time order (module docstring); ``options`` pace and log it as for
+    :func:`stream_pack` (its charger interval is unused: no charger frames in a rack)."""
+    options = options or SendOptions()
+    hooks = hooks or StreamHooks()
+    for name, v in (("rate", options.rate), ("realtime", options.realtime)):
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise InputError(f"{name} must be a positive number, got {v}")
+    if max_cycles is not None and max_cycles < 1:
+        raise InputError(f"cycles must be >= 1, got {max_cycles}")
+    codec = options.codec or FrameCodec()
+    logger = open_can_logger(options.log_path) if options.log_path is not None else None
+    pacer = _Pacer(options.rate, options.realtime)
+    counters: dict[int, int] = {}
+    frames = deaths = 0
+    t = 0.0
+    wall0 = time.perf_counter()
+    try:
+        for t, idx, s in rack_samples(rack, max_cycles, design=design, config=config):
+            if hooks.stop is not None and hooks.stop.is_set():
+                break
+            if hooks.on_sample is not None:
+                hooks.on_sample(s)
+            n = counters.get(idx, 0)
+            counters[idx] = n + 1
+            for msg in sample_frames(codec, s, idx, n % 16, t):
+                bus.send(msg)
+                if logger is not None:
+                    logger.on_message_received(msg)
+                frames += 1
+                if options.rate or options.realtime:
+                    pacer.wait(frames, t)
+            deaths += s.phase == DEAD
+    finally:
+        if logger is not None:
+            logger.stop()
+    return RackSummary(rack.packs, frames, sum(counters.values()), deaths, t,
+                       time.perf_counter() - wall0)

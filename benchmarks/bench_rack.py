@@ -1,0 +1,347 @@
+"""Benchmark: one monitor process for a rack of K packs on one CAN bus (numbers, no pass/fail).
+
+For K = 1, 16, 128, 512 packs, a producer thread puts the rack's interleaved PackTiming /
+PackTelemetry frames on a python-can ``virtual`` bus whose receive queue holds
+``--rx-queue`` frames (when it is full the oldest frame is dropped, as a CAN controller's
+receive FIFO would), and one :class:`onboard.monitor.Monitor` with ``--state`` (durability
+``power``: one ``fdatasync`` per receive batch) reads it in receive batches
+(:func:`onboard.monitor.intake.bus_batches`). Three paces:
+
+* ``real``: the rack's real frame rate -- simulated time runs at wall-clock time (the stand
+  samples every 20-60 s, so a pack sends about 2 frames per 40 s);
+* ``bus``: as fast as the Elcon bus carries, 250 kbit/s = 1,908 frames/s (131 bits per
+  extended 8-byte frame before stuffing);
+* ``flat``: no pacing and an unbounded receive queue: how many frames/s the monitor holds.
+
+Per run: frames/s held (frames processed / wall time), frames dropped (sent - received),
+per-cycle latency p50/p95 (from the send of the frame that completes a cooling rest to the
+send of its PackHealth frame, the journal flush included), durable per-cycle cost (staging +
+commit time of each receive batch divided by the cycles it completes), RSS per pack (the
+process's RSS growth while the monitor ran, over K) and peak RSS. The baseline, measured in the
+same run on the same frames at the bus rate: today's method, a full record of the pack's
+whole state (the tracker's joint distribution, ~60 KB) journaled per cycle.
+
+The rack's frames are built once per K before the timed runs: D = min(K, 4) distinct packs
+are cycled on the simulated stand, and pack k replays distinct pack ``k % D``'s life from its
+own DAQ address (PackId ``k % 256``, node ``k // 256``; CRC recomputed) with its own clock
+offset, seeded, in ``[0, 10800)`` simulated seconds -- so packs are at different points of
+their cycles, as in a rack.
+
+Usage::
+
+    nice -n 10 .venv/bin/python benchmarks/bench_rack.py [--model MODEL] [--json OUT]
+        [--packs 1,16,128,512] [--window-s 30]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import resource
+import shutil
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+
+from firmware_sim.charger.cli import BUS_FRAMES_PER_S
+from firmware_sim.charger.stream import RackSpec, rack_samples, sample_frames
+from kestrel.can import FrameCodec
+from kestrel.can.e2e import _TABLE
+from onboard.health.dpmixture import CoolingBehaviourModel
+from onboard.monitor import state as state_mod
+from onboard.monitor.intake import bus_batches
+from onboard.monitor.monitor import Monitor, MonitorSettings
+
+STAGGER_S = 10800.0
+DISTINCT = 4
+FRAMES_PER_CYCLE = 400  # about: 200 stand samples a cycle, two frames each
+
+
+@dataclass
+class Frames:
+    """A rack's frames in send order: ids, 8-byte payloads, simulated send times."""
+
+    ids: np.ndarray
+    data: np.ndarray
+    t: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def message(self, i: int, timestamp: float) -> can.Message:
+        return can.Message(arbitration_id=int(self.ids[i]), is_extended_id=True,
+                           data=self.data[i].tobytes(), timestamp=timestamp)
+
+
+def pack_life(seed: int, cycles: int) -> Frames:
+    """One pack's frames (PackId 0, node 0) for ``cycles`` cycles."""
+    codec = FrameCodec()
+    ids, data, ts = [], [], []
+    counters = 0
+    for t, _idx, s in rack_samples(RackSpec(1, first_seed=seed), cycles):
+        for m in sample_frames(codec, s, 0, counters % 16, t):
+            ids.append(m.arbitration_id)
+            data.append(np.frombuffer(m.data, np.uint8))
+            ts.append(t)
+        counters += 1
+    return Frames(np.asarray(ids, np.uint32), np.stack(data), np.asarray(ts))
+
+
+def _crc8(ids: np.ndarray, data: np.ndarray) -> np.ndarray:
+    """CRC-8/SAE-J1850 of id (4 bytes, big-endian) + payload bytes 0..6, vectorised."""
+    table = np.asarray(_TABLE, np.uint8)
+    crc = np.full(len(ids), 0xFF, np.uint8)
+    cols = [(ids >> s) & 0xFF for s in (24, 16, 8, 0)] + [data[:, j] for j in range(7)]
+    for col in cols:
+        crc = table[crc ^ col.astype(np.uint8)]
+    return crc ^ 0xFF
+
+
+def rack_frames(k: int, n_frames: int, lives: dict[int, Frames], seed: int = 0) -> Frames:
+    """The first ``n_frames`` frames (in time order) of a rack of ``k`` packs."""
+    offsets = np.random.default_rng(seed).uniform(0.0, STAGGER_S, k)
+    parts_id, parts_data, parts_t = [], [], []
+    for p in range(k):
+        life = lives[p % DISTINCT]
+        data = life.data.copy()
+        data[:, 0] = p % 256
+        ids = life.ids + np.uint32(p // 256)
+        data[:, 7] = _crc8(ids, data)
+        parts_id.append(ids)
+        parts_data.append(data)
+        parts_t.append(life.t + offsets[p])
+    t = np.concatenate(parts_t)
+    order = np.argsort(t, kind="stable")[:n_frames]
+    return Frames(np.concatenate(parts_id)[order], np.concatenate(parts_data)[order], t[order])
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * resource.getpagesize() / 2**20
+
+
+class _Sink:
+    """The monitor's output bus: per-cycle latency from each PackHealth frame's timestamp
+    (the wall time its completing frame was sent, see :func:`run_rack`)."""
+
+    def __init__(self, health_id: int) -> None:
+        self.health_id = health_id
+        self.latency: list[float] = []
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if msg.arbitration_id == self.health_id and msg.timestamp > 0:
+            self.latency.append(time.time() - msg.timestamp)
+
+
+class _TimedStore:
+    """Times the monitor's staging + commit per receive batch and counts its cycles."""
+
+    def __init__(self, mon: Monitor) -> None:
+        self.per_cycle: list[float] = []
+        self._t = 0.0
+        self._cycles = 0
+        store = mon.store
+        assert store is not None
+        for name in ("stage", "stage_cycle", "commit"):
+            setattr(store, name, self._wrap(getattr(store, name), name))
+
+    def _wrap(self, fn: Callable[..., Any], name: str) -> Callable[..., Any]:
+        def timed(*a: Any, **kw: Any) -> Any:
+            t0 = time.perf_counter()
+            out = fn(*a, **kw)
+            self._t += time.perf_counter() - t0
+            if name == "stage_cycle" and a[2] is not None or name == "stage" \
+                    and a[1].get("last_health") is not None:
+                self._cycles += 1
+            if name == "commit" and self._cycles:
+                self.per_cycle.extend([self._t / self._cycles] * self._cycles)
+            if name == "commit":
+                self._t, self._cycles = 0.0, 0
+            return out
+        return timed
+
+
+def _producer(bus: can.BusABC, frames: Frames, pace: str, window_s: float,
+              done: threading.Event, sent: list[int]) -> None:
+    t0 = time.perf_counter()
+    sim0 = float(frames.t[0]) if len(frames) else 0.0
+    for i in range(len(frames)):
+        if pace == "bus":
+            target = i / BUS_FRAMES_PER_S
+        elif pace == "real":
+            target = float(frames.t[i]) - sim0
+        else:
+            target = 0.0
+        if target > window_s:
+            break
+        ahead = target - (time.perf_counter() - t0)
+        if ahead > 0.0005:
+            time.sleep(ahead)
+        bus.send(frames.message(i, 0.0))
+        sent[0] += 1
+    done.set()
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One timed run: K packs, pace, whether the whole state is journaled per cycle."""
+
+    packs: int
+    pace: str
+    full_records: bool
+    window_s: float
+    rx_queue: int
+
+
+def run_rack(model: Any, frames: Frames, spec: RunSpec, root: Path) -> dict[str, Any]:
+    """Stream ``frames`` at ``spec.pace`` to a monitor with durable state; the numbers."""
+    chan = f"rack-{spec.packs}-{spec.pace}-{spec.full_records}-{time.monotonic_ns()}"
+    rx_queue = 0 if spec.pace == "flat" else spec.rx_queue
+    state_dir = root / chan
+    old_small = state_mod.SMALL_STATE_BYTES
+    if spec.full_records:  # today's method: every record holds the pack's whole state
+        import onboard.monitor.monitor as monitor_mod
+
+        monitor_mod.SMALL_STATE_BYTES = 1 << 40
+    try:
+        rss0 = _rss_mb()
+        codec = FrameCodec()
+        sink = _Sink(codec.message("PackHealth").frame_id)
+        mon = Monitor(model, sink, settings=MonitorSettings(heartbeat=False),  # type: ignore
+                      state_dir=state_dir)
+        timer = _TimedStore(mon)
+        done, sent = threading.Event(), [0]
+        with can.Bus(interface="virtual", channel=chan, rx_queue_size=rx_queue) as rx, \
+                can.Bus(interface="virtual", channel=chan, preserve_timestamps=False) as tx:
+            prod = threading.Thread(target=_producer, args=(tx, frames, spec.pace,
+                                                           spec.window_s, done, sent))
+            t0 = time.perf_counter()
+            prod.start()
+            got = [0]
+            for batch in bus_batches(rx, stop=lambda: done.is_set() and got[0] >= sent[0],
+                                     poll_s=0.01, idle_timeout=2.0):
+                mon.process_batch(batch)
+                got[0] += len(batch)
+            wall = time.perf_counter() - t0
+            prod.join()
+        rss1 = _rss_mb()
+        mon.close()
+    finally:
+        import onboard.monitor.monitor as monitor_mod
+
+        monitor_mod.SMALL_STATE_BYTES = old_small
+    shutil.rmtree(state_dir, ignore_errors=True)
+    lat = np.asarray(sink.latency) * 1e3
+    dur = np.asarray(timer.per_cycle) * 1e3
+    return {
+        "packs": spec.packs, "pace": spec.pace, "full_records": spec.full_records,
+        "rx_queue": rx_queue, "frames_sent": sent[0], "frames_received": got[0],
+        "dropped": sent[0] - got[0], "lost_by_counter": mon.codec.stats.lost, "wall_s": wall,
+        "frames_per_s": got[0] / wall if wall > 0 else math.nan,
+        "cycles": len(lat), "packs_seen": len(mon.packs),
+        "latency_p50_ms": _q(lat, 50), "latency_p95_ms": _q(lat, 95),
+        "durable_p50_ms": _q(dur, 50), "durable_p95_ms": _q(dur, 95),
+        "durable_mean_ms": float(dur.mean()) if len(dur) else None,
+        "checkpoints": mon.store.journal.checkpoints if mon.store else 0,
+        "rss_per_pack_kb": (rss1 - rss0) * 1024 / spec.packs, "rss_mb": rss1,
+    }
+
+
+def _q(a: np.ndarray, q: float) -> float | None:
+    return float(np.percentile(a, q)) if len(a) else None
+
+
+def _fmt(x: float | None, spec: str = ".2f") -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def _train(path: Path) -> None:
+    from firmware_sim.charger.stand import TestStand
+    from onboard.health.data import CoolingCycle
+
+    cycles, remaining = [], []
+    for seed in (11, 12):
+        stand = TestStand(seed, pack_id=seed, record_all=False)
+        rows: dict[int, list[tuple[float, float, float]]] = {}
+        for s in stand.samples():
+            if s.phase == 2 and s.cycle % 3 == 0:
+                rows.setdefault(s.cycle, []).append((s.phase_time_s, s.voltage_v, s.temp_c))
+        assert stand.death_cycle is not None
+        for c, r in rows.items():
+            a = np.asarray(r)
+            cycles.append(CoolingCycle(str(seed), c, a[:, 0], a[:, 1], a[:, 2]))
+            remaining.append(stand.death_cycle - c)
+    CoolingBehaviourModel(n_sweeps=5, random_state=0).fit(cycles, remaining).save(path)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--model", help="trained model (default: train a small one first)")
+    ap.add_argument("--packs", default="1,16,128,512", help="comma-separated K values")
+    ap.add_argument("--window-s", type=float, default=30.0,
+                    help="wall seconds of traffic per bus-rate and flat-out run (default 30)")
+    ap.add_argument("--real-window-s", type=float, default=10.0,
+                    help="wall seconds per real-rate run (default 10)")
+    ap.add_argument("--rx-queue", type=int, default=1024,
+                    help="receive queue of the monitor's bus in frames (default 1024)")
+    ap.add_argument("--json", help="write the numbers here")
+    args = ap.parse_args()
+    ks = [int(x) for x in args.packs.split(",")]
+    tmp = Path(tempfile.mkdtemp(prefix="bench-rack-"))
+    model_path = Path(args.model) if args.model else tmp / "model.json"
+    if not args.model:
+        _train(model_path)
+    model = CoolingBehaviourModel.load(model_path)
+    n_bus = int(BUS_FRAMES_PER_S * args.window_s)
+    need = {d: 2 for d in range(DISTINCT)}
+    for k in ks:  # cycles each distinct pack needs so that the window never runs dry
+        for d in range(min(k, DISTINCT)):
+            per_pack = n_bus / k * (1 + (d < k % DISTINCT)) if k < DISTINCT else n_bus / k
+            need[d] = max(need[d], math.ceil(per_pack / FRAMES_PER_CYCLE) + 2)
+    t0 = time.perf_counter()
+    lives = {d: pack_life(d, need[d]) for d in range(DISTINCT)}
+    print(f"built {DISTINCT} pack lives ({sum(len(v) for v in lives.values()):,} frames, "
+          f"cycles {list(need.values())}) in {time.perf_counter() - t0:.0f} s", flush=True)
+    rows = []
+    for k in ks:
+        frames = rack_frames(k, n_bus * 3, lives)
+        for pace, full, window in (("real", False, args.real_window_s),
+                                   ("bus", False, args.window_s),
+                                   ("bus", True, args.window_s / 2),
+                                   ("flat", False, args.window_s / 3)):
+            r = run_rack(model, frames, RunSpec(k, pace, full, window, args.rx_queue), tmp)
+            rows.append(r)
+            print(f"K={k:3d} {pace:4s} {'full-state records' if full else 'cycle records':18s}"
+                  f" {r['frames_per_s']:8.0f} frames/s, dropped {r['dropped']}, cycles "
+                  f"{r['cycles']}, latency p50/p95 {_fmt(r['latency_p50_ms'])}/"
+                  f"{_fmt(r['latency_p95_ms'])} ms, durable p50/p95 "
+                  f"{_fmt(r['durable_p50_ms'])}/{_fmt(r['durable_p95_ms'])} ms per cycle, "
+                  f"RSS {r['rss_per_pack_kb']:.0f} KB/pack ({r['rss_mb']:.0f} MB)", flush=True)
+        new = next(r for r in rows if r["packs"] == k and r["pace"] == "bus"
+                   and not r["full_records"])
+        old = next(r for r in rows if r["packs"] == k and r["full_records"])
+        if new["durable_p50_ms"] and old["durable_p50_ms"]:
+            print(f"K={k:3d} durable per cycle at the bus rate: cycle records "
+                  f"{new['durable_p50_ms']:.2f} ms vs today's full-state records "
+                  f"{old['durable_p50_ms']:.2f} ms (median) = "
+                  f"{old['durable_p50_ms'] / new['durable_p50_ms']:.1f}x", flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps({"rows": rows, "rx_queue": args.rx_queue,
+                                               "window_s": args.window_s,
+                                               "stagger_s": STAGGER_S,
+                                               "distinct_packs": DISTINCT}, indent=2))
+    shutil.rmtree(tmp, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
