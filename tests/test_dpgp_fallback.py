@@ -7,11 +7,20 @@ import dataclasses
 
 import numpy as np
 import pytest
-from test_dpgp_model import _line, crossing_flows, make  # noqa: I001  (sibling test module)
+from scipy.special import logsumexp
+from scipy.stats import multivariate_normal
+from test_dpgp_model import _brute_loglik, _line, crossing_flows, make  # noqa: I001
 
-from ground.motion.dpgp.fallback import constant_mean, propagate_velocity_prior
+from ground.motion.baselines.kinematic import ConstantVelocity
+from ground.motion.dpgp.fallback import (
+    constant_mean,
+    propagate_velocity_prior,
+    window_log_evidence,
+)
 from ground.motion.dpgp.options import PredictionOptions
+from ground.motion.dpgp.recent import own_tuples, recent_log_weights
 from ground.motion.gp import se_kernel
+from kestrel.tracks.trajectory import Trajectory
 
 HYP = np.array([[3.0, 0.5, 40.0, 40.0], [2.0, 0.4, 30.0, 50.0]])
 
@@ -101,3 +110,112 @@ def test_prediction_options_are_validated() -> None:
         PredictionOptions(new_pattern_mean="mean")
     with pytest.raises(ValueError, match="include_new"):
         PredictionOptions(include_new=1)  # type: ignore[arg-type]
+
+
+def _brute_window_evidence(ctx, win, hyp, big=1e8):
+    """Eq. F.1 by brute force: β's posterior from the context by conditioning the explicit
+    joint Gaussian of (β, y_c) with a huge prior variance, then the window's density
+    integrated over β on a grid (trapezoid)."""
+    (Xc, Yc), (Xw, Yw) = ctx, win
+    tot = 0.0
+    for a in range(2):
+        h = hyp[a]
+        Kc = se_kernel(Xc, Xc, h) + h[1] ** 2 * np.eye(len(Xc))
+        J = np.block([[np.array([[big]]), np.full((1, len(Xc)), big)],
+                      [np.full((len(Xc), 1), big), Kc + big]])      # cov of (β, y_c)
+        gain = np.linalg.solve(J[1:, 1:], J[1:, :1])[:, 0]
+        b, v = gain @ Yc[:, a], big - J[:1, 1:] @ gain
+        Kw = se_kernel(Xw, Xw, h) + h[1] ** 2 * np.eye(len(Xw))
+        grid = b + np.sqrt(v) * np.linspace(-12, 12, 2001)
+        r = Yw[:, a][None, :] - grid[:, None]                      # (G, m)
+        dens = (-0.5 * np.einsum("gi,gi->g", r, np.linalg.solve(Kw, r.T).T)
+                - 0.5 * np.linalg.slogdet(2 * np.pi * Kw)[1])
+        prior = -0.5 * (grid - b) ** 2 / v - 0.5 * np.log(2 * np.pi * v)
+        tot += float(logsumexp(dens + prior) + np.log(grid[1] - grid[0]))
+    return tot
+
+
+def test_window_evidence_matches_brute_force() -> None:
+    rng = np.random.default_rng(3)
+    Xc, Yc = rng.uniform(0, 60, (4, 2)), rng.normal([3.0, 1.0], 0.5, (4, 2))
+    Xw, Yw = rng.uniform(40, 100, (3, 2)), rng.normal([2.0, 1.5], 0.5, (3, 2))
+    got = window_log_evidence((Xc, Yc), (Xw, Yw), HYP)
+    assert got == pytest.approx(_brute_window_evidence((Xc, Yc), (Xw, Yw), HYP), abs=1e-4)
+    # no context: the coefficient's prior N(0, σ_f²), i.e. a GP with covariance K + σ_f²
+    none = window_log_evidence((np.zeros((0, 2)), np.zeros((0, 2))), (Xw, Yw), HYP)
+    want = sum(multivariate_normal(np.zeros(3), se_kernel(Xw, Xw, HYP[a]) + HYP[a, 1] ** 2
+                                   * np.eye(3) + HYP[a, 0] ** 2).logpdf(Yw[:, a])
+               for a in range(2))
+    assert none == pytest.approx(want, rel=1e-10)
+    assert window_log_evidence((Xc, Yc), (Xw[:0], Yw[:0]), HYP) == 0.0
+
+
+def test_own_tuples_count_observed_fixes() -> None:
+    t = np.arange(10.0) * 10.0
+    xy = np.column_stack([t, 0 * t])
+    obs = np.ones(10, bool)
+    obs[7] = False
+    tr = Trajectory("a", t, xy, obs)
+    X, _ = own_tuples(tr, 4, None)               # fixes 4, 5, 6, [7 unseen], 8, 9
+    np.testing.assert_array_equal(X[:, 0], [50.0, 80.0])   # no chord across the gap
+    Xc, _ = own_tuples(tr, 3, None, skip=3)      # the 3 fixes up to the window's first (5)
+    np.testing.assert_array_equal(Xc[:, 0], [30.0, 40.0])
+    assert len(own_tuples(tr, 1, None)[0]) == 0
+
+
+def test_recent_weights_match_brute_force() -> None:
+    trajs, _ = crossing_flows(3, seed=1, n=6)
+    m = make(n_sweeps=1, random_state=0).fit(trajs)
+    cfg, st = m.settings(), m.state_
+    rng = np.random.default_rng(5)
+    q = _line("q", (-60.0, 3.0), (4.0, 1.0), 9, rng)
+    lw = recent_log_weights(cfg, st, q)
+    Xw, Yw = own_tuples(q, cfg.prediction.weight_window, cfg.dt)
+    want = []
+    for lab in st.order:
+        p = st.patterns[lab]
+        Xc = np.concatenate([st.X[k] for k in p.members])
+        Yc = np.concatenate([st.Y[k] for k in p.members])
+        gc = np.concatenate([np.full(len(st.X[k]), k) for k in p.members])
+        want.append(np.log(len(p.members)) + _brute_loglik(
+            Xw, Yw, Xc, Yc, np.exp(p.log_hyp), "joint", gc, cfg.rho))
+    ctx = own_tuples(q, cfg.prediction.velocity_fixes, cfg.dt,
+                     skip=cfg.prediction.weight_window - 1)
+    want.append(np.log(st.alpha) + _brute_window_evidence(ctx, (Xw, Yw), st.prior_median))
+    np.testing.assert_allclose(lw, want, atol=1e-3)
+
+
+def _leaving_target():
+    # along the eastbound lane, then off it to the south, where no learned flow goes
+    rng = np.random.default_rng(11)
+    east = _line("x", (-150.0, 0.0), (5.0, 0.0), 12, rng, noise=0.2)
+    south = _line("x", east.xy[-1] + [0.0, -20.0], (0.0, -4.0), 6, rng, noise=0.2)
+    return Trajectory("x", np.r_[east.t, east.t[-1] + 5.0 + south.t],
+                      np.vstack([east.xy, south.xy]))
+
+
+def test_a_target_leaving_its_lane_is_predicted_as_its_own_motion() -> None:
+    trajs, _ = crossing_flows(6, seed=0)
+    m = make(n_sweeps=1, random_state=0).fit(trajs)
+    x = _leaving_target()
+    h = np.array([30.0, 60.0])
+    w = m.prediction_weights(x)
+    assert w[-1] > 0.9                       # eq. R.2: nearly all weight on its own motion
+    cv = ConstantVelocity().predict(x, h).mean - x.xy[-1]
+    got = m.predict(x, h).mean - x.xy[-1]
+    err = np.linalg.norm(got - cv, axis=1) / np.linalg.norm(cv, axis=1)
+    assert np.all(err < 0.05)
+    # had the weights stayed with the lanes, the prediction would be far from it
+    lanes = m.predict(x, h, include_new=False).mean - x.xy[-1]
+    assert np.all(np.linalg.norm(lanes - cv, axis=1) > 0.15 * np.linalg.norm(cv, axis=1))
+
+
+def test_recent_weights_keep_a_target_on_its_lane() -> None:
+    trajs, _ = crossing_flows(6, seed=0)
+    m = make(n_sweeps=1, random_state=0).fit(trajs)
+    rng = np.random.default_rng(9)
+    east = _line("q", (-140, 2.0), (5.0, 0.0), 8, rng)
+    w = m.prediction_weights(east)
+    lane = int(np.argmax(w[:-1]))
+    assert w[lane] > 0.8
+    assert m.patterns_[lane]["members"].size > 0

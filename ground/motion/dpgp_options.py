@@ -6,7 +6,8 @@ grouped option, dotted (``sampler.n_split_merge``, ``kernel.track_effect``,
 ``prediction.history_points``, …; :mod:`ground.motion.dpgp.options`); the bare field name
 (``n_split_merge``) is accepted too, as every field name is unique across the groups.
 ``VALUE`` is parsed to the type of the option's default (booleans: 1/0, true/false, yes/no,
-on/off; ``none`` for options whose default is None). The combination is validated by the
+on/off; ``none`` for options whose default is None; ``dt`` takes a number, ``auto`` or
+``none``). The combination is validated by the
 option classes, so a bad value gives the model's own one-line message. The overrides apply on
 top of the command's preset (:data:`ground.motion.dpgp.PRESETS`).
 """
@@ -34,6 +35,10 @@ def _number(key: str, t: str, kind: type) -> object:
 
 def _coerce(key: str, text: str, default: object) -> object:
     t = text.strip()
+    if key == "dt":   # "auto" (the default), none (raw fixes) or a step in seconds
+        if t.lower() in ("auto", "none"):
+            return t.lower() if t.lower() == "auto" else None
+        return _number(key, t, float)
     if default is None:
         if t.lower() == "none":
             return None

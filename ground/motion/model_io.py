@@ -201,6 +201,8 @@ def _decode(header: dict[str, Any], data: dict[str, np.ndarray]) -> DPGP:
     js = header["state"]
     kw: dict[str, Any] = {}
     for f in dataclasses.fields(DPGPState):
+        if f.metadata["io"] == "json" and f.name not in js:
+            continue   # a field added after the file was written: its default
         if f.metadata["io"] != "derived":
             kw[f.name] = _decode_field(f.metadata["io"], f.name, js, data, kw)
     st = DPGPState(**kw)

@@ -10,6 +10,13 @@ import numpy as np
 from scipy.special import logsumexp
 
 from ground.motion.base import Prediction
+from ground.motion.calibration import CovarianceCalibration
+from ground.motion.dpgp.conformal import (
+    fit_calibration,
+    from_json,
+    holdout_split,
+    to_json,
+)
 from ground.motion.dpgp.hyperparameters import finish_ingest
 from ground.motion.dpgp.likelihoods import loglik, new_loglik, new_loglik_samples
 from ground.motion.dpgp.options import (
@@ -35,8 +42,10 @@ from ground.motion.dpgp.prediction import (
     time_grid,
 )
 from ground.motion.dpgp.presets import preset_params
+from ground.motion.dpgp.recent import own_tuples, recent_posterior
 from ground.motion.dpgp.sampler import assign_sequential, sweep
 from ground.motion.dpgp.state import DPGPState
+from ground.motion.dpgp.step import AUTO, choose_dt
 from ground.motion.dpgp.tuples import descriptor, observed, observed_runs, prepare
 from ground.motion.dpgp_prior import DataScale, HyperPrior
 from ground.motion.gp_threads import single_threaded
@@ -55,11 +64,14 @@ class DPGP:
         ``b``: density ∝ α^(a−1) e^(−bα), mean a/b; α is resampled after every sweep
         (:func:`kestrel.dirichlet.resample_concentration`). The thesis gives no prior;
         Gamma(1, 1) is kestrel's choice.
-    dt : float or None
-        If given, tracks are resampled to this interval before their flow tuples are formed
+    dt : "auto", float or None
+        A number: tracks are resampled to this interval before their flow tuples are formed
         (a fixed Δt of the derivatives, §3.1.1, footnote 3) and prediction integrates with
-        it; otherwise the integration step is the median sampling interval of the training
-        data.
+        it. None: raw fixes, and the integration step is the median sampling interval of
+        the training data. ``"auto"`` (default): chosen from the training data when the
+        first trajectories are seen (:func:`ground.motion.dpgp.step.choose_dt`: raw fixes
+        when they are regular, else a third of the median interval), stored as
+        ``resample_dt_``.
     hyper_prior : HyperPrior or None
         Prior of a new pattern's hyperparameters in eq. 3.9 (default :class:`HyperPrior()`,
         scaled to the data; :mod:`ground.motion.dpgp_prior`).
@@ -74,7 +86,8 @@ class DPGP:
     prediction : PredictionOptions
         History points, nearest members, support size and noise of :meth:`predict`.
     random_state : int or None
-        Seed (``numpy.random.default_rng``); every draw of the sampler comes from it.
+        Seed (``numpy.random.default_rng``); every draw of the sampler and the calibration
+        hold-out come from it.
 
     Named configurations: :meth:`from_preset` (:data:`ground.motion.dpgp.PRESETS`).
 
@@ -89,13 +102,17 @@ class DPGP:
     alpha_ : float, the current α
     history_n_patterns_ : list[int], pattern count after each added trajectory
     dt_ : float, integration step
+    resample_dt_ : float or None, the resampling step in use (``dt``, or the one ``"auto"``
+        chose; None: raw fixes)
     scale_ : DataScale
+    calibration_ : CovarianceCalibration or None, the split-conformal scale :meth:`fit`
+        stored (:mod:`ground.motion.dpgp.conformal`)
     completion_models_ : list of (weight, DPGP), retained Algorithm-2 states averaged by
         :meth:`predict` (set by :func:`ground.motion.partial.fit_partial`; empty otherwise)
     """
 
     def __init__(self, alpha_prior: GammaPrior | tuple[float, float] = (1.0, 1.0),
-                 dt: float | None = None,
+                 dt: float | str | None = AUTO,
                  hyper_prior: HyperPrior | None = None,
                  kernel: KernelOptions = DEFAULT_KERNEL,
                  sampler: SamplerOptions = DEFAULT_SAMPLER,
@@ -131,8 +148,9 @@ class DPGP:
 
     def settings(self) -> Settings:
         """The parameters validated and resolved; ``ValueError`` naming a bad one."""
-        if self.dt is not None and not (np.isfinite(self.dt) and self.dt > 0):
-            raise ValueError("dt must be > 0 or None")
+        if self.dt is not None and self.dt != AUTO and not (
+                isinstance(self.dt, (int, float)) and np.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(f"dt must be > 0, None (raw fixes) or {AUTO!r}, got {self.dt!r}")
         if self.hyper_prior is not None and not isinstance(self.hyper_prior, HyperPrior):
             raise ValueError("hyper_prior must be a HyperPrior or None")
         for name, cls in GROUPS.items():
@@ -142,9 +160,16 @@ class DPGP:
             alpha_prior = GammaPrior.of(self.alpha_prior)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"alpha_prior must be (shape > 0, rate > 0): {exc}") from None
-        return Settings(alpha_prior, self.hyper_prior or HyperPrior(),
-                        None if self.dt is None else float(self.dt), self.kernel, self.sampler,
-                        self.approximations, self.prediction)
+        return Settings(alpha_prior, self.hyper_prior or HyperPrior(), self._resolved_dt(),
+                        self.kernel, self.sampler, self.approximations, self.prediction)
+
+    def _resolved_dt(self) -> float | None:
+        """The resampling step: ``dt``, or for ``"auto"`` the one chosen at the first fit
+        (None before it)."""
+        if self.dt == AUTO:
+            st = getattr(self, "state_", None)
+            return None if st is None else st.resample_dt
+        return None if self.dt is None else float(self.dt)
 
     # ------------------------------------------------------------------ learned attributes
     @property
@@ -156,6 +181,15 @@ class DPGP:
         return self.state_.dt
 
     @property
+    def resample_dt_(self) -> float | None:
+        return self.settings().dt
+
+    @property
+    def calibration_(self) -> CovarianceCalibration | None:
+        """The stored split-conformal covariance scale (None: not calibrated)."""
+        return from_json(self.state_.calibration)
+
+    @property
     def scale_(self) -> DataScale | None:
         return self.state_.scale
 
@@ -163,10 +197,16 @@ class DPGP:
     def history_n_patterns_(self) -> list[int]:
         return self.state_.history_n_patterns
 
-    def _new_state(self, cfg: Settings) -> None:
+    def _new_state(self, trajectories: Sequence[Trajectory]) -> Settings:
+        """A fresh state (``dt="auto"``: the step chosen from ``trajectories``); returns the
+        settings resolved with it."""
+        cfg = self.settings()
+        rdt = choose_dt(trajectories) if self.dt == AUTO else cfg.dt
         self.state_ = DPGPState.empty(self.random_state, cfg.alpha_prior.mean,
-                                      cfg.dt if cfg.dt is not None else 1.0, cfg.sampler.n_mc)
+                                      rdt if rdt is not None else 1.0, cfg.sampler.n_mc)
+        self.state_.resample_dt = rdt
         self.completion_models_: list[tuple[float, DPGP]] = []
+        return self.settings()
 
     def _ingest(self, cfg: Settings, traj: Trajectory) -> int:
         """Append a trajectory's flow tuples (unassigned) to the state; returns its index."""
@@ -204,8 +244,7 @@ class DPGP:
     def initialise(self, trajectories: Sequence[Trajectory]) -> DPGP:
         """Algorithm 1's initialisation: a fresh state, then every trajectory assigned in turn
         to its most likely pattern (the online rule of §3.2.3); no sweeps."""
-        cfg = self.settings()
-        self._new_state(cfg)
+        cfg = self._new_state(trajectories)
         for tr in trajectories:
             self._ingest(cfg, tr)
         finish_ingest(cfg, self.state_)
@@ -218,10 +257,38 @@ class DPGP:
     @single_threaded
     def fit(self, trajectories: Sequence[Trajectory]) -> DPGP:
         """Learn patterns from complete trajectories: :meth:`initialise`, then
-        ``sampler.n_sweeps`` sweeps of Algorithm 1."""
-        self.initialise(trajectories)
+        ``sampler.n_sweeps`` sweeps of Algorithm 1. With ``prediction.calibration_fraction``
+        > 0 a seeded random part of the trajectories is held out of the fit and calibrates
+        the predicted covariances (:mod:`ground.motion.dpgp.conformal`, stored as
+        ``calibration_``)."""
+        p = self.prediction
+        fit_idx, held = holdout_split(len(trajectories), p.calibration_fraction,
+                                      p.calibration_max_tracks, self.random_state)
+        self.initialise([trajectories[i] for i in fit_idx])
         for _ in range(self.sampler.n_sweeps):
             self.sweep()
+        if len(held):
+            self._calibrate([trajectories[i] for i in held])
+        return self
+
+    def _calibrate(self, trajectories: Sequence[Trajectory]) -> bool:
+        """Store the scale fitted on ``trajectories`` (none when they give too few scores);
+        whether one was stored."""
+        self.state_.calibration = None
+        cal = fit_calibration(self._predict_raw, trajectories, self.state_.dt,
+                              self.prediction.calibration_level)
+        self.state_.calibration = to_json(cal, len(trajectories))
+        return cal is not None
+
+    def calibrate(self, trajectories: Sequence[Trajectory]) -> DPGP:
+        """Fit and store the split-conformal covariance scale on ``trajectories``, which must
+        be held out of the fit (:mod:`ground.motion.dpgp.conformal`; :meth:`fit` calls it on
+        its own hold-out). ``ValueError`` if they give too few scores for
+        ``prediction.calibration_level``."""
+        self._check_fitted()
+        if not self._calibrate(trajectories):
+            raise ValueError(f"{len(trajectories)} calibration trajectories gave too few "
+                             f"scores at every horizon")
         return self
 
     def sweep(self) -> DPGP:
@@ -236,9 +303,8 @@ class DPGP:
         """Online update (§3.2.3): most-likely assignment; every ``sampler.refit_every``
         additions ``sampler.n_sweeps`` full sweeps (data scales and eq. 3.9 draws re-derived
         first)."""
-        cfg = self.settings()
-        if not hasattr(self, "state_"):
-            self._new_state(cfg)
+        cfg = (self.settings() if hasattr(self, "state_")
+               else self._new_state([trajectory]))
         st = self.state_
         self.completion_models_ = []   # retained partial-observability models are now stale
         i = self._ingest(cfg, trajectory)
@@ -288,6 +354,19 @@ class DPGP:
         lw = ll + np.log(np.append(self.state_.pattern_sizes(), self.state_.alpha))
         return np.exp(lw - logsumexp(lw))
 
+    @single_threaded
+    def prediction_weights(self, history: Trajectory) -> np.ndarray:
+        """The mixture weights :meth:`predict` uses, (K+1,) with the new pattern last, sums
+        to 1: with ``prediction.weight_window`` > 0 how well each pattern and the
+        velocity-continuing new-pattern term explain the history's recent tuples
+        (:mod:`ground.motion.dpgp.recent`, eqs. R.1–R.2); with 0, :meth:`pattern_posterior`
+        (eqs. 3.8–3.9)."""
+        self._check_fitted()
+        cfg, st = self.settings(), self.state_
+        if cfg.prediction.weight_window <= 0:
+            return self.pattern_posterior(history)
+        return recent_posterior(cfg, st, history)
+
     def pattern_support(self, j: int) -> PatternSupport:
         """The flow field of pattern ``j`` (``patterns_`` order) that :meth:`propagate` uses:
         its cached prediction support built from all members."""
@@ -328,7 +407,7 @@ class DPGP:
                       include_new: bool = True) -> np.ndarray:
         if mode not in ("average", "map"):
             raise ValueError(f"mode must be 'average' or 'map', got {mode!r}")
-        w = self.pattern_posterior(history) if weights is None else np.asarray(weights, float)
+        w = self.prediction_weights(history) if weights is None else np.asarray(weights, float)
         K = self.n_patterns_
         if not include_new and K >= 1 and len(w) == K + 1:
             w = w[:K] if w[:K].sum() > 0 else np.ones(K)
@@ -341,14 +420,25 @@ class DPGP:
                 weights: np.ndarray | None = None, include_new: bool | None = None
                 ) -> Prediction:
         """Positions ``horizons_s`` seconds after the last observed point of ``history``:
-        moment-matched Gaussians (one per pattern, L GP queries for L steps) mixed by the
-        pattern posterior of eqs. 3.8–3.9 (``mode="average"``) or the most likely component
+        moment-matched Gaussians (one per pattern, L GP queries for L steps) mixed by
+        :meth:`prediction_weights` (``mode="average"``; the recent-window weights of
+        :mod:`ground.motion.dpgp.recent` or eqs. 3.8–3.9) or the most likely component
         only (``"map"``, footnote 8). The new-pattern component (``include_new``, default
         ``prediction.include_new``) continues the target's own velocity
         (``prediction.new_pattern_mean="velocity"``, :mod:`ground.motion.dpgp.fallback`) or
         stays where it is (``"zero"``, the thesis's prior). ``weights`` overrides the
         posterior. With completion models (Algorithm 2) their predictions are averaged
         (§3.3.2). Returns ``Prediction(mean (H, 2), cov (H, 2, 2))``."""
+        pred = self._predict_raw(history, horizons_s, mode, weights, include_new)
+        cal = self.calibration_
+        if cal is None:
+            return pred
+        return Prediction(pred.mean, cal.apply(pred.cov, np.asarray(horizons_s, float)))
+
+    def _predict_raw(self, history: Trajectory, horizons_s: np.ndarray, mode: str = "average",
+                     weights: np.ndarray | None = None, include_new: bool | None = None
+                     ) -> Prediction:
+        """:meth:`predict` without the stored calibration."""
         self._check_fitted()
         if self.completion_models_:
             return self._predict_bma(history, horizons_s, mode, include_new)
@@ -361,8 +451,10 @@ class DPGP:
         x0 = obs.xy[-1]
         grid, h = time_grid(horizons_s, st.dt)
         X, hx, hy = self._history_tuples(cfg, history)
+        own = own_tuples(history, cfg.prediction.velocity_fixes, cfg.dt)
         # x ← x + f(x) Δt, moment-matched
-        mean, cov = predict_grid(cfg, st, x0, w, np.diff(grid, prepend=0.0), (hx, hy), X)
+        mean, cov = predict_grid(cfg, st, x0, w, np.diff(grid, prepend=0.0), (hx, hy), X,
+                                 own)
         return at_horizons(x0, grid, h, mean, cov)
 
     @single_threaded
@@ -379,9 +471,14 @@ class DPGP:
         self._check_fitted()
         if not dt > 0 or n_steps < 0:
             raise ValueError("dt must be > 0 and n_steps >= 0")
-        return propagate_grid(self.settings(), self.state_, np.asarray(mean, float).reshape(2),
-                              np.asarray(cov, float).reshape(2, 2), weights,
-                              np.full(int(n_steps), float(dt)))
+        means, covs = propagate_grid(self.settings(), self.state_,
+                                     np.asarray(mean, float).reshape(2),
+                                     np.asarray(cov, float).reshape(2, 2), weights,
+                                     np.full(int(n_steps), float(dt)))
+        cal = self.calibration_
+        if cal is not None and len(covs):
+            covs = cal.apply(covs, float(dt) * np.arange(1, len(covs) + 1))
+        return means, covs
 
     @single_threaded
     def predict_samples(self, history: Trajectory, horizons_s: np.ndarray,

@@ -22,6 +22,23 @@ step's mean (a constant shifts ``m`` only, not ``S`` or ``C``). The coefficient'
 ``(1ᵀ K_y⁻¹ 1)⁻¹`` is an error of the velocity that persists along the path, so (with
 ``r ≤ 1``, its value far from the history, an upper bound) it enters as ``t² Var β̄`` next to
 the persistent noise ``t² σ_n²`` of :mod:`ground.motion.dpgp.prediction`.
+
+Evidence of the new-pattern term on the recent window (:mod:`ground.motion.dpgp.recent`).
+The mixture weight of the term is the posterior probability that the target's *recent*
+derivatives ``y_w`` (those of the last ``prediction.weight_window`` fixes, at ``X_w``) come
+from "its own velocity continues" rather than from a learned pattern. The term's hypothesis is the
+constant-mean GP above, whose coefficient is not vague here but carries what the history
+*before* the window (the context ``X_c, y_c``) says about the velocity: its eq. 2.42
+posterior ``β ~ N(β̄_c, V_c)`` with ``V_c = (1ᵀ K_c⁻¹ 1)⁻¹`` (no context: the prior
+``N(0, σ_f²)``, eq. 3.9's zero-mean prior with its σ_f² as the coefficient's spread). With
+``y_w = β 1 + g(X_w) + ε`` and β integrated out (R&W eq. 2.39 with ``b = β̄_c``, ``B = V_c``):
+
+    log p(y_w | new, y_c) = log N(y_w; β̄_c 1, K_w + σ_n² I + V_c 11ᵀ)        (eq. F.1)
+
+per output, summed over the two outputs. The residual GP is *not* conditioned on the context
+(as the learned patterns' window likelihoods are not conditioned on the target's own earlier
+tuples): the context enters only through the velocity it implies, so the term is scored on
+how well the observed velocity carried forward explains the recent derivatives.
 """
 
 from __future__ import annotations
@@ -52,6 +69,29 @@ def constant_mean(X: np.ndarray, Y: np.ndarray, hyp: np.ndarray
         var[a] = 1.0 / float(ones @ kinv1)
         beta[a] = var[a] * float(kinv1 @ Y[:, a])
     return beta, var
+
+
+def window_log_evidence(context: tuple[np.ndarray, np.ndarray],
+                        window: tuple[np.ndarray, np.ndarray], hyp: np.ndarray) -> float:
+    """Eq. F.1 of the module docstring: log p(y_w | new pattern, context) of the window's
+    derivatives ``window = (X_w, Y_w) (m, 2)`` given the context tuples ``context = (X_c,
+    Y_c)`` (possibly empty), both outputs, hyperparameters ``hyp (2, 4)``. 0 for an empty
+    window. O(n_c³ + m³)."""
+    Xw, Yw = (np.asarray(a, float).reshape(-1, 2) for a in window)
+    if len(Xw) == 0:
+        return 0.0
+    hyp = np.asarray(hyp, float).reshape(2, 4)
+    beta, vbeta = constant_mean(*(np.asarray(a, float).reshape(-1, 2) for a in context), hyp)
+    m = len(Xw)
+    tot = 0.0
+    for a in range(2):
+        # C = K_w + σ_n² I + V_c 11ᵀ
+        C = se_kernel(Xw, Xw, hyp[a]) + hyp[a, 1] ** 2 * np.eye(m) + vbeta[a]
+        L = np.linalg.cholesky(C)
+        u = np.linalg.solve(L, Yw[:, a] - beta[a])
+        # log N(y; β̄ 1, C) = −½ |L⁻¹(y − β̄)|² − Σ log diag L − m/2 log 2π
+        tot += float(-0.5 * u @ u - np.log(np.diag(L)).sum() - 0.5 * m * np.log(2 * np.pi))
+    return tot
 
 
 def propagate_velocity_prior(x0: np.ndarray, X: np.ndarray, Y: np.ndarray,

@@ -226,6 +226,26 @@ class PredictionOptions:
         posterior weight (default True, kestrel's choice now that the term continues the
         target's motion; the thesis's §3.2.2 averages over the likely learned patterns,
         ``False``). :meth:`DPGP.propagate` (the planner) is unaffected.
+    weight_window : int
+        :meth:`DPGP.predict` weighs the patterns and the new-pattern term by how well each
+        explains the flow tuples of the history's last ``weight_window`` observed fixes
+        (:mod:`ground.motion.dpgp.recent`, kestrel deviation; the velocity-continuing term's
+        prior mean comes from the ``velocity_fixes`` fixes before them); 0 gives the
+        thesis's eq. 3.8–3.9 posterior of the whole history. The thesis has no such window;
+        the default is kestrel's choice (docs/results/ch3.md). :meth:`DPGP.pattern_posterior`
+        and the planner are unaffected.
+    velocity_fixes : int
+        The velocity-continuing new-pattern term (:mod:`ground.motion.dpgp.fallback`) is
+        conditioned on the flow tuples of the history's last ``velocity_fixes`` observed
+        fixes: the target's *current* velocity, as the constant-velocity baseline estimates
+        it from its last 3 fixes (default 3, kestrel's choice to match it).
+    calibration_fraction, calibration_max_tracks, calibration_level : float, int, float
+        :meth:`DPGP.fit` holds out this fraction of the training tracks (at most
+        ``calibration_max_tracks``), learns from the rest and stores a split-conformal
+        covariance scale per horizon for coverage ``calibration_level``, applied by
+        :meth:`DPGP.predict` and :meth:`DPGP.propagate`
+        (:mod:`ground.motion.dpgp.conformal`, kestrel deviation); 0 disables. Kestrel's
+        choices: 0.1, 100, 0.95.
     """
 
     history_points: int = 5
@@ -235,9 +255,23 @@ class PredictionOptions:
     include_noise: bool = True
     new_pattern_mean: str = "velocity"
     include_new: bool = True
+    weight_window: int = 4
+    velocity_fixes: int = 3
+    calibration_fraction: float = 0.1
+    calibration_max_tracks: int = 100
+    calibration_level: float = 0.95
 
     def __post_init__(self) -> None:
         _int_at_least("prediction.history_points", self.history_points, 0)
+        _int_at_least("prediction.weight_window", self.weight_window, 0)
+        _int_at_least("prediction.velocity_fixes", self.velocity_fixes, 2)
+        _int_at_least("prediction.calibration_max_tracks", self.calibration_max_tracks, 0)
+        if not (isinstance(self.calibration_fraction, numbers.Real)
+                and 0.0 <= self.calibration_fraction < 1.0):
+            raise ValueError("prediction.calibration_fraction must be in [0, 1)")
+        if not (isinstance(self.calibration_level, numbers.Real)
+                and 0.0 < self.calibration_level < 1.0):
+            raise ValueError("prediction.calibration_level must be in (0, 1)")
         if self.new_pattern_mean not in ("velocity", "zero"):
             raise ValueError("prediction.new_pattern_mean must be 'velocity' or 'zero'")
         if not isinstance(self.include_new, bool):

@@ -213,13 +213,15 @@ def propagate_grid(cfg: Settings, st: DPGPState, mu0: np.ndarray, S0: np.ndarray
 
 
 def predict_grid(cfg: Settings, st: DPGPState, x0: np.ndarray, w: np.ndarray,
-                 dts: np.ndarray, hist: tuple[np.ndarray, np.ndarray], X: np.ndarray
+                 dts: np.ndarray, hist: tuple[np.ndarray, np.ndarray], X: np.ndarray,
+                 own: tuple[np.ndarray, np.ndarray] | None = None
                  ) -> tuple[np.ndarray, np.ndarray]:
     """:meth:`DPGP.predict` on the step grid ``dts`` from the last point ``x0``: the learned
     patterns (conditioned on their members nearest the history's tuple positions ``X`` and on
     the history's last tuples ``hist``) by :func:`propagate_grid` and, when ``w`` (K+1,) has a
     new-pattern weight and ``prediction.new_pattern_mean="velocity"``, the new pattern by
-    :func:`~ground.motion.dpgp.fallback.propagate_velocity_prior`, mixed with the weights
+    :func:`~ground.motion.dpgp.fallback.propagate_velocity_prior` conditioned on the tuples
+    ``own`` (default ``hist``), mixed with the weights
     (eq. 3.8; components below ``WEIGHT_FLOOR`` dropped as in :func:`components`)."""
     K = len(st.order)
     zero = np.zeros((2, 2))
@@ -234,8 +236,9 @@ def predict_grid(cfg: Settings, st: DPGPState, x0: np.ndarray, w: np.ndarray,
                       *propagate_grid(cfg, st, x0, zero, wk, dts, hist,
                                       nearest_supports(cfg, st, X, wk))))
     if keep[K]:
+        ox, oy = hist if own is None else own
         parts.append((float(w[K]), *propagate_velocity_prior(
-            x0, hist[0], hist[1], st.prior_median, dts, cfg.prediction.include_noise)))
+            x0, ox, oy, st.prior_median, dts, cfg.prediction.include_noise)))
     if len(parts) == 1:
         return parts[0][1], parts[0][2]
     return mix_gaussians(np.array([p[0] for p in parts]), np.stack([p[1] for p in parts]),

@@ -24,7 +24,7 @@ from ground.motion.dpgp.options import (
 
 #: the DPGP constructor's scalar parameters that ``--dpgp`` and presets may set, with their
 #: defaults (``alpha_prior``, ``hyper_prior`` and ``random_state`` have their own flags)
-TOP_LEVEL: dict[str, Any] = {"dt": None}
+TOP_LEVEL: dict[str, Any] = {"dt": "auto"}
 _DEFAULT_GROUPS = {"kernel": DEFAULT_KERNEL, "sampler": DEFAULT_SAMPLER,
                    "approximations": DEFAULT_APPROXIMATIONS, "prediction": DEFAULT_PREDICTION}
 

@@ -90,7 +90,9 @@ class DPGPState:
     next_label: int = _io("json", default=0)
     alpha: float = _io("json", default=1.0)                 # DP concentration α
     dt: float = _io("json", default=1.0)                    # integration step (s)
+    resample_dt: float | None = _io("json", default=None)   # resampling step (None: raw)
     history_n_patterns: list[int] = _io("json", factory=list)
+    calibration: dict[str, Any] | None = _io("json", default=None)   # conformal.to_json
     scale: DataScale | None = _io("scale", default=None)
     mc_hyp: np.ndarray = _io("array", factory=lambda: np.zeros((0, 2, 4)))
     lnew_s: np.ndarray = _io("array", factory=lambda: np.zeros((0, 0)))
