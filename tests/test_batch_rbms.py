@@ -55,3 +55,19 @@ def test_margin_stops_small_improvements_and_bad_boxes_are_refused():
     with pytest.raises(InputError, match="one entry per parameter"):
         RBMS(_planner(calls), mf, np.zeros((2, 1)),
              RBMSConfig(low=(0.0,), high=(1.0,))).fit(np.array([0.1, 0.2]))
+
+
+def test_steps_have_a_floor_so_an_ml_fit_at_a_bound_can_still_move():
+    """θ_ML ≈ 0 in the dimension that matters: steps of 0.25 |θ_ML| could never leave it."""
+
+    def plan(theta):
+        k = int(np.clip(np.rint(10_000 * theta[0]), 0, 400))  # only θ1 matters: optimum 0.027
+        return lambda s: np.full(len(s), k)
+
+    mf = MFMC(_surface_data(), n_episodes=2, horizon=1)
+    start = np.array([1e-6, 3.0])
+    box = {"low": (0.0, 0.0), "high": (0.04, 30.0), "n_random_restarts": 0}
+    rb = RBMS(plan, mf, np.zeros((2, 1)), RBMSConfig(**box)).fit(start)
+    assert rb.estimate_.value == 0.0 and abs(rb.theta_[0] - 0.027) < 5e-5
+    stuck = RBMS(plan, mf, np.zeros((2, 1)), RBMSConfig(**box, min_scale_fraction=0.0)).fit(start)
+    assert stuck.estimate_.value < -5

@@ -26,16 +26,20 @@ class BatchDynamics:
 
 
 def rollout_returns(dyn: BatchDynamics, policy: BatchPolicy, n_episodes: int, horizon: int,
-                    seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Undiscounted returns (eq. 2.3 per episode) and lengths of ``n_episodes`` real episodes.
+                    seed: int, gamma: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Returns and lengths of ``n_episodes`` real episodes.
 
-    Every episode runs until it terminates or for ``horizon`` steps; all run side by side.
+    The return is Σ_{t<T} γ^t r_t; with the default γ = 1 it is the undiscounted return of
+    eq. 2.3 that chapter 5 uses (γ < 1 is for comparing with discounted estimators such as
+    fitted-Q evaluation). Every episode runs until it terminates or for ``horizon`` steps;
+    all run side by side.
     """
     rng = np.random.default_rng(seed)
     state = dyn.reset(n_episodes, rng)
     returns = np.zeros(n_episodes)
     lengths = np.zeros(n_episodes, dtype=np.int64)
     alive = np.ones(n_episodes, dtype=bool)
+    weight = 1.0
     for _ in range(horizon):
         idx = np.flatnonzero(alive)
         if idx.size == 0:
@@ -43,7 +47,8 @@ def rollout_returns(dyn: BatchDynamics, policy: BatchPolicy, n_episodes: int, ho
         act = np.asarray(policy(dyn.observe(state[idx], rng)))
         nxt, rew, term = dyn.step(state[idx], act, rng)
         state[idx] = nxt
-        returns[idx] += rew
+        returns[idx] += weight * rew
+        weight *= gamma
         lengths[idx] += 1
         alive[idx[term]] = False
     return returns, lengths

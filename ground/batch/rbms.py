@@ -11,7 +11,10 @@ the best restart (§5.1.2, §5.2.1).
 Choices where the thesis gives no value (also in :class:`RBMSConfig` and every results JSON):
 
 * per-dimension steps: δ_init,d = ``step_fraction`` · scale_d with scale_d = |θ_ML,d| (the
-  parameters differ by orders of magnitude, e.g. θ1 ≈ 0.0025 and θ2 ≈ 3 in mountain car);
+  parameters differ by orders of magnitude, e.g. θ1 ≈ 0.0025 and θ2 ≈ 3 in mountain car),
+  but at least ``min_scale_fraction`` (default 0.1) of the search box's width in d: an ML fit
+  that runs to a bound (the hydro stand-in's m_p ≈ 0.007) would otherwise leave a step too
+  small to ever leave it;
   default ``step_fraction`` = 0.25 and ``halvings`` = 6 step sizes δ_init, δ_init/2, …,
   δ_init/2⁵ (so δ_min = δ_init / 2⁶);
 * random restarts are drawn uniformly in ``[low, high]``, the search box all steps are
@@ -45,6 +48,7 @@ class RBMSConfig:
     n_random_restarts: int = 4
     margin: float | str | None = None
     scale: tuple[float, ...] | None = None
+    min_scale_fraction: float = 0.1
     max_steps_per_dimension: int = 50
     seed: int = 0
 
@@ -123,7 +127,10 @@ class RBMS:
         if not (low.shape == high.shape == theta_ml.shape) or np.any(high <= low):
             raise InputError("rbms: low, high and θ_ML must have one entry per parameter, "
                              "high > low")
-        scale = np.abs(theta_ml) if cfg.scale is None else np.asarray(cfg.scale, dtype=float)
+        if cfg.scale is None:
+            scale = np.maximum(np.abs(theta_ml), cfg.min_scale_fraction * (high - low))
+        else:
+            scale = np.asarray(cfg.scale, dtype=float)
         scale = np.where(scale > 0, scale, (high - low) / 4)
         steps = cfg.step_fraction * scale
         rng = np.random.default_rng(cfg.seed)
