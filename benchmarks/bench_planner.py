@@ -14,20 +14,28 @@ Measures, on decision problems recorded while flying BLOCKS (three targets, 17 g
 
    * ``reference`` — the same expectimax written node by node
      (:func:`ground.planner.reference.expectimax_reference`), depth 3, search only;
-   * ``--baseline-rev REV`` (optional) — ``ground/planner/search.py`` as of git revision
-     ``REV`` (read with ``git show``, never checked out), e.g. the search before the
-     per-pair / shared-node / fringe rewrite; its Q-values are compared too;
+   * ``--baseline-rev REV`` (optional) — ``ground/planner/search.py`` and its fringe kernel
+     ``ground/planner/fringe_kernel.py`` as of git revision ``REV`` (read with ``git show``,
+     never checked out), e.g. the search before the per-pair fringe kernel; its Q-values are
+     compared too;
 
 3. lockstep mission speed (simulated steps per second) with the pursuit planner, against the
    naive-pursuit policy (no search) measured in the same run.
 
-Run: ``.venv/bin/python benchmarks/bench_planner.py [--quick] [--baseline-rev 93f7de6]``
+``--busy`` pins the benchmark to one CPU and keeps the other busy with a spinning process
+for the whole run (the "both cores busy" figure; wall times then include no waiting for the
+spinner, but other users of the machine still count: the load average is printed).
+
+Run: ``.venv/bin/python benchmarks/bench_planner.py [--quick] [--busy]
+[--baseline-rev 47d9dce]``
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib.util
+import os
 import subprocess
 import sys
 import tempfile
@@ -94,13 +102,16 @@ def pct(x) -> str:
     return f"p50 {np.percentile(x, 50):7.2f}  p95 {np.percentile(x, 95):7.2f}"
 
 
-def load_search_at(rev: str) -> ModuleType:
-    """``ground/planner/search.py`` at git revision ``rev`` as a separate module."""
-    src = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:ground/planner/search.py"],
+def _load_module_at(rev: str, path: str, name: str, replace: dict[str, str]) -> ModuleType:
+    """``path`` at git revision ``rev`` as module ``name`` (its imports renamed by
+    ``replace``), from a temporary file: never checked out."""
+    src = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:{path}"],
                          check=True, capture_output=True, text=True).stdout
-    path = Path(tempfile.mkdtemp()) / f"search_{rev}.py"
-    path.write_text(src)
-    spec = importlib.util.spec_from_file_location(f"search_{rev}", path)
+    for a, b in replace.items():
+        src = src.replace(a, b)
+    file = Path(tempfile.mkdtemp()) / f"{name}.py"
+    file.write_text(src)
+    spec = importlib.util.spec_from_file_location(name, file)
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = mod
@@ -108,83 +119,94 @@ def load_search_at(rev: str) -> ModuleType:
     return mod
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true", help="fewer problems")
-    ap.add_argument("--baseline-rev", default=None,
-                    help="also time ground/planner/search.py of this git revision")
-    args = ap.parse_args()
-    n_prob = 30 if args.quick else 80
-    old = load_search_at(args.baseline_rev) if args.baseline_rev else None
+def load_search_at(rev: str) -> ModuleType:
+    """``ground/planner/search.py`` at git revision ``rev`` as a separate module, with the
+    fringe kernel (``ground/planner/fringe_kernel.py``) of the same revision if it had one."""
+    tag = rev.replace("~", "_").replace("^", "_")
+    replace = {}
+    has_kernel = subprocess.run(["git", "-C", str(ROOT), "cat-file", "-e",
+                                 f"{rev}:ground/planner/fringe_kernel.py"],
+                                capture_output=True).returncode == 0
+    if has_kernel:
+        kname = f"fringe_kernel_{tag}"
+        _load_module_at(rev, "ground/planner/fringe_kernel.py", kname, {})
+        replace = {"ground.planner.fringe_kernel": kname}
+    return _load_module_at(rev, "ground/planner/search.py", f"search_{tag}", replace)
 
-    env = MissionEnv("blocks", seed=11)
-    env.reset(0)
-    geo = geometry_from_config(env.config)
-    print(f"BLOCKS: {env.config.n_targets} targets, {len(env.actions())} actions at the start")
 
-    spec = get_scenario("blocks")
-    tracks, _ = spec.generate(30, seed=5)
-    t0 = time.perf_counter()
-    dp = make_planner("dpgp", geo, depth=4, budget_ms=80.0)   # forecasts 4 steps ahead
-    dp.predictor.model.fit(tracks)
-    dp.predictor.n_learned_ = len(tracks)
-    print(f"DPGP fitted on 30 tracks in {time.perf_counter() - t0:.1f} s, "
-          f"{dp.n_patterns} patterns")
-    pu = make_planner("pursuit", geo, depth=4, budget_ms=80.0)
+@contextlib.contextmanager
+def other_core_busy(enabled: bool):
+    """With ``enabled``: this process on CPU 0 and a spinning process on CPU 1 ("both cores
+    busy"), stopped on exit; otherwise nothing."""
+    if not enabled:
+        yield
+        return
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        raise SystemExit("--busy needs two CPUs")
+    os.sched_setaffinity(0, {cpus[0]})
+    spin = subprocess.Popen([sys.executable, "-c",
+                             f"import os; os.sched_setaffinity(0, {{{cpus[1]}}})\n"
+                             "while True: pass"])
+    try:
+        yield
+    finally:
+        spin.terminate()
+        spin.wait()
+        os.sched_setaffinity(0, set(cpus))
 
-    print("times in ms; decision = forecast + search; wall | cpu")
-    for name, pl in (("dpgp", dp), ("pursuit", pu)):
-        probs, fc = record_problems(pl, MissionEnv("blocks", seed=11), 2, n_prob)
-        print(f"{name:8s} forecast (3 targets, 4 steps)        wall {pct(fc[:, 0])} | "
-              f"cpu {pct(fc[:, 1])}  (n={len(probs)})")
-        for depth in (3, 4):
-            n_eval = len(probs) if depth == 3 else min(len(probs), 10 if args.quick else 25)
-            sub = list(zip(probs, fc, strict=True))[:n_eval]
-            impls = [("new", ForwardSearch), ("numpy fringe", NumpyFringe)] + (
-                [(f"rev {args.baseline_rev}", old.ForwardSearch)] if old is not None else [])
-            res = {}
-            for lab, cls in impls:
-                fs = _search_k3(cls, depth)
-                rows = [(timed(fs.plan, pb), f) for pb, f in sub]
-                wall = np.array([f[0] + w for (_, w, _), f in rows])
-                cpu = np.array([f[1] + c for (_, _, c), f in rows])
-                sw = np.array([w for (_, w, _), _ in rows])
-                sc = np.array([c for (_, _, c), _ in rows])
-                res[lab] = (wall, cpu, sw, sc, [r.q_values for (r, _, _), _ in rows],
-                            [r.nodes for (r, _, _), _ in rows])
-                print(f"{name:8s} depth {depth} {lab:12s} decision wall {pct(wall)} | "
-                      f"cpu {pct(cpu)};  search only cpu {pct(sc)}  "
-                      f"(n={len(rows)}, nodes p50 {np.median(res[lab][5]):.0f})")
-            same = sum(int(np.allclose(a, b, rtol=0, atol=1e-9))
-                       for a, b in zip(res["new"][4], res["numpy fringe"][4], strict=True))
-            r50 = np.percentile(res["numpy fringe"][3], 50) / np.percentile(res["new"][3], 50)
-            r95 = np.percentile(res["numpy fringe"][3], 95) / np.percentile(res["new"][3], 95)
-            print(f"{'':8s} -> search cpu speed-up of the compiled fringe vs the numpy fringe: "
-                  f"p50 x{r50:.1f}, p95 x{r95:.1f}; same Q-values on {same}/{len(sub)} problems")
-            if old is not None:
-                lab = f"rev {args.baseline_rev}"
-                same = sum(int(np.allclose(a, b, atol=1e-9))
-                           for a, b in zip(res["new"][4], res[lab][4], strict=True))
-                r50 = np.percentile(res[lab][3], 50) / np.percentile(res["new"][3], 50)
-                r95 = np.percentile(res[lab][3], 95) / np.percentile(res["new"][3], 95)
-                print(f"{'':8s} -> search cpu speed-up vs {lab}: p50 x{r50:.1f}, p95 x{r95:.1f}; "
-                      f"same Q-values on {same}/{len(sub)} problems")
-        # -- baseline: node-by-node expectimax on the same problems --------------------------
-        sub = probs[: 5 if args.quick else 10]
-        fs = ForwardSearch(max_depth=3, budget_ms=None, params=SearchParams(max_branches=3))
-        tv, tr, agree = [], [], 0
-        for pb in sub:
-            a, _, cv = timed(fs.plan, pb)
-            ref, _, cr = timed(expectimax_reference, pb, 3, SearchParams(max_branches=3))
-            tv.append(cv)
-            tr.append(cr)
-            agree += int(np.allclose(ref, a.q_values, atol=1e-6))
-        print(f"{name:8s} baseline 'reference' (node-by-node expectimax), depth 3: cpu median "
-              f"{np.median(tr):.1f} ms vs {np.median(tv):.2f} ms -> speed-up "
-              f"x{np.median(tr) / np.median(tv):.1f} (same Q-values on {agree}/{len(sub)})")
 
-    # -- lockstep speed -----------------------------------------------------------------------
-    n_ep = 3 if args.quick else 10
+def time_impls(sub: list, impls: list, depth: int) -> dict:
+    """Per implementation: decision wall / cpu (forecast + search), search cpu (ms), the
+    Q-values and the nodes of every problem in ``sub`` ((problem, forecast ms) pairs). Each
+    search plans one problem first, untimed (numba compiles or loads its kernels)."""
+    res = {}
+    for lab, cls in impls:
+        fs = _search_k3(cls, depth)
+        fs.plan(sub[0][0])
+        rows = [(timed(fs.plan, pb), f) for pb, f in sub]
+        res[lab] = {"wall": np.array([f[0] + w for (_, w, _), f in rows]),
+                    "cpu": np.array([f[1] + c for (_, _, c), f in rows]),
+                    "search": np.array([c for (_, _, c), _ in rows]),
+                    "q": [r.q_values for (r, _, _), _ in rows],
+                    "nodes": np.array([r.nodes for (r, _, _), _ in rows])}
+    return res
+
+
+def print_rows(name: str, depth: int, res: dict) -> None:
+    """One table row per implementation, with the speed-up and Q-value agreement of "new"
+    against it (same problems, same run)."""
+    new = res["new"]
+    for lab, r in res.items():
+        same = sum(int(np.allclose(a, b, rtol=0, atol=1e-9))
+                   for a, b in zip(new["q"], r["q"], strict=True))
+        dq = max(float(np.max(np.abs(a - b))) for a, b in zip(new["q"], r["q"], strict=True))
+        s50 = np.percentile(r["search"], 50) / np.percentile(new["search"], 50)
+        s95 = np.percentile(r["search"], 95) / np.percentile(new["search"], 95)
+        print(f"| {name} | {depth} | {lab} | {np.percentile(r['wall'], 50):.1f} / "
+              f"{np.percentile(r['wall'], 95):.1f} | {np.percentile(r['cpu'], 50):.1f} / "
+              f"{np.percentile(r['cpu'], 95):.1f} | {np.percentile(r['search'], 50):.1f} / "
+              f"{np.percentile(r['search'], 95):.1f} | {np.median(r['nodes']):.0f} | "
+              f"x{s50:.1f} / x{s95:.1f} | {same}/{len(r['q'])} (max |dQ| {dq:.1e}) |")
+
+
+def reference_baseline(name: str, probs: list, n: int) -> None:
+    """Node-by-node expectimax against the search, depth 3, on ``n`` problems."""
+    fs = ForwardSearch(max_depth=3, budget_ms=None, params=SearchParams(max_branches=3))
+    tv, tr, agree = [], [], 0
+    for pb in probs[:n]:
+        a, _, cv = timed(fs.plan, pb)
+        ref, _, cr = timed(expectimax_reference, pb, 3, SearchParams(max_branches=3))
+        tv.append(cv)
+        tr.append(cr)
+        agree += int(np.allclose(ref, a.q_values, atol=1e-6))
+    print(f"{name}: baseline 'reference' (node-by-node expectimax), depth 3: cpu median "
+          f"{np.median(tr):.1f} ms vs {np.median(tv):.2f} ms -> speed-up "
+          f"x{np.median(tr) / np.median(tv):.1f} (same Q-values on {agree}/{n})")
+
+
+def lockstep_speed(n_ep: int) -> None:
+    """Simulated steps per second with the pursuit planner and the naive policy."""
     speeds = {}
     for name in ("pursuit", "naive"):
         e2 = MissionEnv("blocks", seed=3)
@@ -195,6 +217,53 @@ def main() -> None:
     print(f"lockstep BLOCKS, pursuit planner (depth 3): {speeds['pursuit']:.0f} steps/s; "
           f"naive policy (no search): {speeds['naive']:.0f} steps/s; "
           f"ratio search/naive {speeds['pursuit'] / speeds['naive']:.2f}")
+
+
+def planners(geo) -> list:
+    """(name, planner) of DPGP (fitted on 30 BLOCKS tracks) and pursuit, depth 4 forecasts."""
+    tracks, _ = get_scenario("blocks").generate(30, seed=5)
+    t0 = time.perf_counter()
+    dp = make_planner("dpgp", geo, depth=4, budget_ms=80.0)   # forecasts 4 steps ahead
+    dp.predictor.model.fit(tracks)
+    dp.predictor.n_learned_ = len(tracks)
+    print(f"DPGP fitted on 30 tracks in {time.perf_counter() - t0:.1f} s, "
+          f"{dp.n_patterns} patterns")
+    return [("dpgp", dp), ("pursuit", make_planner("pursuit", geo, depth=4, budget_ms=80.0))]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="fewer problems")
+    ap.add_argument("--baseline-rev", default=None,
+                    help="also time ground/planner/search.py (+ fringe kernel) of this revision")
+    ap.add_argument("--busy", action="store_true",
+                    help="pin to CPU 0 and keep CPU 1 busy with a spinning process")
+    args = ap.parse_args()
+    n_prob = 30 if args.quick else 80
+    old = load_search_at(args.baseline_rev) if args.baseline_rev else None
+    impls = [("new", ForwardSearch), ("numpy fringe", NumpyFringe)] + (
+        [(f"rev {args.baseline_rev}", old.ForwardSearch)] if old is not None else [])
+    env = MissionEnv("blocks", seed=11)
+    env.reset(0)
+    geo = geometry_from_config(env.config)
+    print(f"BLOCKS: {env.config.n_targets} targets, {len(env.actions())} actions at the start; "
+          f"load average {os.getloadavg()[0]:.1f}; busy other core: {args.busy}")
+    with other_core_busy(args.busy):
+        for name, pl in planners(geo):
+            probs, fc = record_problems(pl, MissionEnv("blocks", seed=11), 2, n_prob)
+            print(f"{name}: forecast (3 targets, 4 steps) wall {pct(fc[:, 0])} | "
+                  f"cpu {pct(fc[:, 1])}  (n={len(probs)})")
+            print("| predictor | depth | search | decision wall p50 / p95 ms | decision cpu "
+                  "p50 / p95 ms | search cpu p50 / p95 ms | nodes p50 | search cpu of it "
+                  "/ new, p50 / p95 | same Q-values as new |")
+            print("|---" * 9 + "|")
+            for depth in (3, 4):
+                n_eval = len(probs) if depth == 3 else min(len(probs), 10 if args.quick else 25)
+                sub = list(zip(probs, fc, strict=True))[:n_eval]
+                print_rows(name, depth, time_impls(sub, impls, depth))
+            reference_baseline(name, probs, 5 if args.quick else 10)
+        lockstep_speed(3 if args.quick else 10)
+    print(f"load average at the end {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":

@@ -239,13 +239,36 @@ def test_anytime_search_goes_deeper_when_levels_are_cheap():
 
 
 def test_level_cost_model():
-    """Cost of the next level: 0.75 power of the node ratio after one level, the exponent
-    fitted on the last two levels (clipped to [0.5, 1]) after that."""
+    """Cost of the next level: square root of the node ratio after one level, the exponent
+    fitted on the last two levels (clipped to [0.5, 1]) after that; with the same level of
+    recent levels of two sizes or more, the least-squares line through them."""
     from ground.planner.search_arrays import next_level_ms
 
     assert next_level_ms([], 10) == 0.0
-    assert next_level_ms([(1, 2.0)], 16) == pytest.approx(2.0 * 16**0.75)
+    assert next_level_ms([(1, 2.0)], 16) == pytest.approx(2.0 * 16**0.5)
     # cost grew x4 for x16 nodes: alpha = 0.5
     assert next_level_ms([(1, 1.0), (16, 4.0)], 256) == pytest.approx(4.0 * 16**0.5)
     # cost grew x16 for x4 nodes: alpha clipped to 1
     assert next_level_ms([(4, 1.0), (16, 16.0)], 64) == pytest.approx(16.0 * 4.0)
+    seen = [(1, 2.0), (11, 3.0), (101, 12.0)]            # 1.9 ms + 0.1 ms per node
+    assert next_level_ms([(1, 2.0)], 1000, seen) == pytest.approx(101.9)
+    assert next_level_ms([(1, 2.0)], 1000, [(1, 2.0), (1, 3.0)]) == pytest.approx(
+        2.0 * 1000**0.5)                                  # one node count: the ratio model
+
+
+def test_anytime_search_learns_level_costs():
+    """A clock that advances 5 ms per read: every level costs the same whatever its size.
+    The node-ratio model alone predicts the fringe level over a 45 ms budget; the line
+    through the levels searched (sizes 1 and A K) says it is cheap, and the search reaches
+    depth 3 within the budget."""
+    from ground.planner.search_arrays import next_level_ms
+
+    ticks = itertools.count()
+    clock = lambda: next(ticks) * 0.005  # noqa: E731
+    fs = ForwardSearch(max_depth=3, budget_ms=45.0, clock=clock,
+                       params=SearchParams(max_branches=3))
+    res = fs.plan(tiny_problem(T=3, D=3, seed=2))
+    assert res.depth == 3
+    (n0, c0), (n1, c1), (n2, _) = list(fs.level_costs_)
+    assert n0 < n1 < n2 and c0 == pytest.approx(c1)
+    assert 35.0 + next_level_ms([(n0, c0), (n1, c1)], n2) > 45.0    # the ratio model stops

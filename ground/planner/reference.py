@@ -37,7 +37,7 @@ def expectimax_reference(problem: PlanningProblem, depth: int,
     calling the motion model again); by default the problem's cached increments are used.
     """
     p = params if params is not None else SearchParams(max_branches=1 << 30)
-    max_branches, gamma, heuristic_weight = p.max_branches, p.gamma, p.heuristic_weight
+    max_branches, gamma = p.max_branches, p.gamma
     min_branch_prob = p.min_branch_prob
     z = standard_normal_points(p.n_points, p.seed)
     spec = problem.reward
@@ -47,7 +47,7 @@ def expectimax_reference(problem: PlanningProblem, depth: int,
 
     def value(d: int, h: np.ndarray, m: np.ndarray, P: np.ndarray, q: np.ndarray) -> float:
         if d == depth:
-            return float(leaf_value(problem, h, m, q, heuristic_weight))
+            return float(leaf_value(problem, h, m, q, p, covs=P, depth=depth))
         return float(np.max(qvals(d, h, m, P, q)))
 
     def qvals(d: int, h: np.ndarray, m: np.ndarray, P: np.ndarray, q: np.ndarray) -> np.ndarray:

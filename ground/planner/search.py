@@ -51,6 +51,7 @@ node (the brute-force reference for tests and the benchmark baseline).
 
 from __future__ import annotations
 
+import collections
 import itertools
 import time
 from collections.abc import Callable
@@ -58,7 +59,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ground.belief.disc import chol2, standard_normal_points
+from ground.belief.disc import chol2, mass_in_square, standard_normal_points
 from ground.planner.fringe_kernel import fringe_level
 from ground.planner.problem import PlanningProblem, RewardSpec
 from ground.planner.search_arrays import dense_unique, moments, next_level_ms, unique_rows
@@ -66,6 +67,27 @@ from ground.planner.search_arrays import dense_unique, moments, next_level_ms, u
 # --------------------------------------------------------------------------------------------
 # Primitives shared by the vectorised search and the reference
 # --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SearchParams:
+    """How the forward search expands and scores its tree (thesis §3.3.1).
+
+    ``max_branches``: observation outcomes kept per action (the most probable K);
+    ``gamma``: discount; ``n_points`` / ``seed``: the standard-normal sample points of the
+    disc statistics; ``heuristic_weight``: weight of the leaf heuristic;
+    ``min_branch_prob``: outcomes less probable than this are pruned; ``stay_steps``: steps
+    of the stay policy whose value is the cell reward's fringe value (:func:`stay_terms`;
+    kestrel's choice, 10: γ^10 ≈ 0.6 of the first step's weight at γ = 0.95).
+    """
+
+    max_branches: int = 4
+    gamma: float = 0.95
+    n_points: int = 32
+    heuristic_weight: float = 1.0
+    min_branch_prob: float = 1e-6
+    seed: int = 0
+    stay_steps: int = 10
 
 
 def outcome_table(n_targets: int, full_information: bool) -> np.ndarray:
@@ -110,8 +132,6 @@ def step_reward(spec: RewardSpec, heli: np.ndarray, means: np.ndarray, covs: np.
     p_obs, p_int, q : (..., T); heli (..., 2); means (..., T, 2) (for the city cell reward).
     """
     if spec.kind == "cell":
-        from ground.belief.disc import mass_in_square
-
         o = np.asarray(spec.grid_origin)
         cell = np.floor((heli - o) / spec.cell_m)
         centre = o + (cell + 0.5) * spec.cell_m
@@ -127,65 +147,81 @@ def step_reward(spec: RewardSpec, heli: np.ndarray, means: np.ndarray, covs: np.
 
 
 def leaf_value(problem: PlanningProblem, heli: np.ndarray, means: np.ndarray, q: np.ndarray,
-               weight: float) -> np.ndarray:
-    """Fringe heuristic :math:`\\hat V`: steps still needed to reach each target.
-
-    .. math:: \\hat V = -w \\sum_t \\Big[q_t\\,|r_{step}|\\,\\frac{(\\|m_t - h\\| - r_{int})_+}{v}
-              + (1-q_t)\\,r_{track}\\,\\frac{(\\|m_t - h\\| - r_{obs})_+}{v}\\Big]
-
-    (v = the longest move per step; for the city reward every step away from a target is a
-    missed ``cell_bonus``: :math:`-w\\, r_{cell} \\sum_t (\\|m_t - h\\| - c/2)_+ / v`).
-    Ignores the targets' own motion.
-    """
-    spec = problem.reward
-    v = max(float(np.max(np.linalg.norm(problem.actions, axis=1))), 1e-9)
-    d = np.linalg.norm(means - heli[..., None, :], axis=-1)
-    if spec.kind == "cell":
-        steps = np.maximum(d - spec.cell_m / 2, 0.0) / v
-        return -weight * spec.cell_bonus * steps.sum(axis=-1)
-    s_int = np.maximum(d - spec.r_int, 0.0) / v
-    s_obs = np.maximum(d - spec.r_obs, 0.0) / v
-    val = q * abs(spec.step_penalty) * s_int + (1.0 - q) * spec.track_bonus * s_obs
-    return -weight * val.sum(axis=-1)
+               params: SearchParams, *, covs: np.ndarray | None = None, depth: int = 0
+               ) -> np.ndarray:
+    """Fringe value :math:`\\hat V` of leaves at ``depth``: the sum over targets of
+    :func:`leaf_terms` (heli (..., 2), means (..., T, 2), q (..., T); covs (..., T, 2, 2) is
+    needed for the city's cell reward)."""
+    return leaf_terms(problem, heli, means, q, params, covs=covs, depth=depth).sum(axis=-1)
 
 
 def leaf_terms(problem: PlanningProblem, heli: np.ndarray, means: np.ndarray, q: np.ndarray,
-               weight: float) -> np.ndarray:
-    """(..., T) per-target terms of :func:`leaf_value` (whose sum over targets it is).
+               params: SearchParams, *, covs: np.ndarray | None = None, depth: int = 0
+               ) -> np.ndarray:
+    """(..., T) per-target terms of the fringe value :func:`leaf_value`, scaled by
+    ``params.heuristic_weight`` (w).
 
-    heli (..., 2), means (..., T, 2), q (..., T)."""
+    Interception rewards (CORRIDOR, BLOCKS): the steps still needed to reach each target,
+
+    .. math:: \\hat v_t = -w \\Big[q_t\\,|r_{step}|\\,\\frac{(\\|m_t - h\\| - r_{int})_+}{v}
+              + (1-q_t)\\,r_{track}\\,\\frac{(\\|m_t - h\\| - r_{obs})_+}{v}\\Big]
+
+    (v = the longest move per step; ignores the targets' own motion).
+
+    Cell reward (city): the value of *staying* in the leaf's cell for ``params.stay_steps``
+    more steps (:func:`stay_terms`) — a lower bound on the optimal value under the model,
+    since staying costs nothing and every reward is >= 0, that charges nothing for moves.
+    (kestrel's choice; the thesis does not say how its search values the fringe. The
+    earlier "steps to the target × cell bonus" charged a pursuit's missed bonuses as if
+    sharing the target's cell were certain on arrival, which made pursuit look worth its
+    move costs.)
+    """
     spec = problem.reward
+    weight = params.heuristic_weight
+    if spec.kind == "cell":
+        if covs is None:
+            raise ValueError("the cell reward's fringe value needs the leaves' covariances")
+        return weight * stay_terms(problem, heli, means, covs, depth, params)
     v = max(float(np.max(np.linalg.norm(problem.actions, axis=1))), 1e-9)
     diff = means - heli[..., None, :]
     d = np.sqrt((diff**2).sum(axis=-1))
-    if spec.kind == "cell":
-        return -weight * spec.cell_bonus * (np.maximum(d - spec.cell_m / 2, 0.0) / v)
     s_int = np.maximum(d - spec.r_int, 0.0) / v
     s_obs = np.maximum(d - spec.r_obs, 0.0) / v
     return -weight * (q * abs(spec.step_penalty) * s_int + (1.0 - q) * spec.track_bonus * s_obs)
 
 
+def stay_terms(problem: PlanningProblem, heli: np.ndarray, means: np.ndarray,
+               covs: np.ndarray, depth: int, params: SearchParams) -> np.ndarray:
+    """(..., T) expected discounted cell reward of staying in the helicopter's cell for
+    ``L = params.stay_steps`` steps after a leaf at ``depth``:
+
+    .. math:: \\hat v_t = \\sum_{k=1}^{L} \\gamma^{k-1}\\, r_{cell}\\,
+              P\\big(x_t^{(d+k)} \\in \\mathrm{cell}(h)\\big)
+
+    with the target's belief moved on by the forecast increments ``dm[d+k-1], dP[d+k-1]``,
+    the last one repeated beyond the forecast horizon (as
+    :class:`~ground.planner.generative.InterceptionModel` does); staying costs 0
+    (§3.2.3)."""
+    spec = problem.reward
+    o = np.asarray(spec.grid_origin)
+    centre = o + (np.floor((heli - o) / spec.cell_m) + 0.5) * spec.cell_m        # (..., 2)
+    c = np.broadcast_to(centre[..., None, :], means.shape).reshape(-1, 2)
+    m = np.array(means, dtype=float)
+    P = np.array(np.broadcast_to(covs, means.shape + (2,)), dtype=float)
+    out = np.zeros(means.shape[:-1])
+    H = problem.horizon
+    for k in range(params.stay_steps):
+        j = min(depth + k, H - 1)
+        m += problem.dm[j]
+        P += problem.dP[j]
+        p = mass_in_square(m.reshape(-1, 2), P.reshape(-1, 2, 2), c, spec.cell_m / 2)
+        out += params.gamma**k * spec.cell_bonus * p.reshape(out.shape)
+    return out
+
+
 # --------------------------------------------------------------------------------------------
 # Vectorised anytime search
 # --------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class SearchParams:
-    """How the forward search expands and scores its tree (thesis §3.3.1).
-
-    ``max_branches``: observation outcomes kept per action (the most probable K);
-    ``gamma``: discount; ``n_points`` / ``seed``: the standard-normal sample points of the
-    disc statistics; ``heuristic_weight``: weight of the leaf heuristic;
-    ``min_branch_prob``: outcomes less probable than this are pruned.
-    """
-
-    max_branches: int = 4
-    gamma: float = 0.95
-    n_points: int = 32
-    heuristic_weight: float = 1.0
-    min_branch_prob: float = 1e-6
-    seed: int = 0
 
 
 @dataclass(frozen=True)
@@ -236,7 +272,7 @@ class ForwardSearch:
     params : :class:`SearchParams` (default ``SearchParams()``): ``max_branches`` joint
         observation outcomes kept per AND node (``>= 2**T`` = exact); ``gamma`` discount;
         ``n_points`` integration points per Gaussian (disc masses/moments);
-        ``heuristic_weight`` scale of the fringe heuristic :func:`leaf_value` (0 = none);
+        ``heuristic_weight`` scale of the fringe value :func:`leaf_value` (0 = none);
         ``min_branch_prob`` outcomes less likely than this are pruned; ``seed`` seeds the
         integration points (deterministic search).
     clock : time source for the budget (injectable for tests).
@@ -263,6 +299,8 @@ class ForwardSearch:
         self.params = p
         self.clock = clock
         self.z_ = standard_normal_points(p.n_points, p.seed)
+        #: (nodes, ms) of the last 20 levels searched, over decisions (the cost model's data)
+        self.level_costs_: collections.deque = collections.deque(maxlen=20)
 
     # ---- disc statistics on distinct (belief, position) pairs ----------------------------
     def _disc_stats(self, pb: PlanningProblem, m1: np.ndarray, P1: np.ndarray, h1: np.ndarray,
@@ -441,10 +479,10 @@ class ForwardSearch:
                 self.params.heuristic_weight))
         b = self._branch(pb, d, heli, m, P, q, need_cov=False)
         m1, h1, st, w, idx = b["m1"], b["h1"], b["st"], b["w"], b["idx"]
-        wt = self.params.heuristic_weight
         if b["full"]:
             v = leaf_terms(pb, h1, np.broadcast_to(m1[:, None], (N, A, T, 2)),
-                           q[:, None] * (1.0 - b["p_int"]), wt).sum(axis=-1)
+                           q[:, None] * (1.0 - b["p_int"]), self.params,
+                           covs=b["P1"][:, None], depth=d + 1).sum(axis=-1)
             return b["R"], w.sum(axis=-1) * v
         assert st is not None
         m_seen = np.empty((N, A, T, 2))
@@ -453,8 +491,8 @@ class ForwardSearch:
             k_t = st.pair[:, :, t]
             m_seen[:, :, t] = st.m_in[t][k_t]
             m_uns[:, :, t] = st.m_out[t][k_t] if st.m_out[t] is not None else m1[:, None, t]
-        v_seen = leaf_terms(pb, h1, m_seen, self._seen_q(b), wt)            # (N, A, T)
-        v_uns = leaf_terms(pb, h1, m_uns, np.broadcast_to(q[:, None], (N, A, T)), wt)
+        v_seen = leaf_terms(pb, h1, m_seen, self._seen_q(b), self.params)   # (N, A, T)
+        v_uns = leaf_terms(pb, h1, m_uns, np.broadcast_to(q[:, None], (N, A, T)), self.params)
         seen = b["table"][idx]                                               # (N, A, K, T)
         vk = np.where(seen, v_seen[:, :, None], v_uns[:, :, None]).sum(axis=-1)
         return b["R"], (w * vk).sum(axis=-1)
@@ -477,6 +515,12 @@ class ForwardSearch:
             q_root = Q
         return q_root[0]
 
+    def _record(self, costs: list, cost: tuple[int, float]) -> None:
+        """Keep a level's (nodes, ms) for this decision and for the next ones
+        (:func:`~.search_arrays.next_level_ms`)."""
+        costs.append(cost)
+        self.level_costs_.append(cost)
+
     def plan(self, problem: PlanningProblem) -> SearchResult:
         """Choose an action for ``problem`` (anytime within ``budget_ms``)."""
         t0 = self.clock()
@@ -493,7 +537,8 @@ class ForwardSearch:
         for d in range(D):
             now = self.clock()
             if best is not None and self.budget_ms is not None:
-                if (now - t0) * 1e3 + next_level_ms(costs, len(m)) > self.budget_ms:
+                pred = next_level_ms(costs, len(m), list(self.level_costs_))
+                if (now - t0) * 1e3 + pred > self.budget_ms:
                     break
             ts = self.clock()
             if d == D - 1:
@@ -513,11 +558,12 @@ class ForwardSearch:
                 levels.append(_Level(R, parent, w, inv, len(m)))
                 heli, m, P, q = hc, mc, Pc, qc
                 if self.budget_ms is None:      # no early stop: only depth D's answer is used
-                    costs.append((levels[-1].n, (self.clock() - ts) * 1e3))
+                    self._record(costs, (levels[-1].n, (self.clock() - ts) * 1e3))
                     continue
-                v_leaf = leaf_value(problem, hc, mc, qc, self.params.heuristic_weight)
+                v_leaf = leaf_value(problem, hc, mc, qc, self.params, covs=Pc, depth=d + 1)
                 qv = self._backup(levels, v_leaf, A)
-            costs.append((len(m) if d == D - 1 else levels[-1].n, (self.clock() - ts) * 1e3))
+            self._record(costs, (len(m) if d == D - 1 else levels[-1].n,
+                                 (self.clock() - ts) * 1e3))
             a = int(np.argmax(qv))
             best = SearchResult(a, float(qv[a]), qv, d + 1, nodes)
         assert best is not None

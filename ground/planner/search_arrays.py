@@ -48,20 +48,33 @@ def dense_unique(code: np.ndarray, n_codes: int) -> tuple[np.ndarray, np.ndarray
 
 
 
-def next_level_ms(costs: list[tuple[int, float]], n_next: int) -> float:
+def next_level_ms(costs: list[tuple[int, float]], n_next: int,
+                  seen: list[tuple[int, float]] | None = None) -> float:
     """Predicted ms of expanding ``n_next`` nodes, from the levels done so far.
 
-    Vectorised levels cost less than linearly in their node count while fixed overheads
-    dominate, and linearly once the arrays are large, so the cost is modelled as
-    :math:`c_d (N_{d+1}/N_d)^{\alpha}` with :math:`\alpha` fitted on the last two levels,
-    clipped to [0.5, 1] (kestrel's choice; 0.75 before two levels exist). A cost model that
-    multiplied by the branching factor again (the node count already includes it) stopped
-    the search at depth 1 under every budget below a second.
+    ``seen``: (nodes, ms) of the search's recent levels, this decision's and earlier ones'.
+    Once they hold two different node counts the cost is the least-squares line
+    :math:`a + b N` through them (a, b >= 0): a level of 1 node costs about what a level of
+    50 costs in vectorised code (fixed costs), which a ratio of node counts cannot say.
+
+    Before that: vectorised levels cost less than linearly in their node count while fixed
+    overheads dominate, and linearly once the arrays are large, so the cost is modelled as
+    :math:`c_d (N_{d+1}/N_d)^{\\alpha}` with :math:`\\alpha` fitted on the last two levels,
+    clipped to [0.5, 1] (kestrel's choice; 0.5 before two levels exist: after a level of one
+    node the fixed costs dominate, and 0.75 stopped BLOCKS searches at depth 1 under a
+    100 ms budget on a loaded machine). A cost model that multiplied by the branching
+    factor again (the node count already includes it) stopped the search at depth 1 under
+    every budget below a second.
     """
+    if seen and len({n for n, _ in seen}) >= 2:
+        n, ms = np.array(seen, dtype=float).T
+        b = max(float(np.polyfit(n, ms, 1)[0]), 0.0)
+        a = max(float(np.mean(ms - b * n)), 0.0)
+        return a + b * n_next
     if not costs:
         return 0.0
     n_last, c_last = costs[-1]
-    alpha = 0.75
+    alpha = 0.5
     if len(costs) >= 2:
         (n0, c0), (n1, c1) = costs[-2], costs[-1]
         if n1 > n0 and c0 > 0 and c1 > 0:
