@@ -11,6 +11,7 @@ from kestrel.cli import InputError
 from onboard.health.dpmixture import CoolingBehaviourModel
 from onboard.health.filters import LifeModel, hmm_filter
 from onboard.health.life import RemainingLifeTracker, pmf_quantile
+from onboard.health.stages import StageTable
 from onboard.health.synthetic import DEFAULT_BEHAVIOURS, sample_mixture
 
 
@@ -29,8 +30,13 @@ def test_tracker_is_the_hmm_filter(model) -> None:
     cycles = [3, 4, 5, 8, 9, 12]
     tr = RemainingLifeTracker(model, persistence=0.9)
     got = np.array([tr.update_posterior(p, c).pmf for p, c in zip(post, cycles, strict=True)])
-    want = hmm_filter(LifeModel.of(model), post, cycles, 0.9)
+    want = hmm_filter(LifeModel.of(model), post, cycles, 0.9, stages=StageTable.of(model))
     np.testing.assert_allclose(got, want, atol=1e-12)
+    # a model file keeps the training ages, so a loaded model tracks the same way
+    back = CoolingBehaviourModel.from_dict(json.loads(json.dumps(model.to_dict())))
+    tr2 = RemainingLifeTracker(back, persistence=0.9)
+    got2 = [tr2.update_posterior(p, c).pmf for p, c in zip(post, cycles, strict=True)]
+    np.testing.assert_allclose(got2, want, atol=1e-12)
 
 
 def test_survived_cycles_bound_the_remaining_life(model) -> None:
@@ -59,20 +65,29 @@ def test_evidence_moves_towards_behaviour_life(model) -> None:
 def test_state_round_trip_and_validation(model) -> None:
     tr = RemainingLifeTracker(model)
     post = np.eye(model.n_behaviours_ + 1)[0]
-    tr.update_posterior(post, 3)
-    state = json.loads(json.dumps(tr.to_state()))
+    for c in range(3, 40):
+        tr.update_posterior(post, c)
+    text = json.dumps(tr.to_state())
+    assert len(text) < 4000          # the joint on its support, not the full (M+1) x G table
+    state = json.loads(text)
     back = RemainingLifeTracker.from_state(model, state)
-    a = tr.update_posterior(post, 4)
-    b = back.update_posterior(post, 4)
-    np.testing.assert_allclose(a.pmf, b.pmf)
+    a = tr.update_posterior(post, 40)
+    b = back.update_posterior(post, 40)
+    np.testing.assert_allclose(a.pmf, b.pmf, atol=1e-6)
     assert back.persistence == tr.persistence
     old = {"version": 1, "last_cycle": 3, "pmf": list(tr.pmf), "threshold_w": 50.0,
            "alert_probability": 0.5, "mixing": 1e-3, "evidence_weight": 1.0, "floor": 1e-6}
     v1 = RemainingLifeTracker.from_state(model, old)
     np.testing.assert_allclose(v1.pmf, tr.pmf, atol=1e-12)
-    bad = dict(state, joint=state["joint"][:-1])
-    with pytest.raises(InputError, match="does not match"):
-        RemainingLifeTracker.from_state(model, bad)
+    v2 = RemainingLifeTracker.from_state(model, dict(old, version=2, joint=tr.joint.tolist()))
+    np.testing.assert_allclose(v2.joint, tr.joint)
+    for joint in (dict(state["joint"], rows=[model.n_behaviours_ + 1]),
+                  dict(state["joint"], l_stop=state["joint"]["l_stop"] - 1)):
+        with pytest.raises(InputError, match="does not match"):
+            RemainingLifeTracker.from_state(model, dict(state, joint=joint))
+    with pytest.raises(InputError, match="bad tracker state"):
+        RemainingLifeTracker.from_state(model, dict(state, joint=dict(state["joint"],
+                                                                       f32_zlib_b64="@@")))
     with pytest.raises(InputError, match="version"):
         RemainingLifeTracker.from_state(model, dict(state, version=7))
     with pytest.raises(ValueError, match="before the last update"):

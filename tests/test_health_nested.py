@@ -47,10 +47,12 @@ def test_inner_models_never_train_on_the_held_out_pack() -> None:
         inner = plan.inner(plan.group_of(p))
         assert p in inner.held_out          # the inner model never saw p
         assert plan.outer(p).held_out == (p,)
-    table = {"a": {"hmm": 9.0, "tempered_1": 1.0, "per_cycle": 0.0, "_n": 5.0},
-             "b": {"hmm": 1.0, "tempered_1": 5.0, "per_cycle": 0.0, "_n": 5.0}}
+    table = {"a": {"hmm": 9.0, "hmm_0.99": 1.0, "per_cycle": 0.0, "tempered_1": 0.0,
+                   "_n": 5.0},
+             "b": {"hmm": 1.0, "hmm_0.99": 5.0, "per_cycle": 0.0, "tempered_1": 0.0,
+                   "_n": 5.0}}
     assert _choose_dp(table, "a") == "hmm"          # chosen on b only
-    assert _choose_dp(table, "b") == "tempered_1"   # chosen on a only
+    assert _choose_dp(table, "b") == "hmm_0.99"     # chosen on a only
 
 
 def test_mean_ci() -> None:

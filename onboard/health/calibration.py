@@ -10,6 +10,10 @@ array); ``true`` holds the realised remaining lives (clipped onto the grid).
 
 Point predictors get a distribution from their empirical residuals on validation packs
 (:func:`residual_pmfs`): l̂ + r for every residual r, histogrammed on the grid.
+
+Distributions that are too narrow or biased on validation packs are recalibrated by their
+validation PIT values (:func:`pit_recalibrate`, Kuleshov et al. 2018): F'(l) = R(F(l)) with R
+the empirical CDF of the PIT values, so that the PIT of F' is uniform on the validation packs.
 """
 
 from __future__ import annotations
@@ -72,6 +76,25 @@ def residual_pmfs(pred: np.ndarray, residuals: np.ndarray, size: int) -> np.ndar
     rows = np.repeat(np.arange(len(pred)), res.size)
     out = np.bincount(rows * size + idx.ravel(), minlength=len(pred) * size).astype(float)
     return out.reshape(len(pred), size) / res.size
+
+
+def pit_map(pit_values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Knots (x, R(x)) of the piecewise-linear empirical CDF R of validation PIT values,
+    pinned at (0, 0) and (1, 1)."""
+    v = np.sort(np.clip(np.asarray(pit_values, float), 0.0, 1.0))
+    if v.size == 0:
+        return np.array([0.0, 1.0]), np.array([0.0, 1.0])
+    ecdf = (np.arange(1, v.size + 1) - 0.5) / v.size
+    return np.concatenate([[0.0], v, [1.0]]), np.concatenate([[0.0], ecdf, [1.0]])
+
+
+def pit_recalibrate(pmfs: np.ndarray, knots: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """Rows with CDF F'(l) = R(F(l)), R from :func:`pit_map` → pmfs [n, G]."""
+    cdf = np.cumsum(pmfs, axis=1)
+    cdf = cdf / cdf[:, -1:]
+    new = np.interp(cdf, knots[0], knots[1])
+    new[:, -1] = 1.0
+    return np.diff(new, axis=1, prepend=0.0)
 
 
 def summary(pmfs: np.ndarray, true: np.ndarray, masks: dict[str, np.ndarray]

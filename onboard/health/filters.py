@@ -69,6 +69,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from onboard.health.stages import StageTable
+
 DEFAULT_MIXING = 1e-3
 """Restart probability ρ per update (the thesis gives none; small, so the filter can recover)."""
 EPS = 1e-300
@@ -171,21 +173,35 @@ def hmm_step(lm: LifeModel, q: np.ndarray, state: np.ndarray | None, delta: int,
     return a / tot if tot > 0 and np.isfinite(tot) else restart
 
 
-def hmm_filter(lm: LifeModel, posteriors: np.ndarray, cycles: Sequence[int] | np.ndarray,
-               persistence: float, mixing: float = DEFAULT_MIXING) -> np.ndarray:
-    """p(l_t | x_{1:t}) [n, G] of the behaviour HMM (module docstring)."""
+def hmm_filters(lm: LifeModel, posteriors: np.ndarray, cycles: Sequence[int] | np.ndarray,
+                lambdas: Sequence[float], stages: StageTable | None = None,
+                mixing: float = DEFAULT_MIXING) -> np.ndarray:
+    """p(l_t | x_{1:t}) [len(lambdas), n, G] of the behaviour HMM for each persistence λ.
+
+    With ``stages`` the redraw uses q(j | l, c_t) of :mod:`~onboard.health.stages` (eq. 4.9
+    restricted to the members of the pack's life stage), otherwise the age-free q(j | l). The
+    λ variants share each cycle's q table."""
     cyc = _checked_cycles(cycles)
-    if not 0 <= persistence < 1 or not 0 <= mixing < 1:
+    if any(not 0 <= lam < 1 for lam in lambdas) or not 0 <= mixing < 1:
         raise ValueError("persistence and mixing must be in [0, 1)")
-    q = lm.behaviour_given_life()
+    q0 = lm.behaviour_given_life()
     obs = evidence_from_posteriors(posteriors, lm.weights)
-    out = np.empty((len(cyc), lm.size))
-    a = None
+    out = np.empty((len(lambdas), len(cyc), lm.size))
+    states: list[np.ndarray | None] = [None] * len(lambdas)
     for t, c in enumerate(cyc):
         delta = 0 if t == 0 else int(c - cyc[t - 1])
-        a = hmm_step(lm, q, a, delta, int(c), obs[t], persistence, mixing)
-        out[t] = a.sum(axis=0)
+        q = q0 if stages is None else stages.behaviour_given_life(int(c))
+        for i, lam in enumerate(lambdas):
+            states[i] = a = hmm_step(lm, q, states[i], delta, int(c), obs[t], lam, mixing)
+            out[i, t] = a.sum(axis=0)
     return out
+
+
+def hmm_filter(lm: LifeModel, posteriors: np.ndarray, cycles: Sequence[int] | np.ndarray,
+               persistence: float, mixing: float = DEFAULT_MIXING,
+               stages: StageTable | None = None) -> np.ndarray:
+    """p(l_t | x_{1:t}) [n, G] of the behaviour HMM (module docstring)."""
+    return hmm_filters(lm, posteriors, cycles, [persistence], stages, mixing)[0]
 
 
 def per_cycle(lm: LifeModel, posteriors: np.ndarray) -> np.ndarray:

@@ -31,6 +31,7 @@ from onboard.health.baselines import CurveFeatures, KMeansBaseline, NaiveBaselin
 from onboard.health.data import CoolingCycle, load_dataset
 from onboard.health.dpmixture import CoolingBehaviourModel
 from onboard.health.filters import LifeModel, learn_persistence
+from onboard.health.stages import StageTable
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,8 @@ class TrainSettings:
     n_sweeps: int = 15
     train_stride: int = 3
     sigma_l: float = 25.0
+    sigma_age: float = 25.0
+    """Age bandwidth σ_c of :mod:`~onboard.health.stages` (the thesis has none; = σ_l)."""
     ks: tuple[int, ...] = (1, 2, 5, 10, 20, 50, 100, 200, 300)
     kmeans_ks: tuple[int, ...] = (20, 50, 100, 300)
     kmeans_restarts: int = 1
@@ -69,13 +72,14 @@ def _stand(stand_dir: str) -> tuple[list[CoolingCycle], dict[str, int], np.ndarr
     return list(cycles), dict(packs), np.asarray(rem)
 
 
-def behaviour_spread(model: CoolingBehaviourModel) -> dict[str, float]:
+def behaviour_spread(model: CoolingBehaviourModel, sigma_age: float) -> dict[str, float]:
     """Life-stage pooling (thesis §4.2.2): spread of remaining life inside behaviours.
 
     ``within_sd``: count-weighted mean of each behaviour's standard deviation of its members'
     remaining lives; ``overall_sd``: that of all training cycles; ``within_iqr``: likewise for
     the inter-quartile range; ``wide_fraction``: share of training cycles in behaviours whose
-    IQR exceeds 100 cycles.
+    IQR exceeds 100 cycles; ``within_age_sd``: the count-weighted sd inside behaviour × age
+    band of 50 cycles (what conditioning on age leaves, :mod:`~onboard.health.stages`).
     """
     rems = [np.asarray(r, float) for r in model.train_remaining_]
     n = np.array([len(r) for r in rems], float)
@@ -85,7 +89,8 @@ def behaviour_spread(model: CoolingBehaviourModel) -> dict[str, float]:
     allr = np.concatenate(rems)
     return {"within_sd": float(n @ sds / n.sum()), "overall_sd": float(allr.std()),
             "within_iqr": float(n @ iqr / n.sum()),
-            "wide_fraction": float(n[iqr > 100].sum() / n.sum())}
+            "wide_fraction": float(n[iqr > 100].sum() / n.sum()),
+            "within_age_sd": StageTable.of(model, sigma_age).spread_by_age()}
 
 
 def _baselines(train: list[CoolingCycle], r_train: np.ndarray, test: list[CoolingCycle],
@@ -126,7 +131,11 @@ def run_task(task: FoldTask) -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {
         "life_pmf": lm.life_pmf, "weights": lm.weights, "total_pmf": lm.total_pmf,
         "persistence": np.array(lam), "n_behaviours": np.array(model.n_behaviours_),
-        "spread": np.array(list(behaviour_spread(model).values())),
+        "spread": np.array(list(behaviour_spread(model, s.sigma_age).values())),
+        "member_behaviour": np.asarray(model.assignments_, np.int64),
+        "member_age": np.array([c.cycle for c in dp_train], np.int64),
+        "member_remaining": np.asarray(rem[dp_idx], np.int64),
+        "alpha": np.array(model.alpha_), "sigma": np.array([s.sigma_l, s.sigma_age]),
         "pack": np.array([c.pack_id for c in test]), "cycle": np.array([c.cycle for c in test]),
         "true": rem[te_idx].astype(float), "posterior": model.behaviour_posteriors(test)}
     base = _baselines([cycles[i] for i in tr_idx], rem[tr_idx], test, s)

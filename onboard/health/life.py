@@ -10,8 +10,14 @@ therefore runs the behaviour hidden-Markov filter of :mod:`onboard.health.filter
 (behaviour, remaining life): the behaviour persists from cycle to cycle with probability λ
 (``persistence``) and is otherwise redrawn given the life stage (eq. 4.9 by Bayes' rule); the
 shift by −Δ drops the mass below 0 (a pack still sending cooling curves is alive), and the
-cycles already survived enter through the survival prior p(l | alive at c) ∝ p_T(c + l). See
-that module for the derivation.
+cycles already survived enter twice: through the survival prior p(l | alive at c) ∝ p_T(c + l)
+and through the life-stage table q(j | l, c) of :mod:`onboard.health.stages` (eq. 4.9 over the
+behaviour's members of about the pack's age; models saved without training ages use the
+age-free q(j | l)). See those modules for the derivation.
+
+The state the monitor journals is the filter's sufficient statistic, the joint a_t(j, l),
+stored on its support only: the behaviours and the life range holding mass above
+``STATE_PRUNE`` (relative to the largest entry), as zlib-compressed float32 in base64.
 
 ``DEFAULT_PERSISTENCE`` is kestrel's choice (the thesis has no time structure): one of the λ
 values among which the nested cross-validation of ``onboard evaluate-nested`` chooses, the one
@@ -21,7 +27,10 @@ protocol picks each value); every tracker state and alert-check file records it.
 
 from __future__ import annotations
 
+import base64
+import binascii
 import math
+import zlib
 from dataclasses import dataclass
 from typing import Any
 
@@ -35,8 +44,13 @@ from onboard.health.filters import (
     evidence_from_posteriors,
     hmm_step,
 )
+from onboard.health.stages import StageTable
 
-STATE_VERSION = 2
+STATE_VERSION = 3
+STATE_PRUNE = 1e-9
+"""Entries of the joint below this fraction of its largest entry are not stored (kestrel's
+choice; at most (M+1) G · 1e-9 of the mass, about 1e-4 for 80 behaviours on an 800-cycle grid,
+is dropped)."""
 DEFAULT_PERSISTENCE = 0.997
 
 
@@ -81,6 +95,7 @@ class RemainingLifeTracker:
         self.mixing = float(mixing)
         self._lm = LifeModel.of(model)
         self._q = self._lm.behaviour_given_life()
+        self._stages = StageTable.of(model)
         self.joint: np.ndarray | None = None
         self.last_cycle: int | None = None
 
@@ -101,7 +116,8 @@ class RemainingLifeTracker:
         posterior = np.asarray(posterior, float)
         evidence = evidence_from_posteriors(posterior[None, :], self._lm.weights)[0]
         delta = 0 if self.last_cycle is None else int(cycle) - self.last_cycle
-        self.joint = hmm_step(self._lm, self._q, self.joint, delta, int(cycle), evidence,
+        q = self._q if self._stages is None else self._stages.behaviour_given_life(int(cycle))
+        self.joint = hmm_step(self._lm, q, self.joint, delta, int(cycle), evidence,
                               self.persistence, self.mixing)
         self.last_cycle = int(cycle)
         return self._estimate(cycle, posterior, self.joint.sum(axis=0))
@@ -121,31 +137,64 @@ class RemainingLifeTracker:
 
     # -------------------------------------------------------------- persistence
     def to_state(self) -> dict[str, Any]:
-        """JSON-safe state (the monitor persists it per pack): the joint over (j, l)."""
-        return {"version": STATE_VERSION, "last_cycle": self.last_cycle,
-                "grid_size": self._lm.size,
-                "joint": None if self.joint is None
-                else [[float(x) for x in row] for row in self.joint],
-                "threshold_w": self.threshold_w, "alert_probability": self.alert_probability,
-                "persistence": self.persistence, "mixing": self.mixing}
+        """JSON-safe state (the monitor persists it per pack): the joint over (j, l) on its
+        support (module docstring)."""
+        out: dict[str, Any] = {
+            "version": STATE_VERSION, "last_cycle": self.last_cycle,
+            "grid_size": self._lm.size, "n_behaviours": self._q.shape[0],
+            "threshold_w": self.threshold_w, "alert_probability": self.alert_probability,
+            "persistence": self.persistence, "mixing": self.mixing, "joint": None}
+        if self.joint is not None:
+            keep = self.joint >= STATE_PRUNE * self.joint.max()
+            rows = np.flatnonzero(keep.any(axis=1))
+            cols = np.flatnonzero(keep.any(axis=0))
+            lo, hi = int(cols[0]), int(cols[-1]) + 1
+            block = np.where(keep, self.joint, 0.0)[rows, lo:hi].astype("<f4")
+            out["joint"] = {"rows": [int(j) for j in rows], "l_start": lo, "l_stop": hi,
+                            "f32_zlib_b64": base64.b64encode(
+                                zlib.compress(block.tobytes(), 9)).decode("ascii")}
+        return out
+
+    def _decode_joint(self, stored: dict[str, Any]) -> np.ndarray:
+        rows = np.asarray(stored["rows"], np.int64)
+        lo, hi = int(stored["l_start"]), int(stored["l_stop"])
+        m, g = self._q.shape
+        if rows.ndim != 1 or len(rows) == 0 or rows.min() < 0 or rows.max() >= m \
+                or not 0 <= lo < hi <= g:
+            raise InputError("tracker state does not match the model's behaviours and life grid")
+        try:
+            raw = zlib.decompress(base64.b64decode(stored["f32_zlib_b64"], validate=True))
+        except (binascii.Error, zlib.error) as exc:
+            raise InputError(f"bad tracker state: {exc}") from None
+        block = np.frombuffer(raw, "<f4")
+        if block.size != len(rows) * (hi - lo):
+            raise InputError("tracker state does not match the model's behaviours and life grid")
+        joint = np.zeros((m, g))
+        joint[rows, lo:hi] = block.reshape(len(rows), hi - lo)
+        return joint
 
     @classmethod
     def from_state(cls, model: CoolingBehaviourModel, state: dict[str, Any]
                    ) -> RemainingLifeTracker:
         """Rebuild a tracker; a state that does not fit ``model`` raises InputError.
 
-        A version-1 state (a pmf over l only) is read as the joint q(j | l) π(l)."""
+        Version 2 stored the full joint as nested lists; version 1 a pmf over l only, read as
+        the joint q(j | l) π(l)."""
         try:
             version = state.get("version")
-            if version not in (1, STATE_VERSION):
+            if version not in (1, 2, STATE_VERSION):
                 raise InputError(f"tracker state version {version!r} unsupported")
             tr = cls(model, threshold_w=float(state["threshold_w"]),
                      alert_probability=float(state["alert_probability"]),
                      persistence=float(state.get("persistence", DEFAULT_PERSISTENCE)),
                      mixing=float(state["mixing"]))
-            stored = state["joint"] if version == STATE_VERSION else state["pmf"]
+            stored = state["pmf"] if version == 1 else state["joint"]
             if stored is not None:
-                arr = np.asarray(stored, float)
+                if version == STATE_VERSION:
+                    arr = tr._decode_joint(stored)
+                    arr = arr / max(float(arr.sum()), 1e-300)
+                else:
+                    arr = np.asarray(stored, float)
                 if version == 1 and arr.ndim == 1 and arr.shape == (tr._lm.size,):
                     arr = tr._q * arr[None, :]
                 if arr.shape != tr._q.shape or not np.all(np.isfinite(arr)) \

@@ -29,12 +29,26 @@ from typing import Any
 
 import numpy as np
 
-from onboard.health.calibration import crps, pit, quantiles, residual_pmfs
-from onboard.health.filters import LifeModel, hmm_filter, per_cycle, tempered_filter
+from onboard.health.calibration import (
+    crps,
+    pit,
+    pit_map,
+    pit_recalibrate,
+    quantiles,
+    residual_pmfs,
+)
+from onboard.health.filters import (
+    LifeModel,
+    hmm_filter,
+    hmm_filters,
+    per_cycle,
+    tempered_filter,
+)
 from onboard.health.folds import FoldTask, TrainSettings
+from onboard.health.stages import StageTable
 
 DEFAULT_KAPPAS: tuple[float, ...] = (0.01, 0.03, 0.1, 0.3, 1.0)
-DEFAULT_LAMBDAS: tuple[float, ...] = (0.97, 0.99, 0.997, 0.999)
+DEFAULT_LAMBDAS: tuple[float, ...] = (0.9, 0.97, 0.99, 0.997, 0.999)
 BASELINES = ("naive", "linear", "knn", "kmeans")
 SWEPT = {"knn": "ks", "kmeans": "kmeans_ks"}
 
@@ -76,37 +90,60 @@ def _life_model(res: dict[str, np.ndarray]) -> LifeModel:
     return LifeModel(res["life_pmf"], res["weights"], res["total_pmf"])
 
 
+def _stage_table(res: dict[str, np.ndarray]) -> StageTable:
+    sigma_l, sigma_age = (float(x) for x in res["sigma"])
+    return StageTable(res["member_behaviour"], res["member_age"], res["member_remaining"],
+                      n_behaviours=int(res["n_behaviours"]), alpha=float(res["alpha"]),
+                      size=res["life_pmf"].shape[1], sigma_l=sigma_l, sigma_age=sigma_age)
+
+
+AGE_FREE = "hmm_agefree_0.997"
+"""The filter of the previous release (age-free q(j | l), λ = 0.997), reported, not chosen."""
+
+
 def dp_variants(res: dict[str, np.ndarray], mask: np.ndarray, kappas: tuple[float, ...],
                 lambdas: tuple[float, ...] = DEFAULT_LAMBDAS) -> dict[str, np.ndarray]:
     """Every DP filter's pmfs [n, G] for the cycles ``mask`` of ``res`` (pack by pack):
-    ``hmm`` (λ learned from the training assignments), ``hmm_<λ>`` for each fixed λ,
+    ``hmm`` (λ learned from the training assignments) and ``hmm_<λ>`` for each fixed λ, all
+    with the life-stage table q(j | l, c) of :mod:`~onboard.health.stages`; ``AGE_FREE``;
     ``tempered_<κ>`` and ``per_cycle`` (eq. 4.10)."""
     lm = _life_model(res)
+    stages = _stage_table(res)
     lams = {"hmm": float(res["persistence"]), **{f"hmm_{x:g}": x for x in lambdas}}
-    names = [*lams, "per_cycle", *(f"tempered_{k:g}" for k in kappas)]
+    names = [*lams, AGE_FREE, "per_cycle", *(f"tempered_{k:g}" for k in kappas)]
     out = {n: np.empty((int(mask.sum()), lm.size)) for n in names}
     packs = res["pack"][mask]
     post, cyc = res["posterior"][mask], res["cycle"][mask]
     for p in np.unique(packs):
         m = packs == p
-        for name, lam in lams.items():
-            out[name][m] = hmm_filter(lm, post[m], cyc[m], lam)
+        for name, pm in zip(lams, hmm_filters(lm, post[m], cyc[m], list(lams.values()),
+                                              stages), strict=True):
+            out[name][m] = pm
+        out[AGE_FREE][m] = hmm_filter(lm, post[m], cyc[m], 0.997)
         out["per_cycle"][m] = per_cycle(lm, post[m])
         for k in kappas:
             out[f"tempered_{k:g}"][m] = tempered_filter(lm, post[m], cyc[m], k)
     return out
 
 
+Pits = dict[str, dict[str, np.ndarray]]
+
+
 def inner_crps(inner: dict[str, np.ndarray], kappas: tuple[float, ...],
-               lambdas: tuple[float, ...] = DEFAULT_LAMBDAS) -> dict[str, dict[str, float]]:
-    """Summed CRPS of each DP filter variant per inner pack (computed once per group)."""
+               lambdas: tuple[float, ...] = DEFAULT_LAMBDAS
+               ) -> tuple[dict[str, dict[str, float]], Pits]:
+    """Summed CRPS and the PIT values of each DP filter variant per inner pack (computed once
+    per group)."""
     pm = dp_variants(inner, np.ones(len(inner["true"]), bool), kappas, lambdas)
     out: dict[str, dict[str, float]] = {}
+    pits: Pits = {}
     for p in np.unique(inner["pack"]):
         m = inner["pack"] == p
         out[str(p)] = {n: float(crps(v[m], inner["true"][m]).sum()) for n, v in pm.items()}
         out[str(p)]["_n"] = float(m.sum())
-    return out
+        pits[str(p)] = {n: pit(v[m], inner["true"][m]) for n, v in pm.items()
+                        if n.startswith("hmm")}
+    return out, pits
 
 
 def _scores(pmfs: np.ndarray, true: np.ndarray) -> dict[str, np.ndarray]:
@@ -122,9 +159,9 @@ def _scores(pmfs: np.ndarray, true: np.ndarray) -> dict[str, np.ndarray]:
 
 def _choose_dp(table: dict[str, dict[str, float]], held_out: str) -> str:
     """Filter variant with the lowest inner mean CRPS over the group's other packs (the
-    per-cycle estimate is reported, not chosen)."""
+    per-cycle, age-free and tempered filters are reported, not chosen)."""
     rows = [v for p, v in table.items() if p != held_out]
-    names = [n for n in rows[0] if n not in ("_n", "per_cycle")]
+    names = [n for n in rows[0] if n.startswith("hmm") and n != AGE_FREE]
     return min(names, key=lambda n: sum(r[n] for r in rows))
 
 
@@ -140,17 +177,28 @@ def _choose_point(inner: dict[str, np.ndarray], mask: np.ndarray, name: str,
     return j, true - pred[j, mask]
 
 
+def _recalibration(pits: Pits, choice: str, held_out: str) -> tuple[np.ndarray, np.ndarray]:
+    """PIT map of the chosen variant from the group's other packs (never ``held_out``)."""
+    vals = [v[choice] for p, v in pits.items() if p != held_out]
+    return pit_map(np.concatenate(vals) if vals else np.empty(0))
+
+
 def evaluate_outer(plan: NestedPlan, pack: str, outer: dict[str, np.ndarray],
                    inner: dict[str, np.ndarray], table: dict[str, dict[str, float]],
-                   kappas: tuple[float, ...] = DEFAULT_KAPPAS) -> dict[str, Any]:
-    """All methods' per-cycle scores on held-out ``pack``, choices made on ``inner``."""
+                   pits: Pits, kappas: tuple[float, ...] = DEFAULT_KAPPAS) -> dict[str, Any]:
+    """All methods' per-cycle scores on held-out ``pack``, choices made on ``inner``: the DP
+    variant by inner CRPS, then its PIT recalibration from the inner PIT values (``dp``; the
+    chosen variant before recalibration is ``dp_uncalibrated``)."""
     inner_mask = inner["pack"] != pack
     true = outer["true"]
     mask = np.ones(len(true), bool)
     choice = _choose_dp(table, pack)
     variants = dp_variants(outer, mask, kappas)
-    scores = {"dp": _scores(variants[choice], true),
+    knots = _recalibration(pits, choice, pack)
+    scores = {"dp": _scores(pit_recalibrate(variants[choice], knots), true),
+              "dp_uncalibrated": _scores(variants[choice], true),
               "dp_hmm": _scores(variants["hmm"], true),
+              f"dp_{AGE_FREE}": _scores(variants[AGE_FREE], true),
               **{f"dp_{n}": _scores(v, true) for n, v in variants.items()
                  if n.startswith("hmm_")},
               "dp_per_cycle": _scores(variants["per_cycle"], true)}
@@ -181,5 +229,5 @@ def run_plan(plan: NestedPlan, run: Callable[[list[FoldTask]], list[dict[str, np
     for p in plan.packs:
         g = plan.group_of(p)
         out.append(evaluate_outer(plan, p, results[plan.outer(p).key()],
-                                  results[plan.inner(g).key()], tables[g], kappas))
+                                  results[plan.inner(g).key()], *tables[g], kappas))
     return out

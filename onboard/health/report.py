@@ -97,7 +97,7 @@ def stand_summary(records: Sequence[dict[str, Any]], thresholds: Sequence[int]
         "persistence_per_fold": [r["persistence"] for r in records],
         "n_behaviours_per_fold": [r["n_behaviours"] for r in records],
         "behaviour_spread_mean": dict(zip(("within_sd", "overall_sd", "within_iqr",
-                                           "wide_fraction"),
+                                           "wide_fraction", "within_age_sd"),
                                           spread.mean(axis=0).tolist(), strict=True)),
         "n_cycles": int(sum(len(r["true"]) for r in records)),
     }

@@ -27,7 +27,8 @@ DEFAULT_ALPHA_PRIOR = GammaPrior(1.0, 1.0)
 DEFAULT_PRIOR = BehaviourPrior()
 
 _LEARNED = ("norm_", "alpha_", "mc_draws_", "params_", "counts_", "n_behaviours_", "n_train_",
-            "train_remaining_", "train_lives_", "life_grid_", "life_pmf_", "initial_pmf_")
+            "train_remaining_", "train_ages_", "train_lives_", "life_grid_", "life_pmf_",
+            "initial_pmf_")
 
 
 class CoolingBehaviourModel:
@@ -139,6 +140,8 @@ class CoolingBehaviourModel:
         self.counts_ = np.bincount(z, minlength=k).astype(np.int64)
         self.n_train_ = len(z)
         self.train_remaining_ = [remaining[z == j] for j in range(k)]
+        ages = np.array([int(c.cycle) for c in cycles], dtype=np.int64)
+        self.train_ages_ = [ages[z == j] for j in range(k)]
         ctd: dict[str, int] = {}
         for c, r in zip(cycles, remaining, strict=True):
             ctd[c.pack_id] = int(r) + int(c.cycle)

@@ -76,6 +76,7 @@ def encode(settings: dict[str, Any], learned: dict[str, Any]) -> dict[str, Any]:
     """The version-2 JSON object of a fitted model (``settings`` as from ``get_params``)."""
     p = learned["params_"]
     counts, rems = learned["counts_"], learned["train_remaining_"]
+    ages = learned.get("train_ages_")
     return {
         "format": FORMAT_NAME,
         "version": FORMAT_VERSION,
@@ -90,7 +91,8 @@ def encode(settings: dict[str, Any], learned: dict[str, Any]) -> dict[str, Any]:
             {"count": int(counts[j]), "b0": float(p["b0"][j]), "c": float(p["c"][j]),
              "b3_index": int(p["g"][j]), "s_v": float(p["s_v"][j]),
              "d": [float(x) for x in p["d"][j]], "s_e": float(p["s_e"][j]),
-             "train_remaining": [int(x) for x in rems[j]]}
+             "train_remaining": [int(x) for x in rems[j]],
+             **({} if ages is None else {"train_ages": [int(x) for x in ages[j]]})}
             for j in range(len(counts))],
         "train_lives": [int(x) for x in learned["train_lives_"]],
         "life": {"grid_max": int(learned["life_grid_"][-1]),
@@ -153,6 +155,17 @@ def decode_settings(data: Any) -> dict[str, Any]:
         raise InputError(f"bad params: {exc}") from None
     return {"alpha_prior": alpha_prior, "prior": prior, "n_sweeps": n_sweeps, "n_mc": n_mc,
             "sigma_l": sigma_l, "random_state": prm.get("random_state")}
+
+
+def _decode_ages(beh: list[Any], counts: np.ndarray) -> list[np.ndarray] | None:
+    """Each behaviour's training ages (cycles survived), or None for files without them."""
+    if not all(isinstance(b, dict) and "train_ages" in b for b in beh):
+        return None
+    ages = [np.asarray(b["train_ages"], dtype=np.int64) for b in beh]
+    for j, (a, n) in enumerate(zip(ages, counts, strict=True)):
+        _need(a.ndim == 1 and len(a) == n and bool(np.all(a >= 0)),
+              f"behaviour {j}: train_ages must be {n} non-negative integers")
+    return ages
 
 
 def _decode_behaviours(beh: Any, g_len: int) -> tuple[dict[str, np.ndarray], np.ndarray,
@@ -222,5 +235,6 @@ def decode_learned(data: dict[str, Any], settings: dict[str, Any]) -> dict[str, 
     return {"norm_": Normalisation(**vals), "alpha_": alpha, "mc_draws_": mc_draws,
             "params_": params, "counts_": counts, "n_behaviours_": len(counts),
             "n_train_": n_train, "train_remaining_": rems, "train_lives_": lives,
+            "train_ages_": _decode_ages(data["behaviours"], counts),
             "life_grid_": grid, "life_pmf_": pmf, "initial_pmf_": init,
             "assignments_": None}  # training cycles are not part of the model
