@@ -9,9 +9,11 @@
    remaining-life update eq. 4.10, health frames), without and with ``--state`` persistence
    (two fsyncs per cycle). Target < 5 ms.
 3. Durable state per cycle at the store layer, K = 1 .. 512 packs of real state on one
-   monitor, three methods interleaved cycle by cycle: the whole-file rewrite of 0.1.0 (temp
+   monitor, four methods interleaved cycle by cycle: the whole-file rewrite of 0.1.0 (temp
    file, fsync, rename, fsync of the directory), a journal record of the pack's whole state
-   per cycle (the journal before cycle records), and the cycle record (the pack's fields and
+   per cycle (the journal before cycle records) with the tracker's joint dense (20 x 452
+   floats, as the tracker wrote it until it stored only its support) and as the tracker
+   writes it now, and the cycle record (the pack's fields and
    the tracker's input, one fdatasync; the rolling checkpoint's full records included when
    they fall due); group commit of a receive batch that completes a cycle of every pack;
    process-only durability without a flush. Target median < 5 ms, flat in K.
@@ -134,21 +136,33 @@ def _timed(dt: list[float], fn: Any, *args: Any) -> None:
 def bench_store(template: dict[str, Any], tracker: Any, root: Path, k: int, cycles: int
                 ) -> dict[str, Any]:
     """Per-cycle cost of making one pack's new cycle durable, with ``k`` packs' state, by
-    three methods measured interleaved (cycle c of each method back to back, so the disk's
+    four methods measured interleaved (cycle c of each method back to back, so the disk's
     mood is the same for all): the whole-file rewrite of 0.1.0, a journal record of the
-    pack's whole state (``tracker.to_state()`` and its encoding included), and a cycle record
+    pack's whole state (``tracker.to_state()`` and its encoding included; its joint dense or
+    as the tracker stores it), and a cycle record
     (the pack's fields and the tracker's input; the rolling checkpoint's full records
     included when they fall due)."""
     fields = {kk: v for kk, v in template.items() if kk not in ("tracker", "format", "version")}
     inp = {"posterior": [1.0 / 20] * 20}
+
+    def full_state(p: int, c: int) -> dict[str, Any]:
+        return {**fields, "pack_id": p % 256, "shelf": p // 256, "last_cycle": c,
+                "tracker": tracker.to_state()}
+
+    def dense(p: int, c: int) -> dict[str, Any]:  # the joint in full (20 x 452 floats)
+        st = full_state(p, c)
+        return {**st, "tracker": {**st["tracker"], "joint": tracker.joint.tolist()}}
+
     out: dict[str, Any] = {"packs": k, "cycles": cycles,
                            "state_bytes": len(json.dumps(template)),
                            "full_record_bytes": len(encode_record(0, template)),
+                           "dense_record_bytes": len(encode_record(0, dense(0, 0))),
                            "cycle_record_bytes": len(encode_cycle_record(0, fields, inp, 0))}
     d = root / f"rewrite{k}"
     d.mkdir(parents=True)
     stores = {}
-    for name, mode in (("full", "power"), ("cycle", "power"), ("cycle_process", "process")):
+    for name, mode in (("dense", "power"), ("full", "power"), ("cycle", "power"),
+                       ("cycle_process", "process")):
         st = StateStore(root / f"{name}{k}", durability=mode)
         st.load_all(None)
         stores[name] = st
@@ -159,19 +173,16 @@ def bench_store(template: dict[str, Any], tracker: Any, root: Path, k: int, cycl
             st.stage(p, state)
     for st in stores.values():
         st.commit()
-    dt: dict[str, list[float]] = {n: [] for n in ("rewrite", "full", "cycle", "cycle_process")}
-
-    def full_state(p: int, c: int) -> dict[str, Any]:
-        return {**fields, "pack_id": p % 256, "shelf": p // 256, "last_cycle": c,
-                "tracker": tracker.to_state()}
+    dt: dict[str, list[float]] = {n: [] for n in ("rewrite", "dense", "full", "cycle",
+                                                  "cycle_process")}
 
     def rewrite(p: int, c: int) -> None:
         write_json_atomic(d / f"pack_{p}.json", full_state(p, c), sync_dir=True,
                           sort_keys=True, allow_nan=False)
 
-    def full(p: int, c: int) -> None:
-        stores["full"].stage(p, full_state(p, c))
-        stores["full"].commit()
+    def full(name: str, p: int, c: int) -> None:
+        stores[name].stage(p, (dense if name == "dense" else full_state)(p, c))
+        stores[name].commit()
 
     def cycle(name: str, p: int, c: int) -> None:
         st = stores[name]
@@ -184,7 +195,8 @@ def bench_store(template: dict[str, Any], tracker: Any, root: Path, k: int, cycl
     for c in range(cycles):
         p = c % k
         _timed(dt["rewrite"], rewrite, p, c)
-        _timed(dt["full"], full, p, c)
+        _timed(dt["dense"], full, "dense", p, c)
+        _timed(dt["full"], full, "full", p, c)
         _timed(dt["cycle"], cycle, "cycle", p, c)
         _timed(dt["cycle_process"], cycle, "cycle_process", p, c)
     for name, v in dt.items():
@@ -282,11 +294,13 @@ def main() -> int:
     for k in (1, 8, 64, 512):
         r = bench_store(template, tracker, tmp / "store", k, cycles=200)
         results["store"].append(r)
-        rw, fu, cy, cp, gc = (r["rewrite"], r["full"], r["cycle"], r["cycle_process"],
-                              r["cycle_group_commit"])
-        print(f"durable state, {k:3d} packs (records: whole state {r['full_record_bytes']} B, "
-              f"cycle {r['cycle_record_bytes']} B): median (mean) ms per cycle: whole-file "
-              f"rewrite {rw['median_ms']:.2f} ({rw['mean_ms']:.2f}); whole-state record "
+        rw, de, fu, cy, cp, gc = (r["rewrite"], r["dense"], r["full"], r["cycle"],
+                                  r["cycle_process"], r["cycle_group_commit"])
+        print(f"durable state, {k:3d} packs (records: dense whole state "
+              f"{r['dense_record_bytes']} B, whole state {r['full_record_bytes']} B, cycle "
+              f"{r['cycle_record_bytes']} B): median (mean) ms per cycle: whole-file "
+              f"rewrite {rw['median_ms']:.2f} ({rw['mean_ms']:.2f}); dense whole-state record "
+              f"{de['median_ms']:.2f} ({de['mean_ms']:.2f}); whole-state record "
               f"{fu['median_ms']:.2f} ({fu['mean_ms']:.2f}); cycle record {cy['median_ms']:.2f}"
               f" ({cy['mean_ms']:.2f}) = {fu['median_ms'] / cy['median_ms']:.1f}x faster than "
               f"the whole-state record; group commit {gc['median_ms']:.3f}; process-only "

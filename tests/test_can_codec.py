@@ -149,3 +149,40 @@ def test_decoder_puts_arbitrary_frames_in_the_right_bucket(arb, data, ext):
         want = "ok" if got is not None else "out_of_range"
     assert buckets == {want: 1}
     assert (got is not None) == (want == "ok")
+
+
+def test_several_daq_nodes_send_one_message_from_consecutive_addresses():
+    tx, rx = FrameCodec(), FrameCodec()
+    assert tx.nodes("PackTiming") == tx.nodes("PackTelemetry") == 16
+    assert tx.nodes("PackHealth") == 1
+    base = tx.message("PackTiming").frame_id
+    a = tx.encode("PackTiming", {"PackId": 1, "Cycle": 3, "PhaseTime": 1.0}, node=0)
+    b = tx.encode("PackTiming", {"PackId": 1, "Cycle": 4, "PhaseTime": 1.0}, node=15)
+    assert (a.arbitration_id, b.arbitration_id) == (base, base + 15)
+    fa, fb = rx.decode(a), rx.decode(b)
+    assert (fa.node, fb.node) == (0, 15) and fb.signals["Cycle"] == 4
+    # each node has its own counter stream: both are first frames, nothing lost
+    assert fa.signals["Counter"] == fb.signals["Counter"] == 0 and rx.stats.lost == 0
+    # the CRC covers the id actually sent: a frame moved to another node's id is refused
+    moved = can.Message(arbitration_id=base + 1, data=a.data, is_extended_id=True)
+    assert rx.decode(moved) is None and rx.stats.bad_crc == 1
+    beyond = can.Message(arbitration_id=base + 16, data=a.data, is_extended_id=True)
+    assert rx.decode(beyond) is None and rx.stats.unknown_id == 1
+    with pytest.raises(ValueError, match="node 16"):
+        tx.encode("PackTiming", {"PackId": 1, "Cycle": 3, "PhaseTime": 1.0}, node=16)
+    with pytest.raises(ValueError, match="node 1"):
+        tx.encode("PackHealth", {"PackId": 1, "Cycle": 3, "BehaviourId": 0,
+                                 "ProbReplace": 0.1}, node=1)
+
+
+def test_monitor_status_and_missed_cycles_round_trip():
+    tx, rx = FrameCodec(), FrameCodec()
+    m = tx.encode("MonitorStatus", {"PacksTracked": 512, "CyclesMissed": 70000,
+                                    "RestsRejected": 9})
+    f = rx.decode(m)
+    assert f.name == "MonitorStatus" and f.signals["PacksTracked"] == 512
+    assert f.signals["CyclesMissed"] == 70000 and f.signals["RestsRejected"] == 9
+    h = rx.decode(tx.encode("PackHealth", {"PackId": 3, "Shelf": 1, "Cycle": 7,
+                                           "BehaviourId": 2, "ProbReplace": 0.2,
+                                           "MissedCycles": 5}))
+    assert (h.signals["Shelf"], h.signals["PackId"], h.signals["MissedCycles"]) == (1, 3, 5)

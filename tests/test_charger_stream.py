@@ -115,3 +115,53 @@ def test_bad_arguments_raise_input_error() -> None:
             stream_pack(tx, 1, max_cycles=0)
         with pytest.raises(InputError, match="rate"):
             stream_pack(tx, 1, options=SendOptions(rate=-5.0))
+
+
+def test_rack_interleaves_packs_in_time_order_each_unchanged() -> None:
+    from firmware_sim.charger.stream import RackSpec, stream_rack
+
+    class Sink:
+        def __init__(self) -> None:
+            self.msgs: list[can.Message] = []
+
+        def send(self, m: can.Message, timeout: float | None = None) -> None:
+            self.msgs.append(m)
+
+    rack = Sink()
+    summary = stream_rack(rack, RackSpec(3, first_seed=5, first_index=255, stagger_s=3600.0),
+                          1, design=FAST)
+    assert summary.frames_sent == len(rack.msgs) and summary.packs == 3
+    stamps = [m.timestamp for m in rack.msgs]
+    assert stamps == sorted(stamps)
+    codec = FrameCodec()
+    by_pack: dict[tuple[int, int], list[bytes]] = {}
+    first: dict[tuple[int, int], float] = {}
+    for m in rack.msgs:
+        f = codec.decode(m)
+        assert f is not None and f.name in ("PackTiming", "PackTelemetry")
+        by_pack.setdefault((f.node, int(f.signals["PackId"])), []).append(bytes(m.data))
+        first.setdefault((f.node, int(f.signals["PackId"])), m.timestamp)
+    assert codec.stats.bad == 0 and codec.stats.lost == 0
+    assert sorted(by_pack) == [(0, 255), (1, 0), (1, 1)]
+    for k, key in enumerate([(0, 255), (1, 0), (1, 1)]):
+        alone = Sink()
+        stream_rack(alone, RackSpec(1, first_seed=5 + k, first_index=255 + k), 1, design=FAST)
+        assert by_pack[key] == [bytes(m.data) for m in alone.msgs], key
+    # the clocks are staggered: each pack starts at its own offset within the stagger
+    starts = sorted(first.values())
+    assert len(set(starts)) == 3 and starts[-1] - starts[0] < 3600.0
+
+
+def test_cli_streams_a_rack_and_refuses_indices_beyond_16_nodes(tmp_path: Path,
+                                                                 capsys) -> None:
+    log = tmp_path / "rack.log"
+    rc = main(["charger", "--stream", "--packs", "2", "--pack-seed", "3", "--pack-id", "511",
+               "--cycles", "1", "--ageing-acceleration", "25", "--can-channel", _channel(),
+               "--log", str(log), "--rate", "bus"])
+    assert rc == 0 and "rack of 2 packs" in capsys.readouterr().out
+    codec = FrameCodec()
+    frames = [codec.decode(m) for m in can.LogReader(str(log))]
+    assert {(f.node, int(f.signals["PackId"])) for f in frames} == {(1, 255), (2, 0)}
+    rc = main(["charger", "--stream", "--packs", "2", "--pack-seed", "3", "--pack-id", "4095"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "0..4095" in err[0]

@@ -15,8 +15,9 @@ Storage is :class:`onboard.monitor.journal.Journal` (``journal-<g>.log`` segment
 see ``kestrel.dbc``); the monitor's pack index is ``256 * shelf + pack_id``. A cycle record
 holds the same fields without ``tracker`` (and without format and version), plus the
 tracker's input; :func:`replay_records` rebuilds each pack from its last full record and the
-cycle records after it. A pack whose tracker state is small (a few KB) journals full records
-only.
+cycle records after it. A pack whose full record is small (at most
+:data:`SMALL_STATE_BYTES`, about two cycle records) journals full records only: whichever is
+smaller is written.
 
 Crash-consistency protocol (the monitor follows it, :class:`StateStore` only writes):
 
@@ -59,9 +60,10 @@ from onboard.monitor.journal import SNAPSHOT, Journal, Record
 FORMAT = "kestrel.monitor.pack_state"
 VERSION = 1
 MAX_SHELVES = 16
-SMALL_STATE_BYTES = 4096
+SMALL_STATE_BYTES = 1024
 """A pack whose full record is at most this big journals full records only (kestrel's
-choice: a cycle record of the real tracker is a few hundred bytes to ~2 KB)."""
+choice: about two cycle records of the real tracker, whose behaviour posterior and fields take
+~500 bytes)."""
 
 
 _HEALTH_KEYS = ("pack_id", "cycle", "behaviour_id", "median", "p10", "prob_below_w")
