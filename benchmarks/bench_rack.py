@@ -52,12 +52,14 @@ from typing import Any
 import can
 import numpy as np
 
+import onboard.monitor.monitor as monitor_mod
 from firmware_sim.charger.cli import BUS_FRAMES_PER_S
+from firmware_sim.charger.stand import TestStand
 from firmware_sim.charger.stream import RackSpec, rack_samples, sample_frames
 from kestrel.can import FrameCodec
 from kestrel.can.e2e import _TABLE
+from onboard.health.data import CoolingCycle
 from onboard.health.dpmixture import CoolingBehaviourModel
-from onboard.monitor import state as state_mod
 from onboard.monitor.intake import bus_batches
 from onboard.monitor.monitor import Monitor, MonitorSettings
 
@@ -207,10 +209,8 @@ def run_rack(model: Any, frames: Frames, spec: RunSpec, root: Path) -> dict[str,
     chan = f"rack-{spec.packs}-{spec.pace}-{spec.full_records}-{time.monotonic_ns()}"
     rx_queue = 0 if spec.pace == "flat" else spec.rx_queue
     state_dir = root / chan
-    old_small = state_mod.SMALL_STATE_BYTES
+    old_small = monitor_mod.SMALL_STATE_BYTES
     if spec.full_records:  # today's method: every record holds the pack's whole state
-        import onboard.monitor.monitor as monitor_mod
-
         monitor_mod.SMALL_STATE_BYTES = 1 << 40
     try:
         rss0 = _rss_mb()
@@ -236,8 +236,6 @@ def run_rack(model: Any, frames: Frames, spec: RunSpec, root: Path) -> dict[str,
         rss1 = _rss_mb()
         mon.close()
     finally:
-        import onboard.monitor.monitor as monitor_mod
-
         monitor_mod.SMALL_STATE_BYTES = old_small
     shutil.rmtree(state_dir, ignore_errors=True)
     lat = np.asarray(sink.latency) * 1e3
@@ -265,9 +263,6 @@ def _fmt(x: float | None, spec: str = ".2f") -> str:
 
 
 def _train(path: Path) -> None:
-    from firmware_sim.charger.stand import TestStand
-    from onboard.health.data import CoolingCycle
-
     cycles, remaining = [], []
     for seed in (11, 12):
         stand = TestStand(seed, pack_id=seed, record_all=False)

@@ -2,8 +2,11 @@
 
 * :mod:`onboard.monitor.intake` -- one iterator of ``can.Message`` from a bus or a log;
 * :mod:`onboard.monitor.segmenter` -- sample pairing and cooling-rest segmentation;
-* :mod:`onboard.monitor.monitor` -- :class:`Monitor`, the runtime (thesis §4.1.2, eq. 4.10);
-* :mod:`onboard.monitor.state` -- crash-consistent per-pack state;
+* :mod:`onboard.monitor.monitor` -- :class:`Monitor`, the runtime for every pack of a rack
+  (thesis §4.1.2, eq. 4.10);
+* :mod:`onboard.monitor.pack` -- what it keeps per pack, its settings and hooks;
+* :mod:`onboard.monitor.journal` -- the append-only journal (cycle records, checkpoints);
+* :mod:`onboard.monitor.state` -- crash-consistent per-pack state: validation and replay;
 * :mod:`onboard.monitor.outputs` -- the monitor's DBC frames;
 * :mod:`onboard.monitor.rerun_log` -- rerun logging and its blueprint;
 * :mod:`onboard.monitor.cli` -- ``onboard monitor``.

@@ -216,7 +216,6 @@ class Journal:
         self._lsn = -1
         self._records_here = 0
         self._fd: int | None = None
-        self._snapshot_gen: int | None = None
 
     # ------------------------------------------------------------------ recovery
     def journal_path(self, generation: int | None = None) -> Path:
@@ -239,7 +238,6 @@ class Journal:
         first = 0
         if snap.exists():
             records, first = self._read_snapshot(snap)
-            self._snapshot_gen = first
         gens = [g for g in self._segments() if g >= first]
         stale = [g for g in self._segments() if g < first]
         self.generation = gens[0] if gens else first
