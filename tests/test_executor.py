@@ -176,3 +176,16 @@ def test_keys_must_be_strings_and_jobs_positive() -> None:
         make_executor().map(abs, {1: -1})
     with pytest.raises(InputError, match="--jobs must be >= 1"):
         make_executor(jobs=0)
+
+
+def test_a_cluster_address_nobody_answers_is_one_line_at_once() -> None:
+    pytest.importorskip("ray", reason="Ray is not installed (pip install 'kestrel[fleet]')")
+    import socket
+
+    with socket.socket() as s:   # a loopback port with no listener
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    t0 = time.monotonic()
+    with pytest.raises(InputError, match=f"127.0.0.1:{port}: no Ray cluster answers there"):
+        make_executor(ray=f"127.0.0.1:{port}")
+    assert time.monotonic() - t0 < 10   # Ray alone would retry for minutes

@@ -66,7 +66,7 @@ class SweepError(RuntimeError):
 
     def __init__(self, result: SweepResult) -> None:
         self.result = result
-        fails = list(result.failures.values())
+        fails = [result.failures[k] for k in result.keys if k in result.failures]
         n_done, n = len(result.done), len(result.keys)
         head = fails[0].line() if len(fails) == 1 else (
             f"{len(fails)} tasks failed ({', '.join(repr(f.key) for f in fails[:3])}"

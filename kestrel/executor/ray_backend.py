@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import logging
 import os
+import socket
 import sys
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -61,15 +62,31 @@ def prefer_loopback() -> None:
     if constants is not None:
         # Ray was imported before the variable was set: the flag it derived, as the variable
         # would have set it (the node address is checked after start-up either way)
-        constants.ENABLE_RAY_CLUSTER = False
+        vars(constants).update(ENABLE_RAY_CLUSTER=False)
 
 
-def _address_host(address: str) -> str:
-    """The host of ``HOST:PORT`` / ``ray://HOST:PORT`` (IPv6 in brackets)."""
-    rest = address.split("://", 1)[-1]
+def _host_port(address: str) -> tuple[str, int | None]:
+    """Host and port of ``HOST:PORT`` / ``ray://HOST:PORT`` (IPv6 in brackets)."""
+    rest = address.split("://", 1)[-1].rstrip("/")
     if rest.startswith("["):
-        return rest[1:].split("]", 1)[0]
-    return rest.rsplit(":", 1)[0] if ":" in rest else rest
+        host, _, tail = rest[1:].partition("]")
+        port = tail.lstrip(":")
+    else:
+        host, _, port = rest.rpartition(":") if ":" in rest else (rest, "", "")
+    return host, int(port) if port.isdigit() else None
+
+
+def _check_reachable(address: str, timeout_s: float = 5.0) -> None:
+    """One line, at once, when nothing listens at ``address`` (Ray itself retries for
+    minutes before it gives up on a wrong address)."""
+    host, port = _host_port(address)
+    if port is None:
+        raise InputError(f"--ray {address}: expected HOST:PORT (or ray://HOST:PORT)")
+    try:
+        socket.create_connection((host, port), timeout=timeout_s).close()
+    except OSError as exc:
+        raise InputError(f"--ray {address}: no Ray cluster answers there "
+                         f"({exc.strerror or exc})") from None
 
 
 class RayExecutor(Executor):
@@ -94,11 +111,11 @@ class RayExecutor(Executor):
         return f"RayExecutor(address={self.address!r})"
 
     def _connect(self) -> Any:
-        explicit = self.address not in ("auto", "local")
-        env_address = os.environ.get("RAY_ADDRESS") if self.address == "auto" else None
-        if explicit or env_address:
-            target = self.address if explicit else str(env_address)
-            check_host(_address_host(target), f"--ray {target}", self.allow_non_loopback)
+        # the cluster address asked for: explicit, or RAY_ADDRESS under "auto"; None: none
+        target = (os.environ.get("RAY_ADDRESS") or None if self.address == "auto"
+                  else None if self.address == "local" else self.address)
+        if target is not None:
+            check_host(_host_port(target)[0], f"--ray {target}", self.allow_non_loopback)
         if self.address == "local":
             prefer_loopback()
         ray = import_ray()
@@ -106,13 +123,16 @@ class RayExecutor(Executor):
             return ray   # this process is connected already (e.g. by a test fixture)
         if self.address == "local":
             self._start_local(ray)
+        elif target is not None:
+            _check_reachable(target)
+            try:
+                ray.init(address=target, configure_logging=False)
+            except ConnectionError as exc:
+                raise InputError(f"--ray {target}: no Ray cluster reachable ({exc})") from None
         else:
             try:
-                ray.init(address=self.address, configure_logging=False)
-            except ConnectionError as exc:
-                if explicit or env_address:
-                    raise InputError(f"--ray {self.address}: no Ray cluster reachable "
-                                     f"({exc})") from None
+                ray.init(address="auto", configure_logging=False)
+            except ConnectionError:
                 log.info("no running Ray cluster found; starting one on 127.0.0.1")
                 self._start_local(ray)
         self._check_nodes(ray)
