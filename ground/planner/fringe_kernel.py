@@ -39,16 +39,20 @@ PAR = ("r_obs2", "r_int2", "step_penalty", "intercept_bonus", "track_bonus", "de
 
 
 @njit(cache=True)
-def _target_stats(h: np.ndarray, m: np.ndarray, g: np.ndarray, g2: np.ndarray,
-                  gsum: np.ndarray, gmax: float, par: np.ndarray, out: np.ndarray) -> None:
-    """Masses and seen / unseen means of one target's belief at helicopter position ``h``;
-    ``gmax`` = the largest :math:`\\|g_s\\|` (a belief farther than ``r_obs + gmax`` has no
-    point inside, which skips the loop and changes nothing).
+def _target_stats(h: tuple[float, float], m: tuple[float, float], pts: tuple,
+                  gmax: float, par: np.ndarray, out: np.ndarray, k: int) -> None:
+    """Masses and seen / unseen means of one target's belief (mean ``m``) at helicopter
+    position ``h``; ``pts`` = (g (S, 2), g2 (S,), gsum (2,)) its points :math:`g_s = L z_s`,
+    their squared norms and their sum; ``gmax`` = the largest :math:`\\|g_s\\|` (a belief
+    farther than ``r_obs + gmax`` has no point inside, which skips the loop and changes
+    nothing). Scalars in and out (no array views: each would cost a reference count).
 
-    out = (p_obs, p_int, seen x, seen y, unseen x, unseen y)."""
+    out[k, :6] = (p_obs, p_int, seen x, seen y, unseen x, unseen y)."""
+    g, g2, gsum = pts
+    mx, my = m
     S = g.shape[0]
-    r0 = h[0] - m[0]
-    r1 = h[1] - m[1]
+    r0 = h[0] - mx
+    r1 = h[1] - my
     rr = r0 * r0 + r1 * r1
     n_in = 0.0
     n_int = 0
@@ -65,29 +69,29 @@ def _target_stats(h: np.ndarray, m: np.ndarray, g: np.ndarray, g2: np.ndarray,
         sx += inside * g[s, 0]
         sy += inside * g[s, 1]
         n_int += 1 if d2 <= r_int2 else 0
-    out[0] = n_in / S
-    out[1] = n_int / S
-    out[2] = m[0] + sx / n_in if n_in > 0 else m[0]
-    out[3] = m[1] + sy / n_in if n_in > 0 else m[1]
+    out[k, 0] = n_in / S
+    out[k, 1] = n_int / S
+    out[k, 2] = mx + sx / n_in if n_in > 0 else mx
+    out[k, 3] = my + sy / n_in if n_in > 0 else my
     n_out = S - n_in
     if par[7] > 0 and n_out > 0:
-        out[4] = m[0] + (gsum[0] - sx) / n_out
-        out[5] = m[1] + (gsum[1] - sy) / n_out
+        out[k, 4] = mx + (gsum[0] - sx) / n_out
+        out[k, 5] = my + (gsum[1] - sy) / n_out
     else:
-        out[4] = m[0]
-        out[5] = m[1]
+        out[k, 4] = mx
+        out[k, 5] = my
 
 
 @njit(cache=True)
-def _leaf_steps(h: np.ndarray, mx: float, my: float, par: np.ndarray, out: np.ndarray) -> None:
+def _leaf_steps(hx: float, hy: float, mx: float, my: float, par: np.ndarray
+                ) -> tuple[float, float]:
     """The two distances of one target's fringe-heuristic term
     (:func:`ground.planner.search.leaf_terms`), in steps:
-    out = ((d - r_int)_+ / v, (d - r_obs)_+ / v) with d = ‖m − h‖."""
-    dx = mx - h[0]
-    dy = my - h[1]
+    ((d - r_int)_+ / v, (d - r_obs)_+ / v) with d = ‖m − h‖."""
+    dx = mx - hx
+    dy = my - hy
     d = np.sqrt(dx * dx + dy * dy)
-    out[0] = max(d - par[12], 0.0) / par[10]
-    out[1] = max(d - par[13], 0.0) / par[10]
+    return max(d - par[12], 0.0) / par[10], max(d - par[13], 0.0) / par[10]
 
 
 @njit(cache=True)
@@ -150,6 +154,7 @@ def pair_stats(pair_b: np.ndarray, pair_h: np.ndarray, bm: np.ndarray, bL: np.nd
     g = np.empty((S, 2))
     g2 = np.empty(S)
     gsum = np.empty(2)
+    pts = (g, g2, gsum)
     cur = -1
     gmax = 0.0
     for k in range(Q):
@@ -165,10 +170,10 @@ def pair_stats(pair_b: np.ndarray, pair_h: np.ndarray, bm: np.ndarray, bL: np.nd
                 gsum[0] += g[s, 0]
                 gsum[1] += g[s, 1]
             gmax = np.sqrt(g2.max())
-        h = hpos[pair_h[k]]
-        _target_stats(h, bm[b], g, g2, gsum, gmax, par, st[k])
-        _leaf_steps(h, st[k, 2], st[k, 3], par, st[k, 6:8])
-        _leaf_steps(h, st[k, 4], st[k, 5], par, st[k, 8:10])
+        hx, hy = hpos[pair_h[k], 0], hpos[pair_h[k], 1]
+        _target_stats((hx, hy), (bm[b, 0], bm[b, 1]), pts, gmax, par, st, k)
+        st[k, 6], st[k, 7] = _leaf_steps(hx, hy, st[k, 2], st[k, 3], par)
+        st[k, 8], st[k, 9] = _leaf_steps(hx, hy, st[k, 4], st[k, 5], par)
     return st
 
 
@@ -261,14 +266,14 @@ def combine(pidx: np.ndarray, st: np.ndarray, q: np.ndarray, par: np.ndarray,
             n_unc = 0                     # targets whose seen probability is not 0 or 1
             t_unc = -1
             for t in range(T):
-                s = st[pidx[n, a, t]]
-                p_obs, p_int, qt = s[0], s[1], q[n, t]
+                j = pidx[n, a, t]                # scalar reads: no array views
+                p_obs, p_int, qt = st[j, 0], st[j, 1], q[n, t]
                 r += qt * (1.0 - par[5] * p_int) * par[2] + qt * p_int * par[3]
                 beta = (1.0 - qt * (1.0 - p_int)) if par[6] > 0 else 1.0
                 r += beta * p_obs * par[4]
                 ratio = p_int / p_obs if p_obs > 0 else 0.0
-                v_seen[t] = _leaf_term(s[6], s[7], qt * (1.0 - ratio), par)
-                v_uns[t] = _leaf_term(s[8], s[9], qt, par)
+                v_seen[t] = _leaf_term(st[j, 6], st[j, 7], qt * (1.0 - ratio), par)
+                v_uns[t] = _leaf_term(st[j, 8], st[j, 9], qt, par)
                 p_seen[t] = p_obs
                 if 0.0 < p_obs < 1.0:
                     n_unc += 1
