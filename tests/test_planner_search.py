@@ -272,3 +272,31 @@ def test_anytime_search_learns_level_costs():
     (n0, c0), (n1, c1), (n2, _) = list(fs.level_costs_)
     assert n0 < n1 < n2 and c0 == pytest.approx(c1)
     assert 35.0 + next_level_ms([(n0, c0), (n1, c1)], n2) > 45.0    # the ratio model stops
+
+
+def test_city_fringe_value_is_the_value_of_staying():
+    """City: the fringe value is the discounted cell reward of staying put for
+    ``stay_steps`` steps. A known target standing in the helicopter's cell is worth
+    10 (1 - γ^L) / (1 - γ) at the fringe; a far, still target is worth nothing, and no move
+    towards it is charged for (the search stays: moves cost, nothing is in reach)."""
+    from ground.planner.search import leaf_value
+
+    c = 254.5
+    acts = np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1], [2, 0]], float) * c
+    spec = RewardSpec(kind="cell", cell_m=c, r_obs=np.inf, r_int=c / 2)
+
+    def city(target_cell, D=3):
+        return PlanningProblem(
+            heli=[c / 2, c / 2], actions=acts, means=[(np.array(target_cell) + 0.5) * c],
+            covs=[np.eye(2)], q=[1.0], dm=np.zeros((D, 1, 2)), dP=np.zeros((D, 1, 2, 2)),
+            reward=spec, action_costs=np.array([0, -1, -1, -1, -1, -2.0]),
+            bounds=(c / 2, c / 2, 19.5 * c, 19.5 * c))
+
+    p = SearchParams(stay_steps=7, gamma=0.9)
+    pb = city((0, 0))
+    v = leaf_value(pb, pb.heli, pb.means, pb.q, p, covs=pb.covs, depth=3)
+    assert float(v) == pytest.approx(10.0 * (1 - 0.9**7) / (1 - 0.9))
+    res = ForwardSearch(max_depth=3, budget_ms=None).plan(city((12, 12)))
+    assert res.action == 0
+    assert res.q_values[0] == pytest.approx(0.0, abs=1e-9)
+    assert np.all(res.q_values[1:] < -0.5)

@@ -158,7 +158,9 @@ def run_compare(s: CompareSettings, log: Any = None) -> dict:
                     if log is not None:
                         log(f"run {r} budget {b} ep {e} {name:12s} reward {res.total:8.1f} "
                             f"decision p50 {np.median(res.decision_ms):6.1f} ms")
-    return {"settings": asdict(s), "rows": rows}
+    # the forward search's own choices (fringe values, stay steps, integration points)
+    kestrel = asdict(SearchParams(max_branches=s.max_branches, seed=s.seed))
+    return {"settings": asdict(s), "kestrel_search": kestrel, "rows": rows}
 
 
 def ci95(x: np.ndarray) -> float:
