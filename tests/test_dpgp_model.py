@@ -501,3 +501,61 @@ def test_crossing_flows_are_not_over_split(seed: int) -> None:
     m = make(n_sweeps=2, random_state=seed).fit(trajs)
     assert m.n_patterns_ == 2
     assert len(set(zip(m.assignments_, labels, strict=True))) == 2
+
+
+@pytest.mark.parametrize("n_max", [10, 1])
+def test_long_query_is_thinned_to_the_cap_consistently(n_max: int, monkeypatch) -> None:
+    """Above ``QUERY_CAP`` tuples a trajectory's likelihood (eq. 3.3, every path: cached
+    leave-self-out, N_max nearest, far/prior) and its new-pattern terms (eq. 3.9) are k × those
+    of every k-th tuple, computed here by brute force."""
+    trajs, _ = crossing_flows(2, seed=1, n=13)
+    m = make(n_sweeps=1, random_state=0, n_max=n_max, n_mc=5).fit(trajs)
+    monkeypatch.setattr(lk, "QUERY_CAP", 4)
+    cfg, st = m.settings(), m.state_
+    rho = m.kernel.track_effect
+    for i in range(len(trajs)):
+        k = lk.query_stride(len(st.X[i]))
+        assert k == 3
+        Xq, Yq = st.X[i][::k], st.Y[i][::k]
+        pats = list(st.patterns.values())
+        got = lk.logliks(cfg, st, st.X[i], st.Y[i], st.desc[i], pats, i)
+        for p, g in zip(pats, got, strict=True):
+            others = [j for j in p.members if j != i]
+            if not others:
+                continue
+            if len(others) > n_max:
+                others = lk.nearest(cfg, st, st.desc[i], others)
+            Xc = np.concatenate([st.X[j] for j in others])
+            Yc = np.concatenate([st.Y[j] for j in others])
+            gc = np.concatenate([np.full(len(st.X[j]), j) for j in others])
+            want = k * _brute_loglik(Xq, Yq, Xc, Yc, np.exp(p.log_hyp), "joint", gc, rho)
+            assert g == pytest.approx(want, rel=1e-6, abs=1e-6)
+        ls = lk.new_loglik_samples(cfg, st, st.X[i], st.Y[i])
+        want = [k * _brute_loglik(Xq, Yq, np.zeros((0, 2)), np.zeros((0, 2)), st.mc_hyp[s],
+                                  "joint", rho=rho) for s in range(5)]
+        np.testing.assert_allclose(ls, want, rtol=1e-6)
+
+
+def test_a_sweep_refits_only_the_patterns_whose_members_changed(monkeypatch) -> None:
+    """After a sweep the ML-II fit runs for a pattern iff its members changed during the sweep
+    or since its last fit; a trajectory whose tuples change marks its pattern for a refit."""
+    trajs, _ = crossing_flows(6, seed=3)
+    m = make(n_sweeps=2, random_state=0).fit(trajs)
+    st, cfg = m.state_, m.settings()
+    fitted: list[int] = []
+    real_fit = sm.fit_hyper
+    monkeypatch.setattr(sm, "fit_hyper", lambda c, s, p: (fitted.append(id(p)),
+                                                          real_fit(c, s, p)))
+    for _ in range(3):
+        before = {lab: frozenset(p.members) for lab, p in st.patterns.items()}
+        sizes = {lab: p.fitted_size for lab, p in st.patterns.items()}
+        fitted.clear()
+        sm.sweep(cfg, st)
+        for lab, p in st.patterns.items():
+            changed = (before.get(lab) != frozenset(p.members)
+                       or sizes.get(lab, -1) != len(p.members))
+            assert (id(p) in fitted) == changed
+    lab = st.z[0]
+    assert not sm.needs_fit(st.patterns[lab], frozenset(st.patterns[lab].members))
+    lk.set_track_data(cfg, st, 0, st.X[0][:-1], st.Y[0][:-1])
+    assert sm.needs_fit(st.patterns[lab], frozenset(st.patterns[lab].members))

@@ -322,3 +322,45 @@ def test_kernel_warm_up_matches_the_real_call_types() -> None:
     propagate_stacked(X[0], np.eye(2), st, np.full(3, 2.0))
     assert len(kernels.fill_step.signatures) == 1
     assert len(kernels.finish_step.signatures) == 1
+
+
+def test_lapack_helpers_equal_scipy_bit_for_bit() -> None:
+    """The thin LAPACK calls return what scipy.linalg's validated functions return, bit for
+    bit (F- and C-ordered factors), and reject a matrix that is not positive definite."""
+    from scipy import linalg
+
+    from ground.motion import gp_lapack as gl
+
+    rng = np.random.default_rng(4)
+    A = rng.normal(size=(40, 40))
+    K = A @ A.T + 40 * np.eye(40)
+    B = rng.normal(size=(40, 7))
+    L = gl.chol(K)
+    assert np.array_equal(L, linalg.cholesky(K, lower=True, check_finite=False))
+    for LL in (L, np.ascontiguousarray(L)):
+        assert np.array_equal(gl.tsolve(LL, B), linalg.solve_triangular(LL, B, lower=True))
+        assert np.array_equal(gl.tsolve(LL, B[:, 0]),
+                              linalg.solve_triangular(LL, B[:, 0], lower=True))
+    assert np.array_equal(gl.cho_solve_lower(L, B[:, 0]), linalg.cho_solve((L, True), B[:, 0]))
+    D = K.copy()
+    gl.add_to_diagonal(D, 2.5)
+    assert np.array_equal(D, K + 2.5 * np.eye(40))
+    with pytest.raises(linalg.LinAlgError):
+        gl.chol(-K)
+
+
+@pytest.mark.parametrize("joint", [True, False])
+def test_pattern_prior_stack_equals_per_pattern_bit_for_bit(joint: bool, monkeypatch) -> None:
+    """The far patterns' prior predictives of one query, evaluated as one stack (in chunks),
+    are the per-pattern values bit for bit, so the sampler's choices do not change."""
+    from ground.motion import gp as gpmod
+
+    monkeypatch.setattr(gpmod, "STACK_ELEMENTS", 3 * 31 * 31)   # chunks of 3 patterns
+    rng = np.random.default_rng(5)
+    X = rng.normal(size=(31, 2)) * 300.0
+    y = rng.normal(size=31)
+    H = np.exp(rng.normal(size=(8, 4))) * np.array([1.0, 0.3, 400.0, 400.0])
+    for s in (1.0, 1.01):
+        f = gpmod.joint_log_predictive if joint else gpmod.marginal_log_predictive
+        want = np.array([f(X, None, h, X, y, s) for h in H])
+        assert np.array_equal(gpmod.prior_log_predictive_stack(X, y, H, s, joint), want)

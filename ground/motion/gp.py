@@ -28,9 +28,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import cho_solve, cholesky, lapack, solve_triangular
+from scipy.linalg import LinAlgError, lapack
 from scipy.optimize import minimize
 
+from ground.motion.gp_lapack import add_to_diagonal, cho_solve_lower, chol, tsolve
 from ground.motion.gp_threads import single_threaded
 
 LOG_2PI = float(np.log(2.0 * np.pi))
@@ -76,8 +77,7 @@ def kernel_matrix(X: np.ndarray, hyp: np.ndarray, mult: np.ndarray | None = None
     K = se_kernel(X, X, hyp)
     if mult is not None:
         K *= mult
-    K[np.diag_indices_from(K)] += hyp[1] ** 2 + JITTER
-    return K
+    return add_to_diagonal(K, hyp[1] ** 2 + JITTER)
 
 
 def log_marginal_likelihood(
@@ -102,13 +102,13 @@ def log_marginal_likelihood(
     if mult is not None:
         Ks *= mult
     K = Ks.copy()
-    K[np.diag_indices(n)] += sn * sn + JITTER
+    add_to_diagonal(K, sn * sn + JITTER)
     try:
-        L = cholesky(K, lower=True, check_finite=False)
-    except np.linalg.LinAlgError:
+        L = chol(K)
+    except LinAlgError:
         return (-np.inf, np.zeros(4)) if eval_gradient else -np.inf
     # α = K⁻¹ y
-    alpha = cho_solve((L, True), y, check_finite=False)
+    alpha = cho_solve_lower(L, y)
     # log p = −½ yᵀα − Σ log L_ii − n/2 log 2π
     lml = float(-0.5 * y @ alpha - np.log(np.diag(L)).sum() - 0.5 * n * LOG_2PI)
     if not eval_gradient:
@@ -216,8 +216,8 @@ class OutputFactor:
     @classmethod
     def from_kernel(cls, K: np.ndarray, y: np.ndarray, hyp: np.ndarray) -> OutputFactor:
         """Factorise a given ``K + σ_n² I`` (n, n) (overwritten)."""
-        L = cholesky(K, lower=True, overwrite_a=True, check_finite=False)
-        return cls(L, cho_solve((L, True), y, check_finite=False), np.asarray(hyp, float))
+        L = chol(K)
+        return cls(L, cho_solve_lower(L, y), np.asarray(hyp, float))
 
     def inverse(self) -> np.ndarray:
         """``(K + σ_n² I)⁻¹`` (n, n)."""
@@ -245,7 +245,7 @@ def predict_output(
     else:
         Ks = se_kernel(X, Xs, hyp)                       # (n, m)
         mu = Ks.T @ fac.alpha
-        V = solve_triangular(fac.L, Ks, lower=True, check_finite=False)
+        V = tsolve(fac.L, Ks)
         var = np.maximum(sf2 - np.einsum("ij,ij->j", V, V), 0.0)
     return mu, (var + sn2 if include_noise else var)
 
@@ -258,7 +258,7 @@ def se_from_d2(d2: tuple[np.ndarray, np.ndarray], hyp: np.ndarray,
     K = np.exp(-0.5 * (d2[0] * (1.0 / (wx * wx)) + d2[1] * (1.0 / (wy * wy))))
     K *= sf * sf
     if noise:
-        K[np.diag_indices_from(K)] += sn * sn + JITTER
+        add_to_diagonal(K, sn * sn + JITTER)
     return K
 
 
@@ -268,18 +268,18 @@ def log_predictive_from_kernels(fac: OutputFactor, Ks: np.ndarray, Kqq: np.ndarr
     cross-kernel ``Ks (n, m)`` and the query kernel with noise ``Kqq (m, m)``: jointly
     (:func:`joint_log_predictive`) or pointwise (:func:`marginal_log_predictive`)."""
     m = len(yq)
-    V = solve_triangular(fac.L, Ks, lower=True, check_finite=False)
+    V = tsolve(fac.L, Ks)
     r = yq - Ks.T @ fac.alpha
     if not joint:
         var = np.maximum(np.diag(Kqq) - JITTER - np.einsum("ij,ij->j", V, V), 1e-300)
         return float(-0.5 * np.sum(r * r / var + np.log(var)) - 0.5 * m * LOG_2PI)
     S = Kqq - V.T @ V
     try:
-        Ls = cholesky(S, lower=True, check_finite=False)
-    except np.linalg.LinAlgError:
-        S[np.diag_indices(m)] += 1e-6 * (fac.hyp[1] ** 2 + fac.hyp[0] ** 2)
-        Ls = cholesky(S, lower=True, check_finite=False)
-    z = solve_triangular(Ls, r, lower=True, check_finite=False)
+        Ls = chol(S)
+    except LinAlgError:
+        add_to_diagonal(S, 1e-6 * (fac.hyp[1] ** 2 + fac.hyp[0] ** 2))
+        Ls = chol(S)
+    z = tsolve(Ls, r)
     return float(-0.5 * z @ z - np.log(np.diag(Ls)).sum() - 0.5 * m * LOG_2PI)
 
 
@@ -314,16 +314,16 @@ def joint_log_predictive(
         r, S = yq, Kqq
     else:
         Ks = se_kernel(X, Xq, hyp)
-        V = solve_triangular(fac.L, Ks, lower=True, check_finite=False)
+        V = tsolve(fac.L, Ks)
         # μ = Vᵀ L⁻¹ y = K*ᵀ α
         r = yq - Ks.T @ fac.alpha
         S = Kqq - V.T @ V
     try:
-        Ls = cholesky(S, lower=True, check_finite=False)
-    except np.linalg.LinAlgError:
-        S[np.diag_indices(m)] += 1e-6 * (hyp[1] ** 2 + hyp[0] ** 2)
-        Ls = cholesky(S, lower=True, check_finite=False)
-    z = solve_triangular(Ls, r, lower=True, check_finite=False)
+        Ls = chol(S)
+    except LinAlgError:
+        add_to_diagonal(S, 1e-6 * (hyp[1] ** 2 + hyp[0] ** 2))
+        Ls = chol(S)
+    z = tsolve(Ls, r)
     return float(-0.5 * z @ z - np.log(np.diag(Ls)).sum() - 0.5 * m * LOG_2PI)
 
 
@@ -363,6 +363,53 @@ def prior_log_predictive_batch(Xq: np.ndarray, yq: np.ndarray, hyps: np.ndarray,
     z = np.linalg.solve(L, np.broadcast_to(yq, (S, m))[..., None])[..., 0]
     return (-0.5 * np.einsum("sm,sm->s", z, z)
             - np.log(np.diagonal(L, axis1=1, axis2=2)).sum(axis=1) - 0.5 * m * LOG_2PI)
+
+
+STACK_ELEMENTS = 2_000_000   # kernel entries per chunk of prior_log_predictive_stack
+
+
+def prior_log_predictive_stack(Xq: np.ndarray, yq: np.ndarray, hyps: np.ndarray,
+                               self_scale: float = 1.0, joint: bool = True) -> np.ndarray:
+    """The GP prior predictive log density of one output ``yq (m,)`` at ``Xq (m, 2)`` under
+    each of ``P`` hyperparameter vectors ``hyps (P, 4)`` (one per motion pattern): ``(P,)``,
+    the same numbers as :func:`joint_log_predictive` (``joint``) or
+    :func:`marginal_log_predictive` with ``fac=None`` called pattern by pattern::
+
+        joint:     log N(yq; 0, s K_p + (σ_n,p² + jitter) I),  K_p of eq. 3.4
+        marginal:  Σ_t log N(yq_t; 0, s σ_x,p² + σ_n,p²)
+
+    The kernel matrices are built as one ``(P, m, m)`` stack (in chunks of at most
+    ``STACK_ELEMENTS`` entries) with the operations of :func:`kernel_matrix`; each is then
+    factorised by the same LAPACK call. Unlike :func:`prior_log_predictive_batch` this
+    reproduces the per-pattern results bit for bit (the likelihoods of eq. 3.3 for patterns
+    too far from a query to condition on it, where the sampler's choices must not change)."""
+    hyps = np.asarray(hyps, float).reshape(-1, 4)
+    P, m = len(hyps), len(yq)
+    out = np.empty(P)
+    if not joint:
+        for k, h in enumerate(hyps):
+            var = np.full(m, self_scale * h[0] ** 2) + h[1] ** 2
+            out[k] = float(-0.5 * np.sum(yq * yq / var + np.log(var)) - 0.5 * m * LOG_2PI)
+        return out
+    dx2, dy2 = sq_diffs(Xq, Xq)
+    step = max(1, STACK_ELEMENTS // max(m * m, 1))
+    for a in range(0, P, step):
+        h = hyps[a:a + step]
+        sf, sn, wx, wy = (h[:, j, None, None] for j in range(4))
+        # K_p = σ_x² exp(−Δx²/(2w_x²) − Δy²/(2w_y²)) (× s) + (σ_n² + jitter) I
+        K = sf * sf * np.exp(-0.5 * (dx2[None] / (wx * wx) + dy2[None] / (wy * wy)))
+        if self_scale != 1.0:
+            K *= self_scale
+        add_to_diagonal(K, h[:, 1] ** 2 + JITTER)
+        for k in range(len(h)):
+            try:
+                Ls = chol(K[k])
+            except LinAlgError:
+                out[a + k] = joint_log_predictive(Xq, None, h[k], Xq, yq, self_scale)
+                continue
+            z = tsolve(Ls, yq)
+            out[a + k] = float(-0.5 * z @ z - np.log(np.diag(Ls)).sum() - 0.5 * m * LOG_2PI)
+    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -467,15 +514,15 @@ class FlowFieldGP:
             f = self._fac[d]
             hyp = self.hyperparameters_[d]
             K12 = se_kernel(self.X_, X_new, hyp)
-            B = solve_triangular(f.L, K12, lower=True, check_finite=False)
+            B = tsolve(f.L, K12)
             C = kernel_matrix(X_new, hyp) - B.T @ B
-            L22 = cholesky(C, lower=True, check_finite=False)
+            L22 = chol(C)
             n, k = len(self.X_), len(X_new)
             L = np.zeros((n + k, n + k))
             L[:n, :n] = f.L
             L[n:, :n] = B.T
             L[n:, n:] = L22
-            facs.append(OutputFactor(L, cho_solve((L, True), Y[:, d], check_finite=False), hyp))
+            facs.append(OutputFactor(L, cho_solve_lower(L, Y[:, d]), hyp))
         self.X_, self.Y_, self._fac = X, Y, facs
         return self
 

@@ -25,9 +25,10 @@ model's :class:`~ground.motion.dpgp.state.DPGPState`.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import cholesky, solve_triangular
+from scipy.linalg import LinAlgError
 from scipy.special import logsumexp
 
 from ground.motion.dpgp.options import Settings
@@ -42,13 +43,21 @@ from ground.motion.gp import (
     log_predictive_from_kernels,
     marginal_log_predictive,
     prior_log_predictive_batch,
+    prior_log_predictive_stack,
     se_from_d2,
     sq_diffs,
     track_effect_factor,
 )
+from ground.motion.gp_lapack import add_to_diagonal, chol, tsolve
 
 FAR_W = 7.0   # kernel values below e^(−FAR_W²/2) ≈ 2e-11 of σ² are treated as zero
 ALL_POINTS = 10 ** 9   # "no cap" for StateData.gather_groups
+QUERY_CAP = 50         # query points per likelihood (every k-th point above it, × k)
+
+
+def query_stride(m: int) -> int:
+    """Stride ``k`` that thins a query of ``m`` flow tuples to at most ``QUERY_CAP``."""
+    return max(1, -(-int(m) // QUERY_CAP))
 
 
 def mult(cfg: Settings, groups: np.ndarray) -> np.ndarray | None:
@@ -76,9 +85,11 @@ def new_loglik_samples(cfg: Settings, st: DPGPState, X: np.ndarray, Y: np.ndarra
     if len(X) == 0:
         return out
     s = 1.0 + cfg.rho
+    k = query_stride(len(X))
+    Xq, Yq = X[::k], Y[::k]
     for d in range(2):
-        out += prior_log_predictive_batch(X, Y[:, d], st.mc_hyp[:, d], s, cfg.joint)
-    return out
+        out += prior_log_predictive_batch(Xq, Yq[:, d], st.mc_hyp[:, d], s, cfg.joint)
+    return k * out if k > 1 else out
 
 
 def new_loglik(cfg: Settings, samples: np.ndarray) -> float:
@@ -97,7 +108,9 @@ def set_track_data(cfg: Settings, st: DPGPState, i: int, X: np.ndarray, Y: np.nd
     st.lnew_s[i] = ls
     st.lnew[i] = logsumexp(ls) - np.log(cfg.sampler.n_mc)
     if st.z[i] >= 0:
-        st.patterns[st.z[i]].invalidate()
+        p = st.patterns[st.z[i]]
+        p.invalidate()
+        p.fitted_size = -1   # its data changed: refit after the next sweep
 
 
 def build_cache(cfg: Settings, st: DPGPState, p: Pattern) -> Cache | None:
@@ -117,17 +130,28 @@ def build_cache(cfg: Settings, st: DPGPState, p: Pattern) -> Cache | None:
     return Cache(X, facs, [f.inverse() for f in facs], offsets)
 
 
-def far(st: DPGPState, X: np.ndarray, p: Pattern, hyp: np.ndarray) -> bool:
-    """True if every query point is more than ``FAR_W`` length scales (per axis) from the
-    bounding box of the pattern's points: the pattern's data cannot influence the query, and
-    its likelihood is the GP prior predictive (exact to ~1e-11)."""
+def bbox(st: DPGPState, p: Pattern) -> np.ndarray:
+    """(4,) ``x0, y0, x1, y1`` of all of a pattern's points (cached on the pattern)."""
     if p.bbox is None:
         pts = np.concatenate([st.X[k] for k in p.members])
         p.bbox = np.r_[pts.min(0), pts.max(0)]
-    wx, wy = FAR_W * hyp[:, 2].max(), FAR_W * hyp[:, 3].max()
+    return p.bbox
+
+
+def far_mask(X: np.ndarray, boxes: np.ndarray, hyps: np.ndarray) -> np.ndarray:
+    """For patterns with bounding boxes ``boxes (P, 4)`` and hyperparameters ``hyps
+    (P, 2, 4)``: True where every query point is more than ``FAR_W`` length scales (per axis,
+    the larger of the two outputs') from the box, (P,). Such a pattern's data cannot influence
+    the query, and its likelihood is the GP prior predictive (exact to ~1e-11)."""
+    wx, wy = FAR_W * hyps[:, :, 2].max(1), FAR_W * hyps[:, :, 3].max(1)
     lo, hi = X.min(0), X.max(0)
-    return bool(lo[0] > p.bbox[2] + wx or hi[0] < p.bbox[0] - wx
-                or lo[1] > p.bbox[3] + wy or hi[1] < p.bbox[1] - wy)
+    return ((lo[0] > boxes[:, 2] + wx) | (hi[0] < boxes[:, 0] - wx)
+            | (lo[1] > boxes[:, 3] + wy) | (hi[1] < boxes[:, 1] - wy))
+
+
+def far(st: DPGPState, X: np.ndarray, p: Pattern, hyp: np.ndarray) -> bool:
+    """:func:`far_mask` of one pattern."""
+    return bool(far_mask(X, bbox(st, p)[None], hyp[None])[0])
 
 
 def nearest(cfg: Settings, st: DPGPState, desc: np.ndarray, members: list[int],
@@ -155,13 +179,30 @@ def loglik(cfg: Settings, st: DPGPState, X: np.ndarray, Y: np.ndarray, desc: np.
            p: Pattern, exclude: int | None) -> float:
     """log l(b_j; t) of eq. 3.3 for query tuples (X, Y) under pattern ``p``, leaving
     trajectory ``exclude`` out of the conditioning set."""
-    if len(X) == 0:
-        return 0.0
+    return float(logliks(cfg, st, X, Y, desc, [p], exclude)[0])
+
+
+@dataclass(frozen=True)
+class Query:
+    """A likelihood query: flow tuples ``X, Y (m, 2)`` (already thinned to every ``stride``-th
+    tuple of the trajectory, :data:`QUERY_CAP`), the trajectory's descriptor (for N_max) and
+    :func:`~ground.motion.gp.sq_diffs` ``(X, X)``."""
+
+    X: np.ndarray
+    Y: np.ndarray
+    desc: np.ndarray
+    d2: tuple[np.ndarray, np.ndarray]
+    stride: int = 1
+
+
+def conditioned_loglik(cfg: Settings, st: DPGPState, q: Query, p: Pattern,
+                       exclude: int | None) -> float:
+    """:func:`loglik` (before the × ``stride`` of a thinned query) of a pattern with data
+    near the query: conditioned on all its other members (a small pattern, from its cached
+    factorisation) or on the N_max nearest of them."""
+    X, Y, desc, dqq = q.X, q.Y, q.desc, q.d2
     hyp = np.exp(p.log_hyp)
     others = [k for k in p.members if k != exclude]
-    if not others or far(st, X, p, hyp):
-        # no conditioning point within ~7 length scales: the GP prior predictive
-        return sum(lp(cfg, X, None, hyp[d], X, Y[:, d]) for d in range(2))
     small = len(p.members) <= cfg.approx.n_max + (1 if exclude in p.members else 0)
     if small:
         if p.cache is None:
@@ -169,19 +210,19 @@ def loglik(cfg: Settings, st: DPGPState, X: np.ndarray, Y: np.ndarray, desc: np.
         c = p.cache
         if c is not None:
             if exclude is not None and exclude in c.offsets:
-                return loo(cfg, st, c, exclude, hyp)
+                return loo(cfg, st, c, exclude, hyp, q.stride)
             return sum(lp(cfg, c.X, c.facs[d], hyp[d], X, Y[:, d]) for d in range(2))
     near = nearest(cfg, st, desc, others)
     Xc, Yc, gc = st.gather_groups(near, cfg.approx.max_cond_points)
     m = mult(cfg, gc)
     # squared differences shared by both outputs
-    dcc, dcq, dqq = sq_diffs(Xc, Xc), sq_diffs(Xc, X), sq_diffs(X, X)
+    dcc, dcq = sq_diffs(Xc, Xc), sq_diffs(Xc, X)
     tot = 0.0
     for d in range(2):
         Kcc = se_from_d2(dcc, hyp[d])
         if m is not None:
             Kcc *= m
-        Kcc[np.diag_indices_from(Kcc)] += hyp[d, 1] ** 2 + JITTER
+        add_to_diagonal(Kcc, hyp[d, 1] ** 2 + JITTER)
         fac = OutputFactor.from_kernel(Kcc, Yc[:, d], hyp[d])
         tot += log_predictive_from_kernels(fac, se_from_d2(dcq, hyp[d]),
                                            se_from_d2(dqq, self_hyp(cfg, hyp[d]),
@@ -189,8 +230,39 @@ def loglik(cfg: Settings, st: DPGPState, X: np.ndarray, Y: np.ndarray, desc: np.
     return tot
 
 
-def loo(cfg: Settings, st: DPGPState, c: Cache, i: int, hyp: np.ndarray) -> float:
-    """Block leave-one-out log p(y_i | y_−i) from the cached inverse (module docstring)."""
+def logliks(cfg: Settings, st: DPGPState, X: np.ndarray, Y: np.ndarray, desc: np.ndarray,
+            pats: Sequence[Pattern], exclude: int | None) -> np.ndarray:
+    """:func:`loglik` of one query under every pattern of ``pats`` at once, (P,): the same
+    numbers, with the patterns that cannot condition on the query (no other member, or all
+    their data more than ``FAR_W`` length scales away) evaluated together by
+    :func:`~ground.motion.gp.prior_log_predictive_stack` and the far test vectorised."""
+    out = np.zeros(len(pats))
+    if len(X) == 0 or not pats:
+        return out
+    k = query_stride(len(X))
+    X, Y = X[::k], Y[::k]
+    log_hyps = np.stack([p.log_hyp for p in pats])
+    hyps = np.exp(log_hyps)
+    alone = np.array([all(t == exclude for t in p.members) for p in pats])
+    boxes = np.stack([bbox(st, p) for p in pats])
+    prior = alone | far_mask(X, boxes, hyps)
+    if prior.any():
+        h = hyps[prior]
+        s = 1.0 + cfg.rho
+        # the GP prior predictive of eq. 3.3 with the pattern's hyperparameters
+        out[prior] = (prior_log_predictive_stack(X, Y[:, 0], h[:, 0], s, cfg.joint)
+                      + prior_log_predictive_stack(X, Y[:, 1], h[:, 1], s, cfg.joint))
+    q = Query(X, Y, desc, sq_diffs(X, X), k)
+    for j in np.flatnonzero(~prior):
+        out[j] = conditioned_loglik(cfg, st, q, pats[j], exclude)
+    return k * out if k > 1 else out
+
+
+def loo(cfg: Settings, st: DPGPState, c: Cache, i: int, hyp: np.ndarray,
+        stride: int = 1) -> float:
+    """Block leave-one-out log p(y_i | y_−i) from the cached inverse (module docstring); with
+    ``stride`` > 1 of every ``stride``-th tuple of ``y_i`` (the marginal of the conditional:
+    the sub-block of ``Σ = P_ii⁻¹`` and of the residual ``Σ α_i``)."""
     a, b = c.offsets[i]
     m = b - a
     tot = 0.0
@@ -198,25 +270,36 @@ def loo(cfg: Settings, st: DPGPState, c: Cache, i: int, hyp: np.ndarray) -> floa
         Pii = c.P[d][a:b, a:b]
         al = c.facs[d].alpha[a:b]
         try:
-            Lp = cholesky(Pii, lower=True, check_finite=False)
-        except np.linalg.LinAlgError:
+            Lp = chol(Pii)
+        except LinAlgError:
             others = [k for k in c.offsets if k != i]
             Xc, Yc, gc = st.gather_groups(others, ALL_POINTS)
             fac = OutputFactor.build(Xc, Yc[:, d], hyp[d], mult(cfg, gc))
-            tot += lp(cfg, Xc, fac, hyp[d], st.X[i], st.Y[i][:, d])
+            tot += lp(cfg, Xc, fac, hyp[d], st.X[i][::stride], st.Y[i][::stride, d])
             continue
-        if cfg.joint:
+        if cfg.joint and stride == 1:
             # α_iᵀ P_ii⁻¹ α_i = |L_p⁻¹ α_i|²,  log|P_ii| = 2 Σ log diag L_p
-            u = solve_triangular(Lp, al, lower=True, check_finite=False)
+            u = tsolve(Lp, al)
             tot += float(-0.5 * u @ u + np.log(np.diag(Lp)).sum() - 0.5 * m * LOG_2PI)
-        else:
-            # Σ = P_ii⁻¹ (conditional covariance), residual y_i − μ = Σ α_i
-            Li = solve_triangular(Lp, np.eye(m), lower=True, check_finite=False)
-            Sig = Li.T @ Li
-            r = Sig @ al
-            var = np.diag(Sig)
-            tot += float(-0.5 * np.sum(r * r / var + np.log(var)) - 0.5 * m * LOG_2PI)
+            continue
+        # Σ = P_ii⁻¹ (conditional covariance), residual y_i − μ = Σ α_i
+        Li = tsolve(Lp, np.eye(m))
+        Sig = Li.T @ Li
+        r = (Sig @ al)[::stride]
+        Sig = Sig[::stride, ::stride]
+        tot += gauss_logpdf(r, Sig, cfg.joint)
     return tot
+
+
+def gauss_logpdf(r: np.ndarray, S: np.ndarray, joint: bool) -> float:
+    """log N(r; 0, S) (``joint``) or the sum of the pointwise log N(r_t; 0, S_tt)."""
+    q = len(r)
+    if not joint:
+        var = np.diag(S)
+        return float(-0.5 * np.sum(r * r / var + np.log(var)) - 0.5 * q * LOG_2PI)
+    Ls = chol(S)
+    z = tsolve(Ls, r)
+    return float(-0.5 * z @ z - np.log(np.diag(Ls)).sum() - 0.5 * q * LOG_2PI)
 
 
 def log_weights(cfg: Settings, st: DPGPState, X: np.ndarray, Y: np.ndarray,
@@ -225,15 +308,17 @@ def log_weights(cfg: Settings, st: DPGPState, X: np.ndarray, Y: np.ndarray,
     """Unnormalised log posterior of eqs. 3.8–3.9: (pattern labels, (K'+1,) with the new
     pattern last). Counts exclude ``exclude``; its singleton pattern is omitted (it is the
     new-pattern option)."""
-    labels, lw = [], []
+    labels, counts, pats = [], [], []
     for lab, p in st.patterns.items():
         n = len(p.members) - (1 if exclude in p.members else 0)
         if n == 0:
             continue
         labels.append(lab)
-        lw.append(np.log(n) + loglik(cfg, st, X, Y, desc, p, exclude))
-    lw.append(np.log(st.alpha) + lnew)
-    return labels, np.asarray(lw)
+        counts.append(n)
+        pats.append(p)
+    ll = logliks(cfg, st, X, Y, desc, pats, exclude)
+    lw = np.log(np.asarray(counts, float)) + ll
+    return labels, np.append(lw, np.log(st.alpha) + lnew)
 
 
 def cluster_logml(cfg: Settings, st: DPGPState, members: Sequence[int], log_hyp: np.ndarray,

@@ -94,15 +94,31 @@ def resample_alpha(cfg: Settings, st: DPGPState) -> None:
     st.alpha = resample_concentration(st.alpha, len(st.patterns), n, cfg.alpha_prior, st.rng)
 
 
+def needs_fit(p: Pattern, before: frozenset[int] | None) -> bool:
+    """Whether a pattern's hyperparameters are refitted after a sweep: its members changed
+    during the sweep (``before``: the members at its start, None for a pattern the sweep
+    created) or since its last fit (``fitted_size``; a changed trajectory sets it to −1)."""
+    return before != frozenset(p.members) or p.fitted_size != len(p.members)
+
+
 @single_threaded
 def sweep(cfg: Settings, st: DPGPState) -> None:
-    """One sweep of Algorithm 1: assignments, split–merge moves, hyperparameters, then α."""
+    """One sweep of Algorithm 1: assignments, split–merge moves, hyperparameters, then α.
+
+    Approximation (cost): the ML-II fit of §3.2.2 after the sweep is rerun only for the
+    patterns whose members changed (:func:`needs_fit`). A pattern with the same members has
+    the same data and the same maximum-likelihood hyperparameters as at its last fit (the
+    pooled σ_n is fixed once pooled), so the thesis's "always set them to their maximum
+    likelihood values" holds up to the optimiser's tolerance and, for a pattern above
+    ``approximations.max_fit_points``, the random subset its last fit used."""
+    before = {lab: frozenset(p.members) for lab, p in st.patterns.items()}
     for i in st.rng.permutation(len(st.X)):
         gibbs_step(cfg, st, int(i))
     for _ in range(cfg.sampler.n_split_merge):
         split_merge(cfg, st)
-    for p in st.patterns.values():
-        fit_hyper(cfg, st, p)
+    for lab, p in st.patterns.items():
+        if needs_fit(p, before.get(lab)):
+            fit_hyper(cfg, st, p)
     if cfg.kernel.shared_noise:
         pool_noise(st)
     resample_alpha(cfg, st)
