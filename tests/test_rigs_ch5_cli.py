@@ -52,3 +52,34 @@ def _run_data(capsys, *args: str) -> tuple[int, str, str]:
         rc = int(exc.code)
     out = capsys.readouterr()
     return rc, out.out, out.err
+
+
+def _run_scan(capsys, *args: str) -> tuple[int, str, str]:
+    try:
+        rc = main(["rbms-scan", *args])
+    except SystemExit as exc:
+        rc = int(exc.code)
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+@pytest.mark.parametrize("args", [("cartpole", "--values", "1"),
+                                  ("cartpole", "--values", "0", "1"),
+                                  ("cartpole", "--episodes", "0")])
+def test_rbms_scan_bad_input_is_one_line_and_exit_2(capsys, args):
+    rc, _, err = _run_scan(capsys, *args)
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_rbms_scan_shows_most_cartpole_models_balance_in_a_light_wind(capsys, tmp_path):
+    import json
+
+    out_json = tmp_path / "scan.json"
+    rc, out, err = _run_scan(capsys, "cartpole", "--knob", "0.3", "--episodes", "400",
+                             "--values", "0.3", "3", "--rollouts", "10", "--json", str(out_json))
+    assert rc == 0, err
+    res = json.loads(out_json.read_text())
+    rows = {r["model"]: r for r in res["rows"] if r["model"] != "grid"}
+    assert rows["true"]["agreement"] == 1.0 and len(rows["ml"]["theta"]) == 3
+    assert res["summary"]["n_grid"] == 8 and res["summary"]["n_within_90pct"] >= 6
+    assert "Spearman" in out

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from threadpoolctl import threadpool_limits
 
-from harness.experiments import ch5_mfmc_check
+from harness.experiments import ch5_mfmc_check, ch5_scan
 from harness.experiments import ch5_problems as problems
 from harness.experiments.ch5_data import save_minari
 from harness.experiments.ch5_ice import plot_ice, run_ice
@@ -211,3 +211,4 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_executor_options(p, what="runs (panel a: knob × seed; panel b: seeds)")
     p.set_defaults(func=_run)
     ch5_mfmc_check.register(sub)
+    ch5_scan.register(sub)

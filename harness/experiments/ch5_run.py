@@ -36,6 +36,7 @@ class Settings:
     restarts: int = 4
     halvings: int = 6
     step_fraction: float = 0.25
+    min_scale_fraction: float = 0.1
     patience: int = 30
 
     def as_dict(self) -> dict:
@@ -79,6 +80,7 @@ def run_methods(problem: Problem, data: Transitions, seed: int, settings: Settin
         elif name == "rbms":
             cfg = RBMSConfig(low=problem.box[0], high=problem.box[1],
                              step_fraction=settings.step_fraction, halvings=settings.halvings,
+                             min_scale_fraction=settings.min_scale_fraction,
                              n_random_restarts=settings.restarts, seed=seed)
             rb = RBMS(planner, mfmc, starts, cfg).fit(theta_ml)
             theta, policy = rb.theta_, rb.policy_
