@@ -28,6 +28,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.special import ndtr
 from scipy.stats import norm, qmc
 
 #: Covariances are floored at this variance (m²) so that the Cholesky factor exists.
@@ -135,6 +136,6 @@ def mass_in_square(means: np.ndarray, covs: np.ndarray, centers: np.ndarray,
     sd = np.sqrt(np.maximum(np.diagonal(np.asarray(covs).reshape(-1, 2, 2), axis1=1, axis2=2),
                             MIN_VAR))
     c = np.broadcast_to(np.asarray(centers, dtype=float), means.shape)
-    hi = norm.cdf((c + half_width - means) / sd)
-    lo = norm.cdf((c - half_width - means) / sd)
+    hi = ndtr((c + half_width - means) / sd)      # the standard normal CDF (norm.cdf's)
+    lo = ndtr((c - half_width - means) / sd)
     return np.prod(hi - lo, axis=1)

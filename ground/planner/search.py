@@ -206,17 +206,20 @@ def stay_terms(problem: PlanningProblem, heli: np.ndarray, means: np.ndarray,
     o = np.asarray(spec.grid_origin)
     centre = o + (np.floor((heli - o) / spec.cell_m) + 0.5) * spec.cell_m        # (..., 2)
     c = np.broadcast_to(centre[..., None, :], means.shape).reshape(-1, 2)
-    m = np.array(means, dtype=float)
-    P = np.array(np.broadcast_to(covs, means.shape + (2,)), dtype=float)
-    out = np.zeros(means.shape[:-1])
+    P = np.broadcast_to(covs, means.shape + (2,)).reshape(-1, 4)
+    # leaves repeat (cell, belief) pairs (full information: one belief per depth), so the
+    # sum is computed once per distinct pair and gathered
+    first, inv = unique_rows(np.concatenate([c, means.reshape(-1, 2), P], axis=1))
+    c, m, P = c[first], means.reshape(-1, 2)[first].copy(), P[first].reshape(-1, 2, 2).copy()
+    out = np.zeros(len(first))
     H = problem.horizon
+    t_of = (np.arange(means.size // 2) % means.shape[-2])[first]             # target index
     for k in range(params.stay_steps):
         j = min(depth + k, H - 1)
-        m += problem.dm[j]
-        P += problem.dP[j]
-        p = mass_in_square(m.reshape(-1, 2), P.reshape(-1, 2, 2), c, spec.cell_m / 2)
-        out += params.gamma**k * spec.cell_bonus * p.reshape(out.shape)
-    return out
+        m += problem.dm[j][t_of]
+        P += problem.dP[j][t_of]
+        out += params.gamma**k * spec.cell_bonus * mass_in_square(m, P, c, spec.cell_m / 2)
+    return out[inv].reshape(means.shape[:-1])
 
 
 # --------------------------------------------------------------------------------------------
