@@ -4,17 +4,28 @@ The last level of :class:`~ground.planner.search.ForwardSearch` needs, for every
 action), the immediate reward and the expected fringe heuristic of the kept observation
 outcomes (:meth:`~ground.planner.search.ForwardSearch._expand_last`). At depth 4 this level
 holds tens of thousands of nodes and the numpy version spends its time in (N, A, T, S)-sized
-temporaries, sorting and gathering. Here one loop per (node, action) does the same
-arithmetic in the same order — per target, over the ``S`` integration points
-:math:`g_s = L z_s` of the belief,
+temporaries, sorting and gathering. Here it runs compiled in three passes:
 
-.. math:: \\|x_s - h\\|^2 = \\|g_s\\|^2 - 2\\,(h - m) \\cdot g_s + \\|h - m\\|^2
+1. :func:`pair_index` — the distinct (belief of target t, helicopter position) pairs of the
+   level (beliefs of a far, unseen target repeat across nodes, positions across move
+   sequences; on a large depth-4 level 76k pairs stand for 1.05M (node, action, target)
+   triples);
+2. :func:`pair_stats` — per pair, over the ``S`` integration points :math:`g_s = L z_s` of
+   the belief,
 
-(the numpy expansion, so the inside/outside test of each point is the same), the masses
-:math:`p^{obs}, p^{int}`, the seen / unseen means, the reward of :mod:`ground.planner.problem`,
-the ``K`` most probable joint outcomes (ties to the lower outcome index, as the stable sort),
-and :func:`~ground.planner.search.leaf_terms` of the two states of each target. Values agree
-with the numpy version up to float rounding (tested), without its temporaries.
+   .. math:: \\|x_s - h\\|^2 = \\|g_s\\|^2 - 2\\,(h - m) \\cdot g_s + \\|h - m\\|^2
+
+   (the numpy expansion, so the inside/outside test of each point is the same), the masses
+   :math:`p^{obs}, p^{int}`, the seen / unseen means and the distances of
+   :func:`~ground.planner.search.leaf_terms`;
+3. :func:`combine` — per (node, action), the reward of :mod:`ground.planner.problem`, the
+   ``K`` most probable joint outcomes (ties to the lower outcome index, as the stable sort)
+   and the expected fringe value over them; when at most one target's sighting is
+   uncertain the two possible outcomes are both kept and no ranking is needed
+   (:func:`_few_outcomes`).
+
+Values agree with the numpy version up to float rounding (tested), without its
+temporaries.
 
 Compiled on first use and cached on disk (``cache=True``).
 """
