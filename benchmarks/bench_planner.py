@@ -178,16 +178,19 @@ def print_rows(name: str, depth: int, res: dict) -> None:
     against it (same problems, same run)."""
     new = res["new"]
     for lab, r in res.items():
-        same = sum(int(np.allclose(a, b, rtol=0, atol=1e-9))
+        # relative as well as absolute: an inactive target's 1e12-m sentinel puts Q-values
+        # near -2e10, where one rounding step is 2e-6
+        same = sum(int(np.allclose(a, b, rtol=1e-12, atol=1e-9))
                    for a, b in zip(new["q"], r["q"], strict=True))
-        dq = max(float(np.max(np.abs(a - b))) for a, b in zip(new["q"], r["q"], strict=True))
+        dq = max(float(np.max(np.abs(a - b) / np.maximum(1.0, np.abs(b))))
+                 for a, b in zip(new["q"], r["q"], strict=True))
         s50 = np.percentile(r["search"], 50) / np.percentile(new["search"], 50)
         s95 = np.percentile(r["search"], 95) / np.percentile(new["search"], 95)
         print(f"| {name} | {depth} | {lab} | {np.percentile(r['wall'], 50):.1f} / "
               f"{np.percentile(r['wall'], 95):.1f} | {np.percentile(r['cpu'], 50):.1f} / "
               f"{np.percentile(r['cpu'], 95):.1f} | {np.percentile(r['search'], 50):.1f} / "
               f"{np.percentile(r['search'], 95):.1f} | {np.median(r['nodes']):.0f} | "
-              f"x{s50:.1f} / x{s95:.1f} | {same}/{len(r['q'])} (max |dQ| {dq:.1e}) |")
+              f"x{s50:.1f} / x{s95:.1f} | {same}/{len(r['q'])} (max rel. dQ {dq:.0e}) |")
 
 
 def reference_baseline(name: str, probs: list, n: int) -> None:
