@@ -16,10 +16,13 @@ receive FIFO would), and one :class:`onboard.monitor.Monitor` with ``--state`` (
 Per run: frames/s held (frames processed / wall time), frames dropped (sent - received),
 per-cycle latency p50/p95 (from the send of the frame that completes a cooling rest to the
 send of its PackHealth frame, the journal flush included), durable per-cycle cost (staging +
-commit time of each receive batch divided by the cycles it completes), RSS per pack (the
-process's RSS growth while the monitor ran, over K) and peak RSS. The baseline, measured in the
-same run on the same frames at the bus rate: today's method, a full record of the pack's
-whole state (the tracker's joint distribution, ~60 KB) journaled per cycle.
+commit time of each receive batch divided by the cycles it completes), RSS (after the
+bus-rate run; per pack: its growth during that run over K, and the growth over the smallest
+rack's per extra pack) and peak RSS. Each K runs in a fresh process (the producer is a thread
+of it, with the interpreter's switch interval at 0.1 ms). Baselines measured in the
+same run: today's method on the same frames at the bus rate (a full record of the pack's whole
+state journaled per cycle), and the cost of one 500-byte append + ``fdatasync`` in the state
+directory (the floor of any commit on this disk).
 
 The rack's frames are built once per K before the timed runs: D = min(K, 4) distinct packs
 are cycled on the simulated stand, and pack k replays distinct pack ``k % D``'s life from its
@@ -38,8 +41,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import resource
 import shutil
+import subprocess
 import sys
 import tempfile
 import threading
@@ -190,6 +195,8 @@ def _producer(bus: can.BusABC, frames: Frames, pace: str, window_s: float,
             time.sleep(ahead)
         bus.send(frames.message(i, 0.0))
         sent[0] += 1
+    if pace == "real":  # the rack stays on the bus for the whole window
+        time.sleep(max(0.0, window_s - (time.perf_counter() - t0)))
     done.set()
 
 
@@ -234,6 +241,7 @@ def run_rack(model: Any, frames: Frames, spec: RunSpec, root: Path) -> dict[str,
             wall = time.perf_counter() - t0
             prod.join()
         rss1 = _rss_mb()
+        packs_seen = len(mon.packs)
         mon.close()
     finally:
         monitor_mod.SMALL_STATE_BYTES = old_small
@@ -245,7 +253,7 @@ def run_rack(model: Any, frames: Frames, spec: RunSpec, root: Path) -> dict[str,
         "rx_queue": rx_queue, "frames_sent": sent[0], "frames_received": got[0],
         "dropped": sent[0] - got[0], "lost_by_counter": mon.codec.stats.lost, "wall_s": wall,
         "frames_per_s": got[0] / wall if wall > 0 else math.nan,
-        "cycles": len(lat), "packs_seen": len(mon.packs),
+        "cycles": len(lat), "packs_seen": packs_seen,
         "latency_p50_ms": _q(lat, 50), "latency_p95_ms": _q(lat, 95),
         "durable_p50_ms": _q(dur, 50), "durable_p95_ms": _q(dur, 95),
         "durable_mean_ms": float(dur.mean()) if len(dur) else None,
@@ -278,57 +286,129 @@ def _train(path: Path) -> None:
     CoolingBehaviourModel(n_sweeps=5, random_state=0).fit(cycles, remaining).save(path)
 
 
+def _lives_needed(ks: list[int], n_bus: int) -> dict[int, int]:
+    """Cycles each distinct pack needs so that no run's window runs dry."""
+    need = {d: 2 for d in range(DISTINCT)}
+    for k in ks:
+        for d in range(min(k, DISTINCT)):
+            share = math.ceil(k / DISTINCT) if k >= DISTINCT else 1
+            need[d] = max(need[d], math.ceil(n_bus / k * share / FRAMES_PER_CYCLE) + 2)
+    return need
+
+
+def _fdatasync_ms(path: Path, n: int = 40) -> float:
+    """Median cost of appending 500 bytes and one fdatasync here: the floor of a commit."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+    dt = []
+    try:
+        for _ in range(n):
+            t0 = time.perf_counter()
+            os.write(fd, b"x" * 500)
+            os.fdatasync(fd)
+            dt.append(time.perf_counter() - t0)
+    finally:
+        os.close(fd)
+    return float(np.median(dt) * 1e3)
+
+
+def _load_lives(path: Path) -> dict[int, Frames]:
+    z = np.load(path)
+    return {d: Frames(z[f"ids{d}"], z[f"data{d}"], z[f"t{d}"]) for d in range(DISTINCT)}
+
+
+def run_packs(model_path: Path, lives_path: Path, k: int, args: argparse.Namespace
+              ) -> list[dict[str, Any]]:
+    """Every run for ``k`` packs (in this process: RSS per pack from the first run)."""
+    model = CoolingBehaviourModel.load(model_path)
+    # the producer thread shares the interpreter with the monitor: hand the GIL over every
+    # 0.1 ms (not 5 ms) so that it never holds the monitor up after a flush returns
+    sys.setswitchinterval(1e-4)
+    n_bus = int(BUS_FRAMES_PER_S * args.window_s)
+    frames = rack_frames(k, n_bus * 3, _load_lives(lives_path))
+    root = Path(tempfile.mkdtemp(prefix=f"bench-rack-{k}-"))
+    floor = _fdatasync_ms(root / "probe")
+    rows = []
+    for pace, full, window in (("bus", False, args.window_s),
+                               ("bus", True, args.window_s / 2),
+                               ("flat", False, args.window_s / 3),
+                               ("real", False, args.real_window_s)):
+        rows.append(run_rack(model, frames, RunSpec(k, pace, full, window, args.rx_queue),
+                             root))
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    for r in rows:
+        r["peak_rss_mb"] = peak
+        r["fdatasync_500b_ms"] = floor
+    shutil.rmtree(root, ignore_errors=True)
+    return rows
+
+
+def _print(k: int, rows: list[dict[str, Any]]) -> None:
+    for r in rows:
+        label = "full-state records" if r["full_records"] else "cycle records"
+        print(f"K={k:3d} {r['pace']:4s} {label:18s} {r['frames_per_s']:8.0f} frames/s, "
+              f"dropped {r['dropped']}, cycles {r['cycles']}, latency p50/p95 "
+              f"{_fmt(r['latency_p50_ms'])}/{_fmt(r['latency_p95_ms'])} ms, durable p50/p95 "
+              f"{_fmt(r['durable_p50_ms'])}/{_fmt(r['durable_p95_ms'])} ms per cycle",
+              flush=True)
+    new, old = rows[0], rows[1]
+    ratio = (old["durable_p50_ms"] / new["durable_p50_ms"]
+             if new["durable_p50_ms"] and old["durable_p50_ms"] else math.nan)
+    print(f"K={k:3d} RSS {new['rss_mb']:.0f} MB after the run, {new['rss_per_pack_kb']:.0f} KB"
+          f" per pack (peak {new['peak_rss_mb']:.0f} MB); durable per cycle at the bus rate: "
+          f"cycle records {_fmt(new['durable_p50_ms'])} ms vs today's whole-state records "
+          f"{_fmt(old['durable_p50_ms'])} ms (median; baseline / new = {ratio:.2f}); one "
+          f"500-byte append + fdatasync here costs {new['fdatasync_500b_ms']:.2f} ms", flush=True)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--model", help="trained model (default: train a small one first)")
     ap.add_argument("--packs", default="1,16,128,512", help="comma-separated K values")
     ap.add_argument("--window-s", type=float, default=30.0,
-                    help="wall seconds of traffic per bus-rate and flat-out run (default 30)")
+                    help="wall seconds of traffic per bus-rate run (default 30; flat-out "
+                         "runs send a third of it, the whole-state baseline half)")
     ap.add_argument("--real-window-s", type=float, default=10.0,
                     help="wall seconds per real-rate run (default 10)")
     ap.add_argument("--rx-queue", type=int, default=1024,
                     help="receive queue of the monitor's bus in frames (default 1024)")
     ap.add_argument("--json", help="write the numbers here")
+    ap.add_argument("--one", type=int, help=argparse.SUPPRESS)  # child: one K
+    ap.add_argument("--lives", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.one is not None:
+        rows = run_packs(Path(args.model), Path(args.lives), args.one, args)
+        Path(args.json).write_text(json.dumps(rows))
+        return 0
     ks = [int(x) for x in args.packs.split(",")]
     tmp = Path(tempfile.mkdtemp(prefix="bench-rack-"))
     model_path = Path(args.model) if args.model else tmp / "model.json"
     if not args.model:
         _train(model_path)
-    model = CoolingBehaviourModel.load(model_path)
-    n_bus = int(BUS_FRAMES_PER_S * args.window_s)
-    need = {d: 2 for d in range(DISTINCT)}
-    for k in ks:  # cycles each distinct pack needs so that the window never runs dry
-        for d in range(min(k, DISTINCT)):
-            per_pack = n_bus / k * (1 + (d < k % DISTINCT)) if k < DISTINCT else n_bus / k
-            need[d] = max(need[d], math.ceil(per_pack / FRAMES_PER_CYCLE) + 2)
+    need = _lives_needed(ks, int(BUS_FRAMES_PER_S * args.window_s))
     t0 = time.perf_counter()
     lives = {d: pack_life(d, need[d]) for d in range(DISTINCT)}
+    lives_path = tmp / "lives.npz"
+    np.savez(lives_path, **{f"{n}{d}": getattr(f, n) for d, f in lives.items()
+                            for n in ("ids", "data", "t")})
     print(f"built {DISTINCT} pack lives ({sum(len(v) for v in lives.values()):,} frames, "
           f"cycles {list(need.values())}) in {time.perf_counter() - t0:.0f} s", flush=True)
     rows = []
-    for k in ks:
-        frames = rack_frames(k, n_bus * 3, lives)
-        for pace, full, window in (("real", False, args.real_window_s),
-                                   ("bus", False, args.window_s),
-                                   ("bus", True, args.window_s / 2),
-                                   ("flat", False, args.window_s / 3)):
-            r = run_rack(model, frames, RunSpec(k, pace, full, window, args.rx_queue), tmp)
-            rows.append(r)
-            print(f"K={k:3d} {pace:4s} {'full-state records' if full else 'cycle records':18s}"
-                  f" {r['frames_per_s']:8.0f} frames/s, dropped {r['dropped']}, cycles "
-                  f"{r['cycles']}, latency p50/p95 {_fmt(r['latency_p50_ms'])}/"
-                  f"{_fmt(r['latency_p95_ms'])} ms, durable p50/p95 "
-                  f"{_fmt(r['durable_p50_ms'])}/{_fmt(r['durable_p95_ms'])} ms per cycle, "
-                  f"RSS {r['rss_per_pack_kb']:.0f} KB/pack ({r['rss_mb']:.0f} MB)", flush=True)
-        new = next(r for r in rows if r["packs"] == k and r["pace"] == "bus"
-                   and not r["full_records"])
-        old = next(r for r in rows if r["packs"] == k and r["full_records"])
-        if new["durable_p50_ms"] and old["durable_p50_ms"]:
-            print(f"K={k:3d} durable per cycle at the bus rate: cycle records "
-                  f"{new['durable_p50_ms']:.2f} ms vs today's full-state records "
-                  f"{old['durable_p50_ms']:.2f} ms (median) = "
-                  f"{old['durable_p50_ms'] / new['durable_p50_ms']:.1f}x", flush=True)
+    for k in ks:  # each K in a fresh process, so that its RSS is its own
+        out = tmp / f"rows{k}.json"
+        subprocess.run([sys.executable, __file__, "--one", str(k), "--model", str(model_path),
+                        "--lives", str(lives_path), "--json", str(out), "--window-s",
+                        str(args.window_s), "--real-window-s", str(args.real_window_s),
+                        "--rx-queue", str(args.rx_queue)], check=True)
+        got = json.loads(out.read_text())
+        _print(k, got)
+        rows.extend(got)
+    ones = [r for r in rows if r["packs"] == min(ks) and r["pace"] == "bus"]
+    for r in rows:  # memory each extra pack costs, against the smallest rack's run
+        if r["pace"] == "bus" and not r["full_records"] and r["packs"] > min(ks) and ones:
+            marg = (r["rss_mb"] - ones[0]["rss_mb"]) * 1024 / (r["packs"] - min(ks))
+            r["rss_marginal_kb_per_pack"] = marg
+            print(f"K={r['packs']:3d} RSS per extra pack over K={min(ks)}: {marg:.0f} KB",
+                  flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps({"rows": rows, "rx_queue": args.rx_queue,
                                                "window_s": args.window_s,

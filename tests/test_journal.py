@@ -17,7 +17,7 @@ from kestrel.can import FrameCodec
 from onboard.monitor import journal as journal_mod
 from onboard.monitor.journal import Journal, decode_records
 from onboard.monitor.monitor import Monitor
-from onboard.monitor.state import TrackerIO, read_state
+from onboard.monitor.state import FORMAT, VERSION, TrackerIO, read_state
 from onboard.monitor.testsignals import SignalShape, interleave, pack_frames
 
 
@@ -55,15 +55,22 @@ def big_monitor(**kw: Any) -> Monitor:
                                                  tracker_loader=BigTracker.from_state, **kw))
 
 
+def _live(mon: Monitor) -> dict[int, Any]:
+    """Every pack's full state as the running monitor holds it (not read back)."""
+    return {p: {"format": FORMAT, "version": VERSION, **pr.state(mon._settings)}
+            for p, pr in mon.packs.items() if pr.tracker is not None}
+
+
 def _commits(d: Path, msgs: list[Any], **kw: Any) -> list[tuple[int, dict[int, Any]]]:
-    """Run a monitor frame by frame; (journal size, every pack's state) after each commit."""
+    """Run a monitor frame by frame; (journal size, every pack's live state) after each
+    commit."""
     mon = big_monitor(state_dir=d, heartbeat=False, **kw)
     seg = d / "journal-0.log"
-    out = [(seg.stat().st_size, read_state(d, BIG))]
+    out = [(seg.stat().st_size, _live(mon))]
     for m in msgs:
         mon.process(m)
         if seg.stat().st_size != out[-1][0]:
-            out.append((seg.stat().st_size, read_state(d, BIG)))
+            out.append((seg.stat().st_size, _live(mon)))
     return out
 
 
@@ -186,6 +193,29 @@ def test_group_commit_one_fdatasync_per_receive_batch(tmp_path, monkeypatch) -> 
     mon = make_monitor(state_dir=tmp_path, heartbeat=False)
     synced = _count_syncs(monkeypatch)
     mon.process_batch(msgs)
+    assert len(synced) == 1
+    assert {pid: st["last_cycle"] for pid, st in read_state(tmp_path).items()} == {
+        p: 2 for p in range(5)}
+
+
+def test_the_live_bus_path_commits_once_per_receive_batch(tmp_path, monkeypatch) -> None:
+    import uuid
+
+    import can
+
+    from onboard.monitor.intake import bus_batches
+
+    alive = SignalShape(die=False)
+    msgs = list(interleave(*[pack_frames(FrameCodec(), p, 3, seed=p, shape=alive)
+                             for p in range(5)]))
+    chan = f"gc-{uuid.uuid4().hex[:8]}"
+    with can.Bus(interface="virtual", channel=chan) as rx, \
+            can.Bus(interface="virtual", channel=chan) as tx:
+        mon = make_monitor(state_dir=tmp_path, heartbeat=False)
+        synced = _count_syncs(monkeypatch)
+        for m in msgs:  # everything is buffered before the monitor reads: one batch
+            tx.send(m)
+        mon.run_batches(bus_batches(rx, poll_s=0.0, idle_timeout=0.01, max_batch=len(msgs)))
     assert len(synced) == 1
     assert {pid: st["last_cycle"] for pid, st in read_state(tmp_path).items()} == {
         p: 2 for p in range(5)}
