@@ -12,6 +12,7 @@ MODULES: tuple[str, ...] = (
     "harness.missions.cli",
     "harness.experiments.ch5_cli",
     "harness.experiments.ch6_srm",
+    "harness.experiments.mission_batch",
 )
 
 
