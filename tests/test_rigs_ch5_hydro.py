@@ -17,5 +17,5 @@ def test_ml_cartpole_policy_drops_the_plate_but_another_cartpole_model_does_bett
         return true_return(problem.truth, policy, 10, problem.task.horizon, 5)["length"]
 
     ml = time_up(problem.fit(data))
-    other = time_up((2.0, 1.0, 2.0))  # a heavier cart and a longer pole than ML's
-    assert ml < 250 and other > ml + 75
+    other = time_up((1.0, 5.0, 5.0))  # a heavier, longer pole than ML's (m_p ≈ 0.007)
+    assert ml < 150 and other > 400

@@ -108,23 +108,38 @@ def cartpole(wind_f: float, grid: tuple[int, int, int], wind_form: str = "gravit
                  "grid_range": "psi +-pi/15, x_dot +-2, psi_dot +-3"})
 
 
-def _poor_controllers(n_total: int, seed: int) -> DataPolicy:
+#: the state feedback (x, ψ, ẋ, ψ̇) that holds the stand-in's plate (see the MFMC check)
+HYDRO_FEEDBACK = np.array([-1.91, 3.93, -8.18, 4.54])
+
+
+def _poor_controllers(n_total: int, seed: int, feedback_share: float = 0.25) -> DataPolicy:
     """Hand-made, poor controllers for the hydro data (§5.3.3): per episode one of a mis-tuned
-    PD (gains drawn too soft, sometimes of the wrong sign), an open-loop sinusoid, or uniform
-    random commands. Our choice of family and ranges; none holds the plate up for long."""
+    PD on ψ (gains drawn too soft, sometimes of the wrong sign), an open-loop sinusoid,
+    uniform random commands, or (a share ``feedback_share``) a state feedback with gains
+    mis-scaled by 0.3-1.2 and command noise, abandoned for random commands after 0.5-3 s.
+    The thesis's controllers include ones that hold the plate "for a few seconds" and many
+    that "quickly fell over"; without the last kind every episode falls within ~1 s and the
+    data never show the states a holding controller visits. Our choice of families and
+    ranges; none holds the plate for more than ~4 s."""
     rng = np.random.default_rng(seed)
-    kind = rng.integers(0, 3, n_total)
+    kind = np.where(rng.random(n_total) < feedback_share, 3, rng.integers(0, 3, n_total))
     kp = rng.uniform(-2.0, 6.0, n_total)
     kd = rng.uniform(-0.5, 1.0, n_total)
     amp = rng.uniform(0.2, 1.0, n_total)
     freq = rng.uniform(0.2, 2.0, n_total)
+    gains = HYDRO_FEEDBACK * rng.uniform(0.3, 1.2, (n_total, 4))
+    cmd_noise = rng.uniform(0.1, 0.5, n_total)
+    give_up = rng.uniform(25, 150, n_total)  # steps of 20 ms: 0.5-3 s
 
     def policy(obs, idx, t, r):
         pd = np.clip(kp[idx] * obs[:, 1] + kd[idx] * obs[:, 3], -1, 1)
         sine = amp[idx] * np.sin(2 * np.pi * freq[idx] * t * 0.02)
         rand = r.uniform(-1, 1, len(idx))
+        held = np.clip(np.sum(obs * gains[idx], axis=1) + cmd_noise[idx] * r.normal(size=len(idx)),
+                       -1, 1)
+        feedback = np.where(t < give_up[idx], held, rand)
         k = kind[idx]
-        return np.where(k == 0, pd, np.where(k == 1, sine, rand))[:, None]
+        return np.select([k == 0, k == 1, k == 2], [pd, sine, rand], feedback)[:, None]
 
     return policy
 
@@ -143,6 +158,7 @@ def hydro(grid: tuple[int, int, int, int], seed: int) -> Problem:
         starts=lambda n, rng: np.column_stack([np.zeros(n), rng.uniform(-0.02, 0.02, n),
                                                np.zeros((n, 2))]),
         choices={"force_scale": "action a in [-1, 1] is a force of 5a N in the model class",
-                 "data_policies": "mis-tuned PD, open-loop sinusoids, uniform random",
+                 "data_policies": "mis-tuned PD, open-loop sinusoids, uniform random; 25 % a "
+                                  "mis-scaled noisy state feedback abandoned after 0.5-3 s",
                  "rbms_box": [[0.05] * 3, [5.0] * 3], "reward": "1 - (psi/(pi/15))^2",
                  "grid_range": "x +-0.3, psi +-pi/15, x_dot +-0.5, psi_dot +-2"})
