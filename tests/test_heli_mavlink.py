@@ -435,7 +435,7 @@ def test_each_world_step_is_one_datagram_with_its_events_and_closing_position():
     sim = HeliSim("blocks", 0, f"udpout:127.0.0.1:{rx.getsockname()[1]}", speedup=50.0).start()
     steps, raw = [], []
     try:
-        while len(raw) < 8:
+        while len(raw) < 12:
             data = rx.recv(65535)
             msgs = parse_datagram(data, dialect.MAVLink(None, 255, 190)).messages
             if msgs and msgs[0].get_type() == "SYSTEM_TIME":
@@ -445,8 +445,11 @@ def test_each_world_step_is_one_datagram_with_its_events_and_closing_position():
     finally:
         sim.stop()
         rx.close()
-    # every step datagram is sent twice, the very same bytes (a receiver drops the copy)
-    assert raw[0::2] == raw[1::2] and len(set(raw)) == 4
+    # every step datagram is sent STEP_COPIES times, the very same bytes, before the next step
+    # (a receiver drops the copies)
+    from firmware_sim.heli.config import STEP_COPIES
+    assert STEP_COPIES == 3
+    assert raw[0::3] == raw[1::3] == raw[2::3] and len(set(raw)) == 4
     first, later = steps[0], steps[1:]
     types = [m.get_type() for m in first]
     # the episode's first step: alerts none (BLOCKS), three targets in view, its announcements

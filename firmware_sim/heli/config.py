@@ -24,7 +24,7 @@ DEFAULT_RATES_HZ: Mapping[str, float] = MappingProxyType({
 
 #: how many times each world step's datagram is sent by default
 #: (:mod:`firmware_sim.heli.episodes`; a value chosen here, the thesis has no link)
-STEP_COPIES = 2
+STEP_COPIES = 3
 
 
 @dataclass(frozen=True)

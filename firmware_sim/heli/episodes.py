@@ -27,14 +27,18 @@ another step. The episode end text goes out with the next episode's first step (
 last episode: on its own).
 
 Nothing of a world step is acknowledged, so each step datagram is sent ``step_copies`` times
-(default :data:`STEP_COPIES`): the very same bytes again one pass of the vehicle's loop later
-(about 10 ms), or just before the next step's datagram when that comes first (at an episode's
-end: a copy of the last step after the next episode's first would date the last step's
-texts by the new episode), which a ground station that got the first drops as a duplicate
-(:mod:`kestrel.mavlink.datagram`) and one that lost it reads instead. On a link losing 30 %
-of its datagrams a step is then lost with probability 0.09 instead of 0.3, and a four-text
-roster arrives whole with probability 0.91⁴ ≈ 0.69 instead of 0.7⁴ ≈ 0.24. The number of
-copies is chosen here (the thesis has no link); a ``.tlog`` records each message once.
+(default :data:`STEP_COPIES`): the very same bytes again, one copy per pass of the vehicle's
+loop (about 10 ms apart), and whatever copies are still owed just before the next step's
+datagram (at an episode's end: a copy of the last step after the next episode's first would
+date the last step's texts by the new episode), which a ground station that got the first
+drops as a duplicate (:mod:`kestrel.mavlink.datagram`) and one that lost it reads instead.
+On a link losing p of its datagrams independently a step is then lost with probability p³
+(20 %: 0.008, 30 %: 0.027) instead of p. Each lost step is a move the helicopter does not
+make and a sighting the planner does not get; with partially observed targets one such step
+at the wrong moment can lose the target for the rest of the episode, which is why three
+copies and not two (two lost a step with probability 0.04 at 20 % loss, and the mean
+episode reward fell by 136–140 below the loss-free run's). The number of copies is chosen
+here (the thesis has no link); a ``.tlog`` records each message once.
 The roster is repeated in the datagrams of the episode's first :data:`ROSTER_STEPS` steps
 (the texts name their episode, so a repeat is idempotent): a ground station that lost the
 first step's datagrams still has the roster with the first step it joins at.
@@ -95,7 +99,7 @@ class Episodes:
         self._last_xy = np.zeros(2)
         self._step_texts: list[str] = []
         self._roster_texts: list[str] = []
-        self._echoes: list[bytes] = []
+        self._echoes: list[list] = []  # [datagram, copies still owed]
 
     @property
     def finished(self) -> bool:
@@ -195,7 +199,7 @@ class Episodes:
         assert w is not None
         xy, act = w.positions[self.k], w.active[self.k]
         seen = self.camera.seen_mask(self.ctx.vehicle.heli.xy, xy, act)
-        self.send_echoes()  # a step's copy never comes after the next step
+        self.send_echoes(flush=True)  # a step's copy never comes after the next step
         with one_datagram(self.ctx.conn) as sent:
             for i, xy0, v in alerts:  # alert-network announcements precede the step
                 self._send_adsb(i, xy0, v)
@@ -206,16 +210,24 @@ class Episodes:
             self._send_texts()
             self.telemetry.send("LOCAL_POSITION_NED" if self.k > 0 else "GLOBAL_POSITION_INT")
         self._step_texts = []
-        self._echoes.extend([sent.data] * (self.step_copies - 1))
+        if self.step_copies > 1:
+            self._echoes.append([sent.data, self.step_copies - 1])
         self.ctx.stats["step_copies_queued"] += self.step_copies - 1
         self.ctx.stats["targets_reported"] += int(seen.sum())
 
-    def send_echoes(self) -> None:
-        """Send the copies of the step datagrams sent since the last call (module
-        docstring)."""
-        echoes, self._echoes = self._echoes, []
-        for data in echoes:
-            self.ctx.conn.write(data)
+    def send_echoes(self, flush: bool = False) -> None:
+        """Send one more copy of each step datagram that still owes copies (one per pass of
+        the vehicle's loop, so the copies are spread over passes), or all it owes when
+        ``flush`` (before the next step: a copy never comes after it; module docstring)."""
+        pending: list[list] = []
+        for echo in self._echoes:
+            n = echo[1] if flush else 1
+            for _ in range(n):
+                self.ctx.conn.write(echo[0])
+            echo[1] -= n
+            if echo[1] > 0:
+                pending.append(echo)
+        self._echoes = pending
 
     def _send_texts(self) -> None:
         for text in self._step_texts:

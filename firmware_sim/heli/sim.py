@@ -225,7 +225,7 @@ class HeliSim:
         finally:
             self.running = False
             try:
-                self.episodes.send_echoes()
+                self.episodes.send_echoes(flush=True)
                 self.telemetry.flush_text()
             except Exception:  # noqa: BLE001 - link may be gone on shutdown
                 pass
@@ -233,7 +233,7 @@ class HeliSim:
 
     def _tick(self, wall0: float, sim0: float) -> bool:
         """One pass of the loop; False once the run's duration or episodes are reached."""
-        self.episodes.send_echoes()  # the previous pass's step datagrams, once more
+        self.episodes.send_echoes()  # one more copy of the recent step datagrams
         self.endpoint.poll()
         now = time.monotonic()
         target = sim0 + (now - wall0) * self.speedup
