@@ -127,10 +127,13 @@ def check_mission(res: dict[str, Any], seed: int, margin: float | None) -> None:
 
 @pytest.mark.slow
 # The reward is held to the margin where the link keeps every world step it delivers:
-# reordering and duplication. Lost datagrams cost the planner sightings and setpoints, and
-# one seed's episode can then lose far more than the margin (the loss sweep in
-# docs/results/reliability.md misses it at 20 % loss); there the mission must complete
-# with every lost command retried.
+# reordering and duplication. A world step lost at all three copies costs the planner a
+# sighting and the helicopter a move, and in partially observed BLOCKS one such step can
+# lose a target for the rest of the episode, so a single seed's reward under loss is not
+# repeatable (which datagram a seeded draw hits shifts with wall time); the margin under
+# loss holds on the mean over seeds, measured by benchmarks/bench_link_faults.py
+# (docs/results/reliability.md). Here the mission must complete with every lost command
+# retried.
 @pytest.mark.parametrize("kind,profile,seed,margin", [
     ("loss 30 %", FaultProfile(loss=0.3), 2, None),
     ("burst loss", FaultProfile(burst_enter=0.05, burst_exit=0.25), 3, None),
