@@ -16,10 +16,11 @@ is a displacement in cells, flown as the nearest legal grid move; classes Π_k c
 
 Data: N logged episodes of an ε-pursuit behaviour (ε = 0.5, continuous actions uniform in
 [−2, 2]² when exploring); MFMC over the logged continuous actions (Δ adds |Δa|/4 per action
-axis to the state distance); Ñ = ⌊N/2⌋ stitched episodes of T = 10 steps from logged start
-states (the chapter-6 experiments use Ñ = 0.1·N, but CORRIDOR's data sizes are small);
-return range [A, B] = [−10·T, 100] (every step −10 at worst, an interception at the first
-step +100 at best). True returns: real lockstep rollouts on worlds never logged.
+axis to the state distance); Ñ = min(⌊N/2⌋, ⌊|D|/T⌋) stitched episodes of T = 25 steps (as
+long as the longest CORRIDOR episode, so V_MFMC and the real return measure the same thing)
+from logged start states (the chapter-6 experiments use Ñ = 0.1·N, but CORRIDOR's data sizes
+are small); return range [A, B] = [−10·T, 100] (every step −10 at worst, an interception at
+the first step +100 at best). True returns: real lockstep rollouts on worlds never logged.
 """
 
 from __future__ import annotations
@@ -59,10 +60,10 @@ PROJECTION = np.array([[-1.0, 0.0], [0.0, -1.0], [1.0, 0.0], [0.0, 1.0], [1.0, 0
 class SRMScale:
     """Sizes of one run (chosen here; module docstring)."""
 
-    sizes: tuple[int, ...] = (10, 20, 40)
+    sizes: tuple[int, ...] = (20, 40, 80)
     trials: int = 3
     epsilon: float = 0.5
-    horizon: int = 10
+    horizon: int = 25
     n_true: int = 60
     planner_runs: int = 3
     planner_episodes: int = 4
@@ -73,7 +74,7 @@ class SRMScale:
 
 
 QUICK = SRMScale()
-FULL = SRMScale(sizes=(10, 20, 40, 80, 160), trials=5, n_true=200, planner_runs=5,
+FULL = SRMScale(sizes=(20, 40, 80, 160), trials=4, n_true=200, planner_runs=5,
                 planner_episodes=10, n_sign_draws=20, search=SearchConfig())
 
 
