@@ -15,7 +15,9 @@ return is the CORRIDOR mission's:
 3. keep the best ρ (ties go to the ``mission`` preset's ρ, which is only left for a strictly
    higher estimate), then fly the chosen and the default planner for real on fresh worlds,
    ``runs`` paired runs (same world seed and planner seed for both settings), and report the
-   paired difference of mission return with a Student-t 95 % interval.
+   paired difference of mission return with a Student-t 95 % interval. Every other grid
+   point is flown on the same worlds too, so the JSON also says whether MFMC's ranking of
+   the ρ matches the real one (Spearman's rank correlation; null when either is constant).
 
 Choices the thesis does not make (all recorded in the results JSON): the grid of ρ, the
 behaviour policy's ε, the number of logged tracks the model is fitted on, p, T, the planner's
@@ -29,6 +31,7 @@ import time
 from dataclasses import asdict, dataclass, replace
 
 import numpy as np
+from scipy.stats import spearmanr
 
 from ground.batch.mfmc import MFMC, MFMCConfig
 from ground.batch.rbms import RBMS, RBMSConfig
@@ -142,9 +145,15 @@ def run_experiment(setup: MissionSetup, scale: HyperScale, seed: int) -> dict:
                      "mean_distance": float(est.distances.sum(axis=1).mean())})
     chosen = choose({g["rho"]: g["mfmc"] for g in grid}, DEFAULT_RHO)
     t_score = time.perf_counter() - t0
-    real_default = fly(setup, DEFAULT_RHO, scale, seed, logged)
-    real_chosen = fly(setup, chosen, scale, seed, logged)
+    # every grid point flown on the same worlds: does the MFMC ranking match the real one?
+    real = {g["rho"]: fly(setup, g["rho"], scale, seed, logged) for g in grid}
+    for g in grid:
+        g["real"] = ci95(real[g["rho"]])
+    real_default, real_chosen = real[DEFAULT_RHO], real[chosen]
     diff = np.array(real_chosen) - np.array(real_default)
+    est, true = [g["mfmc"] for g in grid], [g["real"]["mean"] for g in grid]
+    rank = (float(spearmanr(est, true).statistic) if np.ptp(est) > 0 and np.ptp(true) > 0
+            else None)
     return {
         "experiment": "mission-rbms",
         "settings": {**setup.as_dict(), **asdict(scale), "seed": seed,
@@ -160,7 +169,8 @@ def run_experiment(setup: MissionSetup, scale: HyperScale, seed: int) -> dict:
         "grid": grid,
         "chosen_rho": chosen,
         "real": {"default": real_default, "chosen": real_chosen,
-                 "paired_difference": diff.tolist(), "ci95": ci95(diff)},
+                 "paired_difference": diff.tolist(), "ci95": ci95(diff),
+                 "spearman_mfmc_vs_real": rank},
         "wall_s": {"score": t_score, "total": time.perf_counter() - t0},
     }
 
@@ -189,7 +199,8 @@ def cmd_mission_rbms(args: argparse.Namespace) -> int:
     write_json_atomic(args.json, result, indent=1)
     if not args.quiet:
         for g in result["grid"]:
-            print(f"rho={g['rho']:<6g} V_MFMC {g['mfmc']:8.2f} ± {g['se']:.2f}")
+            print(f"rho={g['rho']:<6g} V_MFMC {g['mfmc']:8.2f} ± {g['se']:.2f}   real "
+                  f"{g['real']['mean']:8.2f}")
         c = result["real"]["ci95"]
         print(f"chosen rho={result['chosen_rho']:g}; real paired difference (chosen - default) "
               f"{c['mean']:.2f} [{c['lo']:.2f}, {c['hi']:.2f}] over {c['n']} runs")
