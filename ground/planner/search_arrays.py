@@ -5,30 +5,60 @@ anytime loop."""
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from ground.belief.disc import MIN_VAR
+
+
+@njit(cache=True)
+def _group_rows(b: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Groups of rows of ``b`` (n, c) uint64 with equal hashes, in hash order: (first
+    index of each group, group of each row, whether every row equals its group's first).
+    The hash is a multiply-xor over the row's words; the stable sort makes each group's
+    first row its first occurrence."""
+    n, c = b.shape
+    mult = np.uint64(0x9E3779B97F4A7C15)
+    shift = np.uint64(29)
+    h = np.empty(n, dtype=np.uint64)
+    for i in range(n):
+        v = np.uint64(0x243F6A8885A308D3)
+        for j in range(c):
+            v = (v ^ b[i, j]) * mult
+            v ^= v >> shift
+        h[i] = v
+    order = np.argsort(h, kind="mergesort")
+    first = np.empty(n, dtype=np.int64)
+    inv = np.empty(n, dtype=np.int64)
+    g = -1
+    same = True
+    for k in range(n):
+        i = order[k]
+        if k == 0 or h[i] != h[order[k - 1]]:
+            g += 1
+            first[g] = i
+        inv[i] = g
+        f = first[g]
+        for j in range(c):
+            if b[i, j] != b[f, j]:
+                same = False
+    return first[:g + 1], inv, same
 
 
 def unique_rows(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(first index of each distinct row, inverse (N,)) of a 2-D float array, exact equality.
 
     Rows are compared bit for bit (``-0.0`` is normalised to ``0.0`` first). Each row is
-    hashed to one 64-bit integer (multiply-add over its words) so a 1-D sort finds the
+    hashed to one 64-bit integer (multiply-xor over its words) so a 1-D sort finds the
     groups; the grouping is then verified word by word and, on a hash collision, redone by
-    sorting the raw rows — the result is exact either way.
+    sorting the raw rows — the result is exact either way. Compiled (:func:`_group_rows`):
+    one pass per row instead of one numpy pass per column.
     """
     x = np.ascontiguousarray(x, dtype=float) + 0.0
     if x.shape[0] == 0:
         return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
     b = x.view(np.uint64)
-    h = np.full(len(b), 0x243F6A8885A308D3, dtype=np.uint64)
-    mult = np.uint64(0x9E3779B97F4A7C15)
-    for c in range(b.shape[1]):
-        h = (h ^ b[:, c]) * mult
-        h ^= h >> np.uint64(29)
-    _, first, inv = np.unique(h, return_index=True, return_inverse=True)
-    inv = inv.reshape(-1)
-    if np.array_equal(b[first][inv], b):
+    first, inv, same = _group_rows(b)
+    if same:
         return first, inv
     v = b.view(np.dtype((np.void, 8 * b.shape[1]))).ravel()
     _, first, inv = np.unique(v, return_index=True, return_inverse=True)
