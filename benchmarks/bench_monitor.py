@@ -7,13 +7,13 @@
 2. Per-cycle monitor update: wall time of the ``Monitor.process`` call that completes a
    cooling rest (segment validation, spike removal, behaviour posterior eqs. 4.7-4.8,
    remaining-life update eq. 4.10, health frames), without and with ``--state`` persistence
-   (two fsyncs per cycle). Target < 5 ms.
-3. Durable state per cycle at the store layer, K = 1 .. 512 packs of real state on one
-   monitor, four methods interleaved cycle by cycle: the whole-file rewrite of 0.1.0 (temp
-   file, fsync, rename, fsync of the directory), a journal record of the pack's whole state
-   per cycle (the journal before cycle records) with the tracker's joint dense (20 x 452
-   floats, as the tracker wrote it until it stored only its support) and as the tracker
-   writes it now, and the cycle record (the pack's fields and
+   (one journal commit per cycle). Target < 5 ms.
+3. Durable state per cycle at the store layer, K = 1 .. 512 packs of real state (a pack's
+   state half-way through its life) on one monitor, four methods interleaved cycle by cycle:
+   the whole-file rewrite of 0.1.0 (temp file, fsync, rename, fsync of the directory), a
+   journal record of the pack's whole state per cycle (the journal before cycle records) with
+   the tracker's joint dense (20 x 452 floats, as the tracker wrote it until it stored only
+   its support) and as the tracker writes it now, and the cycle record (the pack's fields and
    the tracker's input, one fdatasync; the rolling checkpoint's full records included when
    they fall due); group commit of a receive batch that completes a cycle of every pack;
    process-only durability without a flush. Target median < 5 ms, flat in K.
@@ -288,7 +288,11 @@ def main() -> int:
 
     trackers = TrackerIO(lambda: RemainingLifeTracker(model),
                          lambda st: RemainingLifeTracker.from_state(model, st))
-    template = read_state(tmp / "state", trackers)[1]
+    # a pack's state in mid-life (the remaining-life distribution still wide), as a rack holds
+    mid = Monitor(model, None, state_dir=tmp / "state-mid")
+    mid.run(frames[:len(frames) // 2])
+    mid.close()
+    template = read_state(tmp / "state-mid", trackers)[1]
     tracker = RemainingLifeTracker.from_state(model, template["tracker"])
     results["store"] = []
     for k in (1, 8, 64, 512):

@@ -16,10 +16,12 @@ receive FIFO would), and one :class:`onboard.monitor.Monitor` with ``--state`` (
 Per run: frames/s held (frames processed / wall time), frames dropped (sent - received),
 per-cycle latency p50/p95 (from the send of the frame that completes a cooling rest to the
 send of its PackHealth frame, the journal flush included), durable per-cycle cost (staging +
-commit time of each receive batch divided by the cycles it completes), RSS (after the
-bus-rate run; per pack: its growth during that run over K, and the growth over the smallest
-rack's per extra pack) and peak RSS. Each K runs in a fresh process (the producer is a thread
-of it, with the interpreter's switch interval at 0.1 ms). Baselines measured in the
+commit time of each receive batch divided by the cycles it completes), RSS after the
+bus-rate run and its peak, the peak after the flat-out flood (the unbounded queue's frames),
+and the RSS per pack once every pack is tracked (a segmenter and a tracker after one cycle
+each; in a 30 s window only some of 512 staggered packs finish a rest). Each K runs in a
+fresh process (the producer is a thread of it, with the interpreter's switch interval at
+0.1 ms). Baselines measured in the
 same run: today's method on the same frames at the bus rate (a full record of the pack's whole
 state journaled per cycle), and the cost of one 500-byte append + ``fdatasync`` in the state
 directory (the floor of any commit on this disk).
@@ -259,7 +261,24 @@ def run_rack(model: Any, frames: Frames, spec: RunSpec, root: Path) -> dict[str,
         "durable_mean_ms": float(dur.mean()) if len(dur) else None,
         "checkpoints": mon.store.journal.checkpoints if mon.store else 0,
         "rss_per_pack_kb": (rss1 - rss0) * 1024 / spec.packs, "rss_mb": rss1,
+        "maxrss_so_far_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
+
+
+def rack_memory(model: Any, k: int) -> dict[str, float]:
+    """RSS a monitor needs per pack once every one of ``k`` packs is tracked: its segmenter
+    and a tracker after one cycle (the bus-rate window reaches only some packs' first rest)."""
+    mon = Monitor(model, None, settings=MonitorSettings(heartbeat=False))
+    t = np.arange(60) * 30.0
+    v, e = 8.3 + 0.4 * np.exp(-t / 500.0), 35.0 - 0.002 * t
+    rss0 = _rss_mb()
+    for p in range(k):
+        pr = mon._pack(p)
+        pr.tracker = mon._new_tracker()
+        pr.tracker.update(t, v, e, 0)
+    rss1 = _rss_mb()
+    return {"tracked_rss_per_pack_kb": (rss1 - rss0) * 1024 / k,
+            "tracked_rss_mb": rss1}
 
 
 def _q(a: np.ndarray, q: float) -> float | None:
@@ -335,9 +354,11 @@ def run_packs(model_path: Path, lives_path: Path, k: int, args: argparse.Namespa
         rows.append(run_rack(model, frames, RunSpec(k, pace, full, window, args.rx_queue),
                              root))
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    mem = rack_memory(model, k)
     for r in rows:
         r["peak_rss_mb"] = peak
         r["fdatasync_500b_ms"] = floor
+        r.update(mem)
     shutil.rmtree(root, ignore_errors=True)
     return rows
 
@@ -353,8 +374,10 @@ def _print(k: int, rows: list[dict[str, Any]]) -> None:
     new, old = rows[0], rows[1]
     ratio = (old["durable_p50_ms"] / new["durable_p50_ms"]
              if new["durable_p50_ms"] and old["durable_p50_ms"] else math.nan)
-    print(f"K={k:3d} RSS {new['rss_mb']:.0f} MB after the run, {new['rss_per_pack_kb']:.0f} KB"
-          f" per pack (peak {new['peak_rss_mb']:.0f} MB); durable per cycle at the bus rate: "
+    print(f"K={k:3d} RSS {new['rss_mb']:.0f} MB after the bus-rate run (peak "
+          f"{new['maxrss_so_far_mb']:.0f} MB; {new['peak_rss_mb']:.0f} MB after the flat-out "
+          f"flood), {new['tracked_rss_per_pack_kb']:.0f} KB per pack with every pack tracked "
+          f"({new['tracked_rss_mb']:.0f} MB); durable per cycle at the bus rate: "
           f"cycle records {_fmt(new['durable_p50_ms'])} ms vs today's whole-state records "
           f"{_fmt(old['durable_p50_ms'])} ms (median; baseline / new = {ratio:.2f}); one "
           f"500-byte append + fdatasync here costs {new['fdatasync_500b_ms']:.2f} ms", flush=True)
@@ -402,13 +425,6 @@ def main() -> int:
         got = json.loads(out.read_text())
         _print(k, got)
         rows.extend(got)
-    ones = [r for r in rows if r["packs"] == min(ks) and r["pace"] == "bus"]
-    for r in rows:  # memory each extra pack costs, against the smallest rack's run
-        if r["pace"] == "bus" and not r["full_records"] and r["packs"] > min(ks) and ones:
-            marg = (r["rss_mb"] - ones[0]["rss_mb"]) * 1024 / (r["packs"] - min(ks))
-            r["rss_marginal_kb_per_pack"] = marg
-            print(f"K={r['packs']:3d} RSS per extra pack over K={min(ks)}: {marg:.0f} KB",
-                  flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps({"rows": rows, "rx_queue": args.rx_queue,
                                                "window_s": args.window_s,

@@ -14,8 +14,9 @@ Two small state machines, each O(1) per frame:
   phase started, carried in the payload -- so results never depend on the wall clock or on
   transport timestamps.
 
-Memory is bounded: a segmenter holds only the current rest, in preallocated arrays of
-``max_samples`` (a hard cap; a longer rest is rejected as ``too_long``).
+Memory is bounded: a segmenter holds only the current rest, in arrays that start at 128
+samples and double up to ``max_samples`` (a hard cap; a longer rest is rejected as
+``too_long``), so a rack of packs costs a few KB of buffer per pack, not ``max_samples``.
 
 Validation when a rest completes (vectorised, once per rest):
 
@@ -49,6 +50,7 @@ import numpy as np
 
 # Values of PackTelemetry.Phase (kestrel.dbc): 0 rest, 1 charge, 2 cool, 3 discharge, 4 dead.
 PHASE_COOL, PHASE_DEAD = 2, 4
+_FIRST_CAPACITY = 128  # samples; a stand rest has ~60, the buffers double up to max_samples
 
 
 @dataclass(frozen=True, slots=True)
@@ -192,7 +194,7 @@ class RestSegmenter:
     def __init__(self, pack_id: int, cfg: SegmenterConfig | None = None) -> None:
         self.cfg = cfg or SegmenterConfig()
         self.pack_id = pack_id
-        cap = self.cfg.max_samples
+        cap = min(self.cfg.max_samples, _FIRST_CAPACITY)
         self._t = np.empty(cap)
         self._v = np.empty(cap)
         self._e = np.empty(cap)
@@ -226,6 +228,8 @@ class RestSegmenter:
                 self._last_t = s.phase_time
                 if self._n < self.cfg.max_samples:
                     n = self._n
+                    if n == len(self._t):
+                        self._grow()
                     self._t[n] = s.phase_time
                     self._v[n] = s.voltage
                     self._e[n] = s.temperature
@@ -233,6 +237,15 @@ class RestSegmenter:
         elif s.phase == PHASE_DEAD:
             self.dead = True
         return done
+
+    def _grow(self) -> None:
+        """Double the rest buffers (up to ``max_samples``): amortised O(1) per sample."""
+        cap = min(2 * len(self._t), self.cfg.max_samples)
+        for name in ("_t", "_v", "_e"):
+            old = getattr(self, name)
+            new = np.empty(cap)
+            new[:len(old)] = old
+            setattr(self, name, new)
 
     def flush(self) -> CompletedRest | None:
         """End of input: an unfinished rest is not a completed cycle; drop it (returns None)."""
