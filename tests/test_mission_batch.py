@@ -10,9 +10,8 @@ from ground.batch.mfmc import MFMC, MFMCConfig
 from ground.batch.srm.search import SearchConfig
 from harness.experiments.mission_batch import DEFAULT_RHO, choose
 from harness.experiments.mission_batch_data import (
-    ACTION_HIGH,
-    ACTION_LOW,
     MissionSetup,
+    action_box,
     epsilon_pursuit,
     log_episodes,
     mfmc_ranges,
@@ -41,12 +40,13 @@ def test_mfmc_reproduces_a_logged_mission_episode_under_its_logging_policy():
     data = logged.transitions()
     low, high = mfmc_ranges(env)
     policy = _pursuit(env)
+    box = action_box(4.0)
     real = rollout_returns(setup, policy, range(4), 3)
     np.testing.assert_allclose(real, logged.returns())   # the behaviour is the policy
     for k, ep in enumerate(logged.episodes):
         one = data.subset(data.episode_ids == k)
         mfmc = MFMC(one, 1, len(ep), config=MFMCConfig(
-            state_low=low, state_high=high, action_low=ACTION_LOW, action_high=ACTION_HIGH))
+            state_low=low, state_high=high, action_low=box[0], action_high=box[1]))
         est = mfmc.evaluate(policy, ep.observations[:1])
         assert est.value == float(ep.rewards.sum())
         assert np.all(est.distances == 0.0)

@@ -46,11 +46,10 @@ from ground.planner.policies import (
 )
 from harness.experiments.ch5_stats import ci95
 from harness.experiments.mission_batch_data import (
-    ACTION_HIGH,
-    ACTION_LOW,
     Logged,
     MissionSetup,
     PlannerPolicy,
+    action_box,
     epsilon_pursuit,
     log_episodes,
     mfmc_ranges,
@@ -77,6 +76,7 @@ class HyperScale:
     episodes_per_run: int = 4
     depth: int = 3
     max_branches: int = 3
+    action_width: float = 4.0
 
 
 QUICK = HyperScale()
@@ -128,9 +128,10 @@ def run_experiment(setup: MissionSetup, scale: HyperScale, seed: int) -> dict:
                           epsilon_pursuit(scale.epsilon, env.config.cell_m))
     data = logged.transitions()
     low, high = mfmc_ranges(env)
+    a_low, a_high = action_box(scale.action_width)
     mfmc = MFMC(data, scale.n_stitched, scale.horizon,
-                config=MFMCConfig(state_low=low, state_high=high, action_low=ACTION_LOW,
-                                  action_high=ACTION_HIGH))
+                config=MFMCConfig(state_low=low, state_high=high, action_low=a_low,
+                                  action_high=a_high))
     rng = np.random.default_rng([seed, 1])
     starts = logged.start_states()[rng.choice(scale.n_log, scale.n_stitched, replace=False)]
     rbms = RBMS(lambda th: PlannerPolicy(dpgp_planner(th[0], env.config, scale, seed, logged),
@@ -177,6 +178,8 @@ def run_experiment(setup: MissionSetup, scale: HyperScale, seed: int) -> dict:
 
 def _scale(args: argparse.Namespace) -> HyperScale:
     scale = QUICK if args.quick else FULL
+    action_box(args.action_width)   # one-line error for a bad width
+    scale = replace(scale, action_width=float(args.action_width))
     if args.runs is not None:
         if args.runs < 2:
             raise InputError(f"--runs must be >= 2 for a confidence interval, got {args.runs}")
@@ -195,6 +198,8 @@ def cmd_mission_rbms(args: argparse.Namespace) -> int:
     cmd += [f"--seed {args.seed}"] + ([f"--runs {args.runs}"] if args.runs else [])
     if args.rhos:
         cmd.append("--rhos " + " ".join(str(r) for r in args.rhos))
+    if args.action_width != 4.0:
+        cmd.append(f"--action-width {args.action_width:g}")
     result["settings"]["command"] = " ".join(cmd)
     write_json_atomic(args.json, result, indent=1)
     if not args.quiet:
@@ -214,6 +219,8 @@ def register(subparsers) -> None:
     p.add_argument("--quick", action="store_true", help="small sizes (minutes)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", required=True, help="results file")
+    p.add_argument("--action-width", type=float, default=4.0,
+                   help="cells per axis normalising MFMC's action term (default 4: the box)")
     p.add_argument("--runs", type=int, help="paired real runs per setting (default 5)")
     p.add_argument("--rhos", type=float, nargs="+", help="grid of kernel.track_effect")
     p.set_defaults(func=cmd_mission_rbms)

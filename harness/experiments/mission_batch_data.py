@@ -19,13 +19,13 @@ MFMC's distance (eq. 5.5, range-normalised as in §5.3) over this state is
 
     Δ(s, s') = |Δh_x|/W + |Δh_y|/H + |Δx|/W + |Δy|/H + |Δv_x|/V + |Δv_y|/V
 
-    [+ |Δa_i|/4 + |Δa_j|/4]
+    [+ |Δa_i|/w + |Δa_j|/w]
 
 with W × H the mission region (1100 m × 400 m), V = 2·(2√2 cells = 141 m) the width of the
-displacement box per axis, and 4 cells the width of the action box [−2, 2] per axis (choices:
-the thesis has no mission state; fixed ranges keep Δ the same for every data size).
-:func:`mfmc_ranges` returns the state ranges, :data:`ACTION_LOW`/:data:`ACTION_HIGH` the
-action box.
+displacement box per axis, and w the action width in cells: w = 4, the width of the action
+box [−2, 2] (range normalisation as §5.3), or smaller to weigh an action mismatch more
+(choices: the thesis has no mission state; fixed ranges keep Δ the same for every data
+size). :func:`mfmc_ranges` returns the state ranges, :func:`action_box` the action's.
 
 :class:`PlannerPolicy` turns a mission planner (belief tracking + forward search) into a
 batch policy state → action: the planner's belief starts at the state's target position with
@@ -47,6 +47,7 @@ from firmware_sim.world.mission_env import MissionEnv
 from ground.batch.transitions import Episode, Transitions
 from ground.missions.runner import action_vectors
 from ground.planner.policies import SearchPlanner
+from kestrel.cli import InputError
 from kestrel.tracks.trajectory import Trajectory
 
 STATE_DIM = 6
@@ -89,6 +90,15 @@ def mfmc_ranges(env: MissionEnv) -> tuple[np.ndarray, np.ndarray]:
     low = np.array([x0, y0, x0, y0, -vmax, -vmax])
     high = np.array([x1, y1, x1, y1, vmax, vmax])
     return low, high
+
+
+def action_box(width: float) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) whose width normalises MFMC's action term: ``width`` cells per axis (4 =
+    the action box [−2, 2]; smaller weighs a mismatch of the action more against one of the
+    state)."""
+    if not width > 0:
+        raise InputError(f"the action width must be > 0 cells, got {width}")
+    return np.full(2, -0.5 * width), np.full(2, 0.5 * width)
 
 
 def pursuit_index(state: np.ndarray, acts: list, cell_m: float) -> int:

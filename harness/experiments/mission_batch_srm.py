@@ -39,9 +39,8 @@ from ground.missions.runner import fly_episode
 from ground.planner.policies import PredictorOptions, geometry_from_config, make_planner
 from harness.experiments.ch5_stats import ci95
 from harness.experiments.mission_batch_data import (
-    ACTION_HIGH,
-    ACTION_LOW,
     MissionSetup,
+    action_box,
     epsilon_pursuit,
     log_episodes,
     mfmc_ranges,
@@ -69,6 +68,7 @@ class SRMScale:
     planner_episodes: int = 4
     n_sign_draws: int = 10
     delta: float = 0.05
+    action_width: float = 4.0
     search: SearchConfig = SearchConfig(n_restarts=16, local_rounds=4, local_moves=8,
                                         sup_rounds=2, sup_moves=4)
 
@@ -96,8 +96,9 @@ def run_cell(setup: MissionSetup, scale: SRMScale, n_data: int, trial: int, seed
     if p < 1:
         raise InputError(f"N = {n_data} logged episodes give no stitched episode; use N >= 2")
     low, high = mfmc_ranges(env)
+    a_low, a_high = action_box(scale.action_width)
     mfmc = MFMC(data, p, scale.horizon, config=MFMCConfig(
-        state_low=low, state_high=high, action_low=ACTION_LOW, action_high=ACTION_HIGH))
+        state_low=low, state_high=high, action_low=a_low, action_high=a_high))
     starts = logged.start_states()[:p]
     rr = (-10.0 * scale.horizon, 100.0)
     fit_seed = seed + 7919 * trial + n_data
@@ -108,11 +109,15 @@ def run_cell(setup: MissionSetup, scale: SRMScale, n_data: int, trial: int, seed
     eval_seed = seed + EVAL_SEED_OFFSET
     true_srm = rollout_returns(setup, srm.policy_, eval_eps, eval_seed)
     true_mr = rollout_returns(setup, mr.policy_, eval_eps, eval_seed)
+    # how MFMC stitched the chosen policy's episodes: transitions used and Σ_t δ_t per episode
+    check = mfmc.evaluate(srm.policy_, starts)
     return {"n_data": n_data, "trial": trial, "transitions": len(data), "n_stitched": p,
             "k_hat": srm.k_, "srm_bound": srm.bound_, "classes": [c.as_dict() for c in
                                                                   srm.classes_],
             "srm_true": float(true_srm.mean()), "mr_true": float(true_mr.mean()),
-            "mr_mfmc": mr.value_, "srm_mfmc": srm.classes_[srm.k_].terms.as_dict()}
+            "mr_mfmc": mr.value_, "srm_mfmc": srm.classes_[srm.k_].terms.as_dict(),
+            "srm_stitch": {"mean_length": float(check.episode_lengths.mean()),
+                           "mean_distance": float(check.distances.sum(axis=1).mean())}}
 
 
 def planner_returns(setup: MissionSetup, scale: SRMScale, seed: int) -> list[float]:
@@ -152,6 +157,8 @@ def run_experiment(setup: MissionSetup, scale: SRMScale, seed: int) -> dict:
 
 def _scale(args: argparse.Namespace) -> SRMScale:
     scale = QUICK if args.quick else FULL
+    action_box(args.action_width)   # one-line error for a bad width
+    scale = replace(scale, action_width=float(args.action_width))
     if args.sizes:
         if min(args.sizes) < 2:
             raise InputError("--sizes must be >= 2 episodes")
@@ -171,6 +178,8 @@ def cmd_mission_srm(args: argparse.Namespace) -> int:
         cmd.append("--sizes " + " ".join(str(n) for n in args.sizes))
     if args.trials is not None:
         cmd.append(f"--trials {args.trials}")
+    if args.action_width != 4.0:
+        cmd.append(f"--action-width {args.action_width:g}")
     result["settings"]["command"] = " ".join(cmd)
     write_json_atomic(args.json, result, indent=1)
     if not args.quiet:
@@ -190,6 +199,8 @@ def register(subparsers) -> None:
     p.add_argument("--quick", action="store_true", help="small sizes (minutes)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", required=True, help="results file")
+    p.add_argument("--action-width", type=float, default=4.0,
+                   help="cells per axis normalising MFMC's action term (default 4: the box)")
     p.add_argument("--sizes", type=int, nargs="+", help="data sizes N (logged episodes)")
     p.add_argument("--trials", type=int, help="trials per N")
     p.set_defaults(func=cmd_mission_srm)
