@@ -1,5 +1,6 @@
-"""DPGP on novel routes: the velocity-continuing new-pattern term against the thesis's
-zero-mean one and against constant velocity.
+"""DPGP on novel routes: the default predictor (recent-window weights, velocity-continuing
+new-pattern term) against the whole-history weights, the thesis's predictor and constant
+velocity.
 
     python benchmarks/novel_routes_eval.py --model M.npz --train TRAIN.csv --test TEST.csv \
         --radius 500 --max-test 40 --json out.json [--all]
@@ -7,8 +8,11 @@ zero-mean one and against constant velocity.
 ``--model`` is a ``ground train`` file fitted on exactly ``--train``. The test set is the
 test trips that start or end more than ``--radius`` m from every training fix
 (:func:`ground.motion.novelty.novel_routes`; ``--all`` keeps every test trip), at most
-``--max-test`` of them drawn with seed 1. Prints ADE (m) and the fraction inside the 95 %
-ellipse at 1, 5, 10, 15 and 20 minutes.
+``--max-test`` of them drawn with seed 1. Prints ADE (m), its ratio to constant velocity's
+and the fraction inside the 95 % ellipse at 1, 5, 10, 15 and 20 minutes. The rows:
+``dpgp`` the model as saved (its defaults), ``dpgp_history_weights`` with
+``prediction.weight_window=0`` (eqs. 3.8–3.9 on the whole history), ``dpgp_thesis`` also with
+the zero-mean new-pattern term left out (the thesis's §3.2.2 predictor).
 """
 
 from __future__ import annotations
@@ -43,22 +47,28 @@ def main() -> None:
     if len(test) > a.max_test:
         rng = np.random.default_rng(1)
         test = [test[i] for i in sorted(rng.choice(len(test), a.max_test, replace=False))]
-    new, old = load_model(a.model), load_model(a.model)
-    old.prediction = dataclasses.replace(old.prediction, new_pattern_mean="zero",
-                                         include_new=False)
+    variants = {
+        "dpgp_history_weights": {"weight_window": 0},
+        "dpgp_thesis": {"weight_window": 0, "new_pattern_mean": "zero", "include_new": False},
+    }
     doc = run_predict_eval(train, test, HORIZONS, EvalConfig(methods=("dpgp", "cv", "knnv")),
-                           models={"dpgp": new})
-    doc["methods"]["dpgp_thesis_new_term"] = run_predict_eval(
-        train, test, HORIZONS, EvalConfig(methods=("dpgp",)), models={"dpgp": old}
-    )["methods"]["dpgp"]
+                           models={"dpgp": load_model(a.model)})
+    for name, changes in variants.items():
+        m = load_model(a.model)
+        m.prediction = dataclasses.replace(m.prediction, **changes)
+        doc["methods"][name] = run_predict_eval(
+            train, test, HORIZONS, EvalConfig(methods=("dpgp",)), models={"dpgp": m}
+        )["methods"]["dpgp"]
     doc["radius_m"] = None if a.all else a.radius
     with open(a.json, "w") as f:
         json.dump(doc, f, indent=1)
     print(f"{doc['n_tracks']} trips, {doc['n_cuts']} cuts")
+    cv = doc["methods"]["cv"]["ade"]
     for k, m in doc["methods"].items():
         ade = " ".join(f"{m['ade'][str(h)]:6.0f}" for h in HORIZONS)
+        ratio = " ".join(f"{m['ade'][str(h)] / cv[str(h)]:.3f}" for h in HORIZONS)
         cov = " ".join(f"{m['inside95'][str(h)]:.2f}" for h in HORIZONS) if "inside95" in m else ""
-        print(f"{k:22s} {ade}   {cov}")
+        print(f"{k:22s} {ade}   {ratio}   {cov}")
 
 
 if __name__ == "__main__":

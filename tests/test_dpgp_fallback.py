@@ -18,7 +18,7 @@ from ground.motion.dpgp.fallback import (
     window_log_evidence,
 )
 from ground.motion.dpgp.options import PredictionOptions
-from ground.motion.dpgp.recent import own_tuples, recent_log_weights
+from ground.motion.dpgp.recent import own_motion_hyp, own_tuples, recent_log_weights
 from ground.motion.gp import se_kernel
 from kestrel.tracks.trajectory import Trajectory
 
@@ -181,7 +181,11 @@ def test_recent_weights_match_brute_force() -> None:
             Xw, Yw, Xc, Yc, np.exp(p.log_hyp), "joint", gc, cfg.rho))
     ctx = own_tuples(q, cfg.prediction.velocity_fixes, cfg.dt,
                      skip=cfg.prediction.weight_window - 1)
-    want.append(np.log(st.alpha) + _brute_window_evidence(ctx, (Xw, Yw), st.prior_median))
+    hyp = own_motion_hyp(cfg, st)
+    speed = np.median(np.hypot(*np.concatenate(st.Y).T))
+    assert hyp[0, 2] == pytest.approx(3 * np.median(np.concatenate(st.dts)) * speed)
+    np.testing.assert_array_equal(hyp[:, :2], st.prior_median[:, :2])
+    want.append(np.log(st.alpha) + _brute_window_evidence(ctx, (Xw, Yw), hyp))
     np.testing.assert_allclose(lw, want, atol=1e-3)
 
 

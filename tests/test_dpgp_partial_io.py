@@ -257,3 +257,39 @@ def test_every_state_field_declares_how_it_is_stored() -> None:
 
     for f in dataclasses.fields(DPGPState):
         assert f.metadata.get("io") in IO_KINDS, f.name
+
+
+def test_resampling_step_is_chosen_from_the_data() -> None:
+    from ground.motion.dpgp.step import choose_dt, nice_floor
+
+    rng = np.random.default_rng(0)
+    regular = [Trajectory(f"r{k}", np.cumsum(10 * (1 + 0.25 * rng.uniform(-1, 1, 30))),
+                          rng.normal(0, 1, (30, 2))) for k in range(3)]
+    assert choose_dt(regular) is None            # jitter, no gaps: raw fixes
+    gappy = [Trajectory(f"g{k}", np.cumsum(np.where(rng.random(30) < 0.2, 200.0, 69.0)),
+                        rng.normal(0, 1, (30, 2))) for k in range(3)]
+    assert choose_dt(gappy) == 20.0               # a third of 69 s, rounded down
+    assert [nice_floor(x) for x in (0.7, 3.0, 23.0, 99.0)] == [0.5, 2.0, 20.0, 50.0]
+    m = make(n_sweeps=0, random_state=0).fit(gappy)
+    assert m.resample_dt_ == 20.0 and m.dt_ == 20.0
+    assert make(n_sweeps=0, dt=None).fit(gappy).resample_dt_ is None
+
+
+def test_fit_holds_out_tracks_and_stores_a_conformal_scale(tmp_path) -> None:
+    from ground.motion.dpgp.conformal import holdout_split
+
+    trajs, _ = crossing_flows(35, seed=0, n=6)
+    m = make(n_sweeps=0, random_state=0).fit(trajs)
+    _, held = holdout_split(70, 0.1, 100, 0)                      # seeded: 7 of 70
+    assert len(held) == 7 and set(m.track_ids_) == {t.track_id for i, t in enumerate(trajs)
+                                                     if i not in set(held.tolist())}
+    cal = m.calibration_
+    assert cal is not None and m.state_.calibration["n_tracks"] == 7
+    m2 = load_model(save_model(m, tmp_path / "m.npz"))
+    assert m2.state_.calibration == m.state_.calibration
+    p = m2.propagate(np.zeros(2), np.eye(2), None, 5.0, 3)[1]
+    m2.state_.calibration = None
+    q = m2.propagate(np.zeros(2), np.eye(2), None, 5.0, 3)[1]
+    np.testing.assert_allclose(p, q * cal.scale_at(5.0 * np.arange(1, 4))[:, None, None])
+    assert len(holdout_split(70, 0.0, 100, 0)[1]) == 0             # calibration_fraction=0
+    assert len(holdout_split(60, 0.1, 100, 0)[1]) == 0             # 6 < 7: none held out

@@ -112,6 +112,32 @@ def test_train_then_eval_with_model(blocks_files, tmp_path: Path) -> None:
     assert json.loads(out.read_text())["methods"]["dpgp"]["fit_s"] == 0.0
 
 
+def test_calibrate_stores_a_scale_from_tracks_the_model_did_not_see(tmp_path: Path) -> None:
+    trajs, _ = get_scenario("blocks").generate(20, seed=3)
+    train, held = tmp_path / "train.csv", tmp_path / "all.csv"
+    write_tracks(train, trajs[:8])
+    write_tracks(held, trajs)                  # the 8 training tracks are left out
+    model, out = tmp_path / "m.npz", tmp_path / "c.npz"
+    assert main(["train", "--tracks", str(train), "--out", str(model), "--sweeps", "1",
+                 "--quiet"]) == 0
+    from ground.motion.model_io import load_model
+
+    assert load_model(model).calibration_ is None     # too few tracks to hold any out
+    assert main(["calibrate", "--model", str(model), "--tracks", str(held), "--out",
+                 str(out), "--quiet"]) == 0
+    m = load_model(out)
+    cal = m.calibration_
+    assert cal is not None and m.state_.calibration["n_tracks"] == 12
+    assert np.all(cal.scale > 0) and np.all(cal.n >= 19)
+    h = np.array([60.0, 120.0])
+    raw = load_model(model).predict(trajs[9].until(trajs[9].t[5]), h)
+    got = m.predict(trajs[9].until(trajs[9].t[5]), h)
+    np.testing.assert_allclose(got.mean, raw.mean)
+    np.testing.assert_allclose(got.cov, raw.cov * cal.scale_at(h)[:, None, None])
+    assert main(["calibrate", "--model", str(model), "--tracks", str(train), "--out",
+                 str(out), "--quiet"]) == 2        # every track was a training track
+
+
 def test_eval_averages_several_model_files(blocks_files, tmp_path: Path) -> None:
     """``--dpgp-model`` repeated: the saved chains are averaged (DPGPChains.from_models),
     and the JSON names them; models trained on other tracks give a one-line error."""

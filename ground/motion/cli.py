@@ -1,8 +1,11 @@
-"""``ground`` motion-model commands: train, predict-eval, clusters, tracks-from-ais.
+"""``ground`` motion-model commands: train, calibrate, predict-eval, clusters, tracks-from-ais.
 
 - ``ground train --tracks FILE --out MODEL [--seed S] [--sweeps N] [--chains C]`` — fit a
   DPGP (thesis §3.2.2, Algorithm 1) and save the versioned model file (C chains: one file
   each, fitted as the tasks of one sweep, ``--jobs J`` / ``--ray``: :mod:`kestrel.executor`).
+- ``ground calibrate --model MODEL --tracks FILE [--max-tracks N] [--seed K] --out MODEL``
+  — store a split-conformal covariance scale fitted on tracks the model was not trained on
+  (:mod:`ground.motion.dpgp.conformal`; ``train`` stores one from its own hold-out).
 - ``ground predict-eval --train FILE --test FILE --horizons 60,300,600,1200
   [--methods dpgp,markov,knn,knnv,gp,pursuit,cv] [--seed S] --json OUT [--plots DIR]
   [--cuts N] [--chains C [--jobs J] [--ray auto|local|ADDRESS]] [--calibration FILE]`` — the
@@ -63,6 +66,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_executor_options(p, what="chains")
     add_dpgp_argument(p)
     p.set_defaults(func=_train)
+
+    p = sub.add_parser("calibrate", parents=[co],
+                       help="store a split-conformal covariance scale in a DPGP model file")
+    p.add_argument("--model", required=True, help="model file (from `ground train`)")
+    p.add_argument("--tracks", required=True,
+                   help="trajectory CSV; tracks the model was trained on are left out")
+    p.add_argument("--max-tracks", type=int, default=100, metavar="N",
+                   help="calibrate on a seeded random subset of at most N of the others")
+    p.add_argument("--seed", type=int, default=0, help="seed of the --max-tracks draw")
+    p.add_argument("--out", required=True, help="model file to write (may be --model)")
+    p.set_defaults(func=_calibrate)
 
     p = sub.add_parser("predict-eval", parents=[co],
                        help="benchmark DPGP and baselines on held-out tracks")
@@ -235,6 +249,31 @@ def _train(args: argparse.Namespace) -> int:
         if not args.quiet:
             sys.stderr.write(f"trained DPGP on {len(tracks)} tracks: {model.n_patterns_} "
                              f"patterns → {path}\n")
+    return 0
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    """``ground calibrate``: the stored scale of :mod:`ground.motion.dpgp.conformal`, fitted
+    on tracks of ``--tracks`` whose ids the model was not trained on."""
+    from kestrel.tracks.track_csv import read_tracks
+
+    _require_dpgp()
+    from ground.motion.model_io import load_model, save_model
+
+    model = load_model(args.model)
+    seen = set(model.track_ids_)
+    held = [t for t in read_tracks(args.tracks) if str(t.track_id) not in seen]
+    held = _subset(held, args.max_tracks, args.seed, "tracks")
+    try:
+        model.calibrate(held)
+    except ValueError as exc:
+        raise InputError(f"--tracks: {exc}") from None
+    save_model(model, args.out)
+    if not args.quiet:
+        cal = model.calibration_
+        scales = ", ".join(f"{h:.0f} s ×{c:.2f}" for h, c in zip(cal.horizons_s, cal.scale,
+                                                                   strict=True))
+        sys.stderr.write(f"calibrated on {len(held)} held-out tracks: {scales} → {args.out}\n")
     return 0
 
 

@@ -49,6 +49,21 @@ CHI2_2_95 = chi2_2_ppf(0.95)   # 5.991
 DEFAULT_METHODS = ("dpgp", "markov", "knn", "knnv", "gp", "pursuit", "cv")
 
 
+def model_facts(model: object) -> dict:
+    """What a fitted DPGP (or each chain of a :class:`~ground.motion.chains.DPGPChains`)
+    chose from the data, for the results JSON: the resampling step (``resample_dt_s``, None
+    for raw fixes), the integration step and the stored split-conformal scales
+    (:mod:`ground.motion.dpgp.conformal`); empty for other methods."""
+    chains = getattr(model, "chains_", None)
+    models = list(chains) if chains else [model]
+    if not all(hasattr(m, "resample_dt_") for m in models):
+        return {}
+    out = {"resample_dt_s": [m.resample_dt_ for m in models],
+           "integration_dt_s": [m.dt_ for m in models],
+           "stored_calibration": [m.state_.calibration for m in models]}
+    return out if chains else {k: v[0] for k, v in out.items()}
+
+
 def make_method(name: str, seed: int | None = None, dpgp_kwargs: dict | None = None):
     """A fresh, unfitted model for method ``name`` (see module docstring)."""
     from ground.motion import baselines as b
@@ -311,6 +326,7 @@ def run_predict_eval(
                                                        quiet=quiet))
         out["methods"][name] = summarise(res)
         out["methods"][name]["prefitted"] = pre
+        out["methods"][name].update(model_facts(model))
         if cal_cuts and res.has_cov:
             log.info("calibrating %s", name)
             cres = evaluate_method(

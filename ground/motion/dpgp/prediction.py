@@ -28,6 +28,7 @@ from ground.motion.base import Prediction
 from ground.motion.dpgp.fallback import propagate_velocity_prior
 from ground.motion.dpgp.likelihoods import ALL_POINTS, nearest
 from ground.motion.dpgp.options import Settings
+from ground.motion.dpgp.recent import own_motion_hyp
 from ground.motion.dpgp.state import DPGPState, Pattern
 from ground.motion.dpgp.tuples import descriptor
 from ground.motion.moment_matching import (
@@ -221,7 +222,8 @@ def predict_grid(cfg: Settings, st: DPGPState, x0: np.ndarray, w: np.ndarray,
     the history's last tuples ``hist``) by :func:`propagate_grid` and, when ``w`` (K+1,) has a
     new-pattern weight and ``prediction.new_pattern_mean="velocity"``, the new pattern by
     :func:`~ground.motion.dpgp.fallback.propagate_velocity_prior` conditioned on the tuples
-    ``own`` (default ``hist``), mixed with the weights
+    ``own`` (default ``hist``) with the hyperparameters of
+    :func:`~ground.motion.dpgp.recent.own_motion_hyp`, mixed with the weights
     (eq. 3.8; components below ``WEIGHT_FLOOR`` dropped as in :func:`components`)."""
     K = len(st.order)
     zero = np.zeros((2, 2))
@@ -238,7 +240,7 @@ def predict_grid(cfg: Settings, st: DPGPState, x0: np.ndarray, w: np.ndarray,
     if keep[K]:
         ox, oy = hist if own is None else own
         parts.append((float(w[K]), *propagate_velocity_prior(
-            x0, ox, oy, st.prior_median, dts, cfg.prediction.include_noise)))
+            x0, ox, oy, own_motion_hyp(cfg, st), dts, cfg.prediction.include_noise)))
     if len(parts) == 1:
         return parts[0][1], parts[0][2]
     return mix_gaussians(np.array([p[0] for p in parts]), np.stack([p[1] for p in parts]),

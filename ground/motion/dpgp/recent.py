@@ -20,7 +20,8 @@ the window's derivatives given the pattern's members (its N_max nearest to the w
 before the window are *not* conditioned on: with them, any pattern whose data lie far from
 the target would, through the GP's own correlation, "predict" the window from the context as
 well as the velocity term does, and win on its prior weight ``n_j ≫ α``. Eq. R.2 is the
-new-pattern term of :mod:`ground.motion.dpgp.fallback` (its eq. F.1): the prior mean
+new-pattern term of :mod:`ground.motion.dpgp.fallback` (its eq. F.1, with the hyperparameters
+of :func:`own_motion_hyp`): the prior mean
 continues the velocity that the context ``y_c``, the tuples of the
 ``prediction.velocity_fixes`` fixes up to the window's first one, implies (the velocity the
 target showed just before the window). When no learned flow explains the recent derivatives,
@@ -40,6 +41,26 @@ from ground.motion.dpgp.options import Settings
 from ground.motion.dpgp.state import DPGPState
 from ground.motion.dpgp.tuples import descriptor, prepare
 from kestrel.tracks.trajectory import Trajectory
+
+
+def own_motion_hyp(cfg: Settings, st: DPGPState) -> np.ndarray:
+    """Hyperparameters (2, 4) of the velocity-continuing term (eqs. R.2 and F.1, and its
+    prediction): σ_f and σ_n at the new pattern's prior median, and both length scales the
+    distance a target covers over the weight window, ``(weight_window − 1)`` median sampling
+    intervals at the median speed of the training tuples. Kestrel's choice: the term models
+    the target's own velocity, which may vary on the scale of the stretch it is judged on;
+    the prior median's length scale (a fraction of the data's extent) made it a rigid
+    constant velocity that any change of speed within the window refuted."""
+    hyp = np.array(st.prior_median, float)
+    dts = np.concatenate(st.dts) if st.dts else np.zeros(0)
+    speeds = np.hypot(*np.concatenate(st.Y).T) if st.Y and sum(map(len, st.Y)) else []
+    if len(dts) and len(speeds):
+        # ℓ = (w − 1) · median Δt · median |ẋ|
+        ell = max(cfg.prediction.weight_window - 1, 1) * float(np.median(dts)) \
+            * float(np.median(speeds))
+        if ell > 0:
+            hyp[:, 2:] = ell
+    return hyp
 
 
 def own_tuples(traj: Trajectory, n_fixes: int, dt: float | None, skip: int = 0
@@ -75,7 +96,7 @@ def recent_log_weights(cfg: Settings, st: DPGPState, history: Trajectory) -> np.
         # eq. R.1: log n_j + log l(b_j; y_w)
         lw[j] = np.log(sizes[j]) + loglik(cfg, st, Xw, Yw, desc, st.patterns[lab], None)
     # eq. R.2: log α + log p(y_w | new, y_c)
-    lw[-1] = np.log(st.alpha) + window_log_evidence(ctx, (Xw, Yw), st.prior_median)
+    lw[-1] = np.log(st.alpha) + window_log_evidence(ctx, (Xw, Yw), own_motion_hyp(cfg, st))
     return lw
 
 
