@@ -50,7 +50,6 @@ from ground.planner.policies import SearchPlanner
 from kestrel.cli import InputError
 from kestrel.tracks.trajectory import Trajectory
 
-STATE_DIM = 6
 ACTION_LOW = np.array([-2.0, -2.0])
 ACTION_HIGH = np.array([2.0, 2.0])
 TRACK_ID = "target"
