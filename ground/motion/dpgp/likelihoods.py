@@ -16,7 +16,23 @@ traj_distance`) are conditioned on, so one likelihood costs at most ``O((n_max·
 Deviation (cost bound on long tracks): above ``max_cond_points`` points each of them is
 thinned to every k-th point. A pattern whose points all lie more than ``FAR_W`` = 7 length
 scales (per axis) from the query cannot influence it (kernel values < 2·10⁻¹¹ σ²); its
-likelihood is then the GP prior predictive, computed without conditioning.
+likelihood is then the GP prior predictive, computed without conditioning; those of all such
+patterns are evaluated together (:func:`logliks`, the same numbers bit for bit).
+
+Query cap (deviation, cost bound on long trajectories). A trajectory with more than
+``QUERY_CAP`` = 50 flow tuples enters eqs. 3.3 and 3.9 through every k-th tuple,
+``k = ⌈m / QUERY_CAP⌉``, and the log-likelihood is multiplied by k::
+
+    log l(b_j; t) ≈ k · log p(y_t[::k] | pattern j)
+
+(the pseudo-likelihood :func:`cluster_logml` already uses for split–merge). The cost of one
+likelihood is then bounded by the caps on both sides, ``O(n² q + n q² + q³)`` with
+``n ≤ max_cond_points`` and ``q ≤ QUERY_CAP``, instead of growing with the cube of the
+trajectory's length; trajectories of at most 50 tuples are unchanged. Resampled AIS tracks
+(``dt="auto"``: 20 s on New York Harbor, a third of the fix interval) carry three or four
+interpolated tuples per chord between fixes, so every k-th tuple keeps most of what a track
+says about its pattern. The kept tuples are the same in every path (far, cached
+leave-self-out, N_max nearest) and in eq. 3.9, so eqs. 3.8–3.9 compare like with like.
 
 Every function takes the resolved :class:`~ground.motion.dpgp.options.Settings` and the
 model's :class:`~ground.motion.dpgp.state.DPGPState`.
