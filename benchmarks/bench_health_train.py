@@ -10,12 +10,14 @@ against baselines measured in the same run:
 * training vs the k-means baseline (k = 50, 10 restarts) fitted on the same cycles;
 * the vectorised likelihood matrix (all trajectories × all behaviours, what one Gibbs sweep
   uses) vs a naive per-trajectory, per-behaviour evaluation from the raw samples.
+Also the tracker's state size (what the monitor journals per pack) against the full joint.
 Targets: training < 60 s, per-cycle update < 5 ms.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import tempfile
@@ -27,6 +29,7 @@ from onboard.health.baselines import KMeansBaseline
 from onboard.health.data import load_dataset, remaining_lives
 from onboard.health.dpmixture import CoolingBehaviourModel
 from onboard.health.life import RemainingLifeTracker
+from onboard.health.stages import StageTable
 
 
 def get_data(args: argparse.Namespace):
@@ -119,6 +122,16 @@ def main() -> int:
     print(f"tracker update per cycle (classify + filter, pack {pack}, {len(mine)} cycles): "
           f"median {np.median(times_ms):.2f} ms, p99 {np.percentile(times_ms, 99):.2f} ms  "
           f"[target < 5 ms]")
+    state = json.dumps(tracker.to_state())
+    dense = json.dumps(tracker.joint.tolist())
+    print(f"tracker state: {len(state) / 1e3:.1f} KB JSON (the joint on its support); the full "
+          f"(M+1) x G joint as JSON lists {len(dense) / 1e3:.0f} KB; ratio "
+          f"{len(dense) / len(state):.0f}x")
+    t0 = time.perf_counter()
+    StageTable(*StageTable.of(model).members(), n_behaviours=model.n_behaviours_,
+               alpha=model.alpha_, size=len(model.life_grid_), sigma_l=model.sigma_l)
+    print(f"life-stage table (once per model, shared by the packs' trackers): "
+          f"{time.perf_counter() - t0:.2f} s")
     ok = t_train < 60 and np.median(times_ms) < 5
     print("targets met" if ok else "TARGETS NOT MET")
     return 0 if ok else 1

@@ -81,9 +81,15 @@ def test_cli_evaluate_nested(stands: list[Path], tmp_path: Path) -> None:
     assert across["dp"]["mae_lt100"]["mean"] < across["naive"]["mae_lt100"]["mean"]
     # cached training jobs are reused: a second run gives the same numbers
     out2 = tmp_path / "n2.json"
-    assert main([*args[:1], "--json", str(out2), *args[3:]]) == 0
+    plots = tmp_path / "plots"
+    assert main([*args[:1], "--json", str(out2), *args[3:], "--plots", str(plots)]) == 0
     again = json.loads(out2.read_text())["across_stands"]["methods"]
     assert again["dp"]["mae_all"] == across["dp"]["mae_all"]
+    for f in ("fig4_5_mae_nested.png", "fig4_6_replacement_nested.png", "fig4_7_roc_nested.png",
+              "pit_stand0.png"):
+        assert (plots / f).stat().st_size > 1000
+    curve = st["methods"]["dp"]["mae_by_remaining"]
+    assert len(curve) == 16 and curve[0] is not None and curve[-1] is None
     assert main(["evaluate-nested", "--stand", str(tmp_path / "nope"), "--json",
                  str(tmp_path / "x.json")]) == 2
     assert np.isfinite(res["wall_s"])

@@ -64,7 +64,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="train the DP model on every S-th cycle of each pack (default 3)")
     add_executor_options(p, what="training jobs")
     p.add_argument("--cache", help="directory caching each training job's results (.npz)")
-    p.add_argument("--plots", help="directory for PIT histograms, one PNG per stand")
+    p.add_argument("--plots", help="directory for PIT histograms (one PNG per stand) and "
+                   "Figs. 4-5..4-7 over stands")
     p.set_defaults(func=cmd_evaluate_nested)
     p = sub.add_parser("alert-check", parents=[common],
                        help="first replacement alert against death for every pack of a stand",
@@ -173,10 +174,11 @@ def cmd_evaluate_nested(args: argparse.Namespace) -> int:
                                                 quiet=args.quiet))
     _write_json_atomic(args.json, out)
     if args.plots:
-        from onboard.health.plots import plot_pit
+        from onboard.health.plots import plot_nested, plot_pit
 
         for i, st in enumerate(out["stands"].values()):
             plot_pit(st, os.path.join(args.plots, f"pit_stand{i}.png"))
+        plot_nested(out, args.plots)
     if not args.quiet:
         for name, m in out["across_stands"]["methods"].items():
             cells = " ".join(f"{k}={_fmt_ci(m[k])}" for k in

@@ -21,6 +21,10 @@ w_new = α / (N + α) (p(l | new) = pooled training distribution, as in
 
     q(j | l) = w_j p(l | j) / Σ_k w_k p(l | k)
 
+The HMM filter can instead take q(j | l, c) of :mod:`~onboard.health.stages`, the same
+construction over the behaviour's members of about the pack's age c (the default of the
+tracker and the evaluation); every formula below then reads q(j | l_t, c_t).
+
 *Evidence.* The model's posterior over behaviours for one curve is p(j | x) ∝ w_j p(x | j)
 (eqs. 4.7/4.8), so p(x | j) ∝ p(j | x) / w_j.
 
@@ -141,36 +145,71 @@ def _checked_cycles(cycles: Sequence[int] | np.ndarray) -> np.ndarray:
     return cyc
 
 
-def hmm_start(lm: LifeModel, q: np.ndarray, cycle: int) -> np.ndarray:
-    """Joint p(j, l | alive at ``cycle``) = q(j | l) p(l | alive at cycle) [M+1, G]."""
-    return q * survival_prior(lm.total_pmf, int(cycle))[None, :]
+EVIDENCE_FLOOR = 1e-12
+"""Behaviours whose evidence p(x_t | j) is below this fraction of the best one's are given none
+(kestrel's choice: their posterior share would be below ~1e-12 anyway). The joint then lives on
+a few behaviours per cycle, which makes one step cost O(k G) for k behaviours in play instead
+of O((M+1) G)."""
 
 
-def hmm_step(lm: LifeModel, q: np.ndarray, state: np.ndarray | None, delta: int, cycle: int,
+@dataclass(frozen=True)
+class HmmState:
+    """a_t(j, l) on the behaviours ``rows`` (sorted) that hold mass: ``block`` [len(rows), G],
+    summing to 1; every other behaviour has a_t(j, ·) = 0."""
+
+    rows: np.ndarray
+    block: np.ndarray
+
+    def dense(self, n_rows: int) -> np.ndarray:
+        """The full joint [n_rows, G]."""
+        out = np.zeros((n_rows, self.block.shape[1]))
+        out[self.rows] = self.block
+        return out
+
+    @classmethod
+    def from_dense(cls, joint: np.ndarray) -> HmmState:
+        rows = np.flatnonzero(joint.any(axis=1))
+        return cls(rows, np.array(joint[rows], float))
+
+    def marginal(self) -> np.ndarray:
+        """p(l_t | x_{1:t}) = Σ_j a_t(j, l)."""
+        return self.block.sum(axis=0)
+
+
+def hmm_step(lm: LifeModel, q: np.ndarray, state: HmmState | None, delta: int, cycle: int,
              evidence: np.ndarray, persistence: float, mixing: float = DEFAULT_MIXING
-             ) -> np.ndarray:
-    """One predict + update of the behaviour HMM (module docstring) → normalised a_t [M+1, G].
+             ) -> HmmState:
+    """One predict + update of the behaviour HMM (module docstring) → normalised a_t.
 
     ``state`` is a_{t−1} (None at the first cycle), ``delta`` = c_t − c_{t−1}, ``evidence``
-    p(x_t | j) [M+1] up to a constant.
-    """
-    restart = hmm_start(lm, q, cycle)
-    if state is None:
-        pred = restart
-    else:
-        shifted = shift_survivors(state, int(delta))
+    p(x_t | j) [M+1] up to a constant; only the behaviours with evidence (``EVIDENCE_FLOOR``)
+    are predicted, the update zeroes the others."""
+    top = float(np.max(evidence))
+    rows = np.flatnonzero(evidence >= EVIDENCE_FLOOR * top) if top > 0 \
+        else np.arange(len(evidence))
+    # restart: q(j | l) p(l | alive at c)
+    restart = q[rows] * survival_prior(lm.total_pmf, int(cycle))[None, :]
+    pred = restart
+    if state is not None:
+        shifted = shift_survivors(state.block, int(delta))
         tot = shifted.sum()
-        shifted = shifted / tot if tot > 0 else restart
-        stay = persistence ** int(delta)
-        pred = stay * shifted + (1 - stay) * q * shifted.sum(axis=0, keepdims=True)
-        pred = (1 - mixing) * pred + mixing * restart
-    a = pred * evidence[:, None]
-    tot = a.sum()
-    if tot > 0 and np.isfinite(tot):
-        return a / tot
-    a = restart * evidence[:, None]
-    tot = a.sum()
-    return a / tot if tot > 0 and np.isfinite(tot) else restart
+        if tot > 0:
+            shifted = shifted / tot
+            stay = persistence ** int(delta)
+            # â(j, l) = λ^Δ ã(j, l) + (1 − λ^Δ) q(j | l) Σ_k ã(k, l)
+            pred = (1 - stay) * q[rows] * shifted.sum(axis=0, keepdims=True)
+            pos = np.minimum(np.searchsorted(state.rows, rows), len(state.rows) - 1)
+            hit = state.rows[pos] == rows
+            pred[hit] += stay * shifted[pos[hit]]
+            pred = (1 - mixing) * pred + mixing * restart
+    ev = evidence[rows, None]
+    for cand in (pred, restart):
+        a = cand * ev
+        tot = a.sum()
+        if tot > 0 and np.isfinite(tot):
+            return HmmState(rows, a / tot)
+    full = q * survival_prior(lm.total_pmf, int(cycle))[None, :]
+    return HmmState(np.arange(len(q)), full / full.sum())
 
 
 def hmm_filters(lm: LifeModel, posteriors: np.ndarray, cycles: Sequence[int] | np.ndarray,
@@ -187,13 +226,13 @@ def hmm_filters(lm: LifeModel, posteriors: np.ndarray, cycles: Sequence[int] | n
     q0 = lm.behaviour_given_life()
     obs = evidence_from_posteriors(posteriors, lm.weights)
     out = np.empty((len(lambdas), len(cyc), lm.size))
-    states: list[np.ndarray | None] = [None] * len(lambdas)
+    states: list[HmmState | None] = [None] * len(lambdas)
     for t, c in enumerate(cyc):
         delta = 0 if t == 0 else int(c - cyc[t - 1])
         q = q0 if stages is None else stages.behaviour_given_life(int(c))
         for i, lam in enumerate(lambdas):
             states[i] = a = hmm_step(lm, q, states[i], delta, int(c), obs[t], lam, mixing)
-            out[i, t] = a.sum(axis=0)
+            out[i, t] = a.marginal()
     return out
 
 

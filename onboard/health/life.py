@@ -40,6 +40,7 @@ from kestrel.cli import InputError
 from onboard.health.dpmixture import CoolingBehaviourModel
 from onboard.health.filters import (
     DEFAULT_MIXING,
+    HmmState,
     LifeModel,
     evidence_from_posteriors,
     hmm_step,
@@ -96,13 +97,18 @@ class RemainingLifeTracker:
         self._lm = LifeModel.of(model)
         self._q = self._lm.behaviour_given_life()
         self._stages = StageTable.of(model)
-        self.joint: np.ndarray | None = None
+        self._state: HmmState | None = None
         self.last_cycle: int | None = None
+
+    @property
+    def joint(self) -> np.ndarray | None:
+        """a_t(j, l) [M+1, G] (None before the first update)."""
+        return None if self._state is None else self._state.dense(self._q.shape[0])
 
     @property
     def pmf(self) -> np.ndarray | None:
         """p(l | cycles so far) on ``model.life_grid_`` (None before the first update)."""
-        return None if self.joint is None else self.joint.sum(axis=0)
+        return None if self._state is None else self._state.marginal()
 
     def settings(self) -> dict[str, float]:
         """The filter's constants (results files record them: the thesis gives none)."""
@@ -117,10 +123,10 @@ class RemainingLifeTracker:
         evidence = evidence_from_posteriors(posterior[None, :], self._lm.weights)[0]
         delta = 0 if self.last_cycle is None else int(cycle) - self.last_cycle
         q = self._q if self._stages is None else self._stages.behaviour_given_life(int(cycle))
-        self.joint = hmm_step(self._lm, q, self.joint, delta, int(cycle), evidence,
-                              self.persistence, self.mixing)
+        self._state = hmm_step(self._lm, q, self._state, delta, int(cycle), evidence,
+                               self.persistence, self.mixing)
         self.last_cycle = int(cycle)
-        return self._estimate(cycle, posterior, self.joint.sum(axis=0))
+        return self._estimate(cycle, posterior, self._state.marginal())
 
     def update(self, t: np.ndarray, v: np.ndarray, e: np.ndarray, cycle: int) -> LifeEstimate:
         """Classify one cooling trajectory (raw units) and update the running distribution."""
@@ -144,12 +150,14 @@ class RemainingLifeTracker:
             "grid_size": self._lm.size, "n_behaviours": self._q.shape[0],
             "threshold_w": self.threshold_w, "alert_probability": self.alert_probability,
             "persistence": self.persistence, "mixing": self.mixing, "joint": None}
-        if self.joint is not None:
-            keep = self.joint >= STATE_PRUNE * self.joint.max()
-            rows = np.flatnonzero(keep.any(axis=1))
+        if self._state is not None:
+            st = self._state
+            keep = st.block >= STATE_PRUNE * st.block.max()
+            sel = keep.any(axis=1)
+            rows = st.rows[sel]
             cols = np.flatnonzero(keep.any(axis=0))
             lo, hi = int(cols[0]), int(cols[-1]) + 1
-            block = np.where(keep, self.joint, 0.0)[rows, lo:hi].astype("<f4")
+            block = np.where(keep, st.block, 0.0)[sel, lo:hi].astype("<f4")
             out["joint"] = {"rows": [int(j) for j in rows], "l_start": lo, "l_stop": hi,
                             "f32_zlib_b64": base64.b64encode(
                                 zlib.compress(block.tobytes(), 9)).decode("ascii")}
@@ -201,7 +209,7 @@ class RemainingLifeTracker:
                         or np.any(arr < 0) or abs(arr.sum() - 1) > 1e-6:
                     raise InputError("tracker state does not match the model's behaviours "
                                      "and life grid")
-                tr.joint = arr
+                tr._state = HmmState.from_dense(arr)
                 tr.last_cycle = int(state["last_cycle"])
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise InputError(f"bad tracker state: {exc}") from None

@@ -12,9 +12,14 @@ models: one extra training per group instead of one per pack and inner fold.)
 Choices:
 
 * k-NN / k-means: k with the lowest inner MAE;
-* DP: among the HMM filter with the persistence λ learned from the training assignments,
-  the HMM filter for each λ of ``DEFAULT_LAMBDAS`` and the tempered filter for each κ of
-  ``kappas``, the lowest inner mean CRPS (a proper score);
+* DP: among the HMM filter (with the life-stage table q(j | l, c) of
+  :mod:`~onboard.health.stages`) for the persistence λ learned from the training assignments
+  and for each λ of ``DEFAULT_LAMBDAS``, the lowest inner mean CRPS (a proper score). Its PIT
+  recalibration (:func:`~onboard.health.calibration.pit_recalibrate`) from the inner packs'
+  PIT values is reported as ``dp_recalibrated``, not used: the inner models see fewer packs
+  (fewer short lives) than the outer one, so their PIT values misstate the outer model's
+  (docs/results/ch4.md measures it). The age-free filter of the previous release, the tempered
+  filters and eq. 4.10 alone are reported too, never chosen;
 * point predictors' distributions: their inner residuals (true − predicted) at the chosen k.
 
 Per cycle and method the evaluation keeps the point prediction (median for the DP), CRPS,
@@ -187,16 +192,16 @@ def evaluate_outer(plan: NestedPlan, pack: str, outer: dict[str, np.ndarray],
                    inner: dict[str, np.ndarray], table: dict[str, dict[str, float]],
                    pits: Pits, kappas: tuple[float, ...] = DEFAULT_KAPPAS) -> dict[str, Any]:
     """All methods' per-cycle scores on held-out ``pack``, choices made on ``inner``: the DP
-    variant by inner CRPS, then its PIT recalibration from the inner PIT values (``dp``; the
-    chosen variant before recalibration is ``dp_uncalibrated``)."""
+    variant by inner CRPS (``dp``) and, reported beside it, that variant recalibrated by its
+    inner PIT values (``dp_recalibrated``)."""
     inner_mask = inner["pack"] != pack
     true = outer["true"]
     mask = np.ones(len(true), bool)
     choice = _choose_dp(table, pack)
     variants = dp_variants(outer, mask, kappas)
     knots = _recalibration(pits, choice, pack)
-    scores = {"dp": _scores(pit_recalibrate(variants[choice], knots), true),
-              "dp_uncalibrated": _scores(variants[choice], true),
+    scores = {"dp": _scores(variants[choice], true),
+              "dp_recalibrated": _scores(pit_recalibrate(variants[choice], knots), true),
               "dp_hmm": _scores(variants["hmm"], true),
               f"dp_{AGE_FREE}": _scores(variants[AGE_FREE], true),
               **{f"dp_{n}": _scores(v, true) for n, v in variants.items()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import warnings
 from typing import Any
 
 import matplotlib
@@ -10,6 +11,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+from onboard.health.report import CURVE_EDGES  # noqa: E402
 
 METHODS = ("dp", "dp_per_cycle", "naive", "linear", "knn", "kmeans")
 
@@ -85,7 +88,7 @@ def plot_all(pred: dict[str, np.ndarray], summary: dict[str, Any], out_dir: str,
     return paths
 
 
-CALIBRATED = ("dp", "dp_hmm", "dp_per_cycle", "naive", "linear", "knn", "kmeans")
+CALIBRATED = ("dp", "dp_hmm_agefree_0.997", "dp_per_cycle", "naive", "linear", "knn", "kmeans")
 
 
 def plot_pit(stand_summary: dict[str, Any], out_path: str) -> str:
@@ -105,3 +108,68 @@ def plot_pit(stand_summary: dict[str, Any], out_path: str) -> str:
     fig.savefig(out_path, dpi=90, bbox_inches="tight")
     plt.close(fig)
     return out_path
+
+
+NESTED = ("dp", "dp_hmm_agefree_0.997", "dp_per_cycle", "naive", "linear", "knn", "kmeans")
+
+
+def _mean_curve(stands: list[dict[str, Any]], name: str, key: str) -> np.ndarray:
+    rows = np.array([[np.nan if v is None else v for v in s["methods"][name][key]]
+                     for s in stands], float)
+    return np.nanmean(rows, axis=0) if np.isfinite(rows).any() else rows[0]
+
+
+def plot_nested(out: dict[str, Any], out_dir: str, w: int = 50) -> list[str]:
+    """Figs. 4-5, 4-6 and 4-7 of the nested evaluation, each curve the mean over stands of
+    the per-stand curves (``report.binned_curves`` and the ROC points)."""
+    os.makedirs(out_dir, exist_ok=True)
+    stands = list(out["stands"].values())
+    names = [m for m in NESTED if m in stands[0]["methods"]]
+    paths = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)   # bins empty on every stand
+        fig, ax = plt.subplots(figsize=(8, 5))
+        for name in names:
+            y = _mean_curve(stands, name, "mae_by_remaining")
+            ax.plot(CURVE_EDGES["mae_by_remaining"] * (np.arange(len(y)) + 0.5), y, "o-",
+                    ms=3, label=name)
+        ax.set_xlabel("true remaining cycles")
+        ax.set_ylabel("mean absolute error (cycles)")
+        ax.set_title(f"Nested leave-one-pack-out MAE, mean of {len(stands)} stands "
+                     "(cf. thesis Fig. 4-5)")
+        ax.legend(fontsize=8)
+        paths.append(os.path.join(out_dir, "fig4_5_mae_nested.png"))
+        fig.savefig(paths[-1], dpi=100, bbox_inches="tight")
+        plt.close(fig)
+        fig, axes = plt.subplots(1, 2, figsize=(12, 5))
+        for name in names:
+            for ax, key in zip(axes, ("alarm_by_remaining", "truth_by_prediction"), strict=True):
+                y = _mean_curve(stands, name, key)
+                ax.plot(CURVE_EDGES[key] * (np.arange(len(y)) + 0.5), y, label=name)
+        axes[0].set_xlabel("true remaining cycles")
+        axes[0].set_ylabel(f"fraction predicted < {w}")
+        axes[1].set_xlabel("predicted remaining cycles")
+        axes[1].set_ylabel(f"fraction truly < {w}")
+        axes[0].set_title("early replacement risk (cf. Fig. 4-6a)")
+        axes[1].set_title("late replacement risk (cf. Fig. 4-6b)")
+        axes[0].legend(fontsize=8)
+        paths.append(os.path.join(out_dir, "fig4_6_replacement_nested.png"))
+        fig.savefig(paths[-1], dpi=100, bbox_inches="tight")
+        plt.close(fig)
+    fig, ax = plt.subplots(figsize=(6, 6))
+    for name in names:
+        ws = [r["w"] for r in stands[0]["methods"][name]["roc"]]
+        pts = np.array([[np.mean([next(r[k] for r in s["methods"][name]["roc"] if r["w"] == x)
+                                  or 0.0 for s in stands]) for k in ("fpr", "tpr")]
+                        for x in ws])
+        ax.plot(pts[:, 0], pts[:, 1], "o-", label=name)
+    ax.plot([0, 1], [0, 1], "k:", lw=0.8)
+    ax.set_xscale("symlog", linthresh=0.01)
+    ax.set_xlabel("false positive rate (replaced too early)")
+    ax.set_ylabel("true positive rate (replaced in time)")
+    ax.set_title("Replacement trade-off over w, mean of stands (cf. Fig. 4-7)")
+    ax.legend(fontsize=8)
+    paths.append(os.path.join(out_dir, "fig4_7_roc_nested.png"))
+    fig.savefig(paths[-1], dpi=100, bbox_inches="tight")
+    plt.close(fig)
+    return paths

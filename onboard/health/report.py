@@ -55,7 +55,27 @@ def method_metrics(records: Sequence[dict[str, Any]], method: str,
                     "tpr": float(np.mean(alarm[pos])) if pos.any() else None,
                     "fpr": float(np.mean(alarm[~pos])) if (~pos).any() else None})
     out["roc"] = roc
+    out.update(binned_curves(true, pred))
     return out
+
+
+CURVE_EDGES = {"mae_by_remaining": 50, "alarm_by_remaining": 25, "truth_by_prediction": 25}
+CURVE_MAX = 800
+
+
+def binned_curves(true: np.ndarray, pred: np.ndarray, w: int = 50) -> dict[str, list[Any]]:
+    """The curves of thesis Figs. 4-5 and 4-6 on fixed bins (None where a bin is empty):
+    MAE per 50 cycles of true remaining life; fraction alarmed (prediction < ``w``) per 25
+    cycles of true remaining life; fraction truly < ``w`` per 25 cycles of prediction."""
+    def per_bin(x: np.ndarray, y: np.ndarray, width: int) -> list[float | None]:
+        idx = np.clip((x // width).astype(np.int64), 0, CURVE_MAX // width - 1)
+        n = np.bincount(idx, minlength=CURVE_MAX // width)
+        tot = np.bincount(idx, weights=y, minlength=CURVE_MAX // width)
+        return [float(t / k) if k else None for t, k in zip(tot, n, strict=True)]
+
+    return {"mae_by_remaining": per_bin(true, np.abs(pred - true), 50),
+            "alarm_by_remaining": per_bin(true, (pred < w).astype(float), 25),
+            "truth_by_prediction": per_bin(np.maximum(pred, 0), (true < w).astype(float), 25)}
 
 
 def per_pack(records: Sequence[dict[str, Any]], methods: Sequence[str]) -> dict[str, Any]:

@@ -19,8 +19,9 @@ import numpy as np
 
 from kestrel.executor import Executor, make_executor
 from onboard.health.data import load_packs
+from onboard.health.filters import EVIDENCE_FLOOR
 from onboard.health.folds import FoldTask, TrainSettings, cached_task, settings_dict
-from onboard.health.nested import DEFAULT_KAPPAS, NestedPlan, run_plan
+from onboard.health.nested import DEFAULT_KAPPAS, DEFAULT_LAMBDAS, NestedPlan, run_plan
 from onboard.health.report import across_stands, stand_summary
 
 DEFAULT_THRESHOLDS: tuple[int, ...] = (10, 20, 30, 50, 75, 100, 150, 200)
@@ -77,7 +78,12 @@ def evaluate_stands(stand_dirs: Sequence[str], settings: TrainSettings, *,
            "settings": {**settings_dict(settings), "kappas": list(kappas),
                         "n_groups": n_groups, "thresholds": list(thresholds),
                         "filter_mixing": 1e-3, "tempered_floor": 1e-6,
-                        "dp_selection": "lowest inner mean CRPS among hmm / tempered",
+                        "dp_selection": "lowest inner mean CRPS among the life-stage HMM "
+                                        "filters (learned λ and the λ grid)",
+                        "dp_lambdas": list(DEFAULT_LAMBDAS),
+                        "dp_recalibrated": "the chosen filter's PIT map from the inner packs "
+                                           "(reported, not used)",
+                        "evidence_floor": EVIDENCE_FLOOR,
                         "k_selection": "lowest inner MAE (nested, training packs only)"},
            "n_training_jobs": len(tasks), "wall_s": time.monotonic() - t0}
     return out
