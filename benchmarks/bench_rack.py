@@ -116,20 +116,26 @@ def _crc8(ids: np.ndarray, data: np.ndarray) -> np.ndarray:
 
 
 def rack_frames(k: int, n_frames: int, lives: dict[int, Frames], seed: int = 0) -> Frames:
-    """The first ``n_frames`` frames (in time order) of a rack of ``k`` packs."""
+    """The first ``n_frames`` frames (in time order) of a rack of ``k`` packs (each pack's
+    life is cut to what it can contribute, so that a big rack is built in bounded memory)."""
     offsets = np.random.default_rng(seed).uniform(0.0, STAGGER_S, k)
+    cap = math.ceil(3 * n_frames / k) + 5 * FRAMES_PER_CYCLE
     parts_id, parts_data, parts_t = [], [], []
     for p in range(k):
         life = lives[p % DISTINCT]
-        data = life.data.copy()
+        data = life.data[:cap].copy()
         data[:, 0] = p % 256
-        ids = life.ids + np.uint32(p // 256)
+        ids = life.ids[:cap] + np.uint32(p // 256)
         data[:, 7] = _crc8(ids, data)
         parts_id.append(ids)
         parts_data.append(data)
-        parts_t.append(life.t + offsets[p])
+        parts_t.append(life.t[:cap] + offsets[p])
     t = np.concatenate(parts_t)
     order = np.argsort(t, kind="stable")[:n_frames]
+    t_last = t[order[-1]]
+    for part, life in zip(parts_t, (lives[p % DISTINCT] for p in range(k)), strict=True):
+        if len(part) < len(life.t) and part[-1] <= t_last:
+            raise RuntimeError("a pack's life was cut inside the window: raise the cap")
     return Frames(np.concatenate(parts_id)[order], np.concatenate(parts_data)[order], t[order])
 
 
@@ -337,7 +343,7 @@ def _load_lives(path: Path) -> dict[int, Frames]:
 
 def run_packs(model_path: Path, lives_path: Path, k: int, args: argparse.Namespace
               ) -> list[dict[str, Any]]:
-    """Every run for ``k`` packs (in this process: RSS per pack from the first run)."""
+    """Every run for ``k`` packs, in this process (a fresh one per K)."""
     model = CoolingBehaviourModel.load(model_path)
     # the producer thread shares the interpreter with the monitor: hand the GIL over every
     # 0.1 ms (not 5 ms) so that it never holds the monitor up after a flush returns
@@ -346,6 +352,7 @@ def run_packs(model_path: Path, lives_path: Path, k: int, args: argparse.Namespa
     frames = rack_frames(k, n_bus * 3, _load_lives(lives_path))
     root = Path(tempfile.mkdtemp(prefix=f"bench-rack-{k}-"))
     floor = _fdatasync_ms(root / "probe")
+    mem = rack_memory(model, k)  # first, in this fresh process: its growth is its own
     rows = []
     for pace, full, window in (("bus", False, args.window_s),
                                ("bus", True, args.window_s / 2),
@@ -354,7 +361,6 @@ def run_packs(model_path: Path, lives_path: Path, k: int, args: argparse.Namespa
         rows.append(run_rack(model, frames, RunSpec(k, pace, full, window, args.rx_queue),
                              root))
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    mem = rack_memory(model, k)
     for r in rows:
         r["peak_rss_mb"] = peak
         r["fdatasync_500b_ms"] = floor
