@@ -158,19 +158,22 @@ def other_core_busy(enabled: bool):
 
 def time_impls(sub: list, impls: list, depth: int) -> dict:
     """Per implementation: decision wall / cpu (forecast + search), search cpu (ms), the
-    Q-values and the nodes of every problem in ``sub`` ((problem, forecast ms) pairs). Each
-    search plans one problem first, untimed (numba compiles or loads its kernels)."""
-    res = {}
-    for lab, cls in impls:
-        fs = _search_k3(cls, depth)
+    Q-values and the nodes of every problem in ``sub`` ((problem, forecast ms) pairs). The
+    implementations take turns problem by problem, so the machine's load falls on them
+    alike; each plans one problem first, untimed (numba compiles or loads its kernels)."""
+    searches = {lab: _search_k3(cls, depth) for lab, cls in impls}
+    for fs in searches.values():
         fs.plan(sub[0][0])
-        rows = [(timed(fs.plan, pb), f) for pb, f in sub]
-        res[lab] = {"wall": np.array([f[0] + w for (_, w, _), f in rows]),
-                    "cpu": np.array([f[1] + c for (_, _, c), f in rows]),
-                    "search": np.array([c for (_, _, c), _ in rows]),
-                    "q": [r.q_values for (r, _, _), _ in rows],
-                    "nodes": np.array([r.nodes for (r, _, _), _ in rows])}
-    return res
+    rows: dict = {lab: [] for lab in searches}
+    for pb, f in sub:
+        for lab, fs in searches.items():
+            rows[lab].append((timed(fs.plan, pb), f))
+    return {lab: {"wall": np.array([f[0] + w for (_, w, _), f in rs]),
+                  "cpu": np.array([f[1] + c for (_, _, c), f in rs]),
+                  "search": np.array([c for (_, _, c), _ in rs]),
+                  "q": [r.q_values for (r, _, _), _ in rs],
+                  "nodes": np.array([r.nodes for (r, _, _), _ in rs])}
+            for lab, rs in rows.items()}
 
 
 def print_rows(name: str, depth: int, res: dict) -> None:
