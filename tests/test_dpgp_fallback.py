@@ -183,7 +183,7 @@ def test_recent_weights_match_brute_force() -> None:
                      skip=cfg.prediction.weight_window - 1)
     hyp = own_motion_hyp(cfg, st)
     speed = np.median(np.hypot(*np.concatenate(st.Y).T))
-    assert hyp[0, 2] == pytest.approx(3 * np.median(np.concatenate(st.dts)) * speed)
+    assert hyp[0, 2] == pytest.approx(5 * np.median(np.concatenate(st.dts)) * speed)
     np.testing.assert_array_equal(hyp[:, :2], st.prior_median[:, :2])
     want.append(np.log(st.alpha) + _brute_window_evidence(ctx, (Xw, Yw), hyp))
     np.testing.assert_allclose(lw, want, atol=1e-3)

@@ -255,7 +255,7 @@ class PredictionOptions:
     include_noise: bool = True
     new_pattern_mean: str = "velocity"
     include_new: bool = True
-    weight_window: int = 4
+    weight_window: int = 6
     velocity_fixes: int = 3
     calibration_fraction: float = 0.1
     calibration_max_tracks: int = 100
