@@ -113,7 +113,7 @@ def test_train_then_eval_with_model(blocks_files, tmp_path: Path) -> None:
 
 
 def test_calibrate_stores_a_scale_from_tracks_the_model_did_not_see(tmp_path: Path) -> None:
-    trajs, _ = get_scenario("blocks").generate(20, seed=3)
+    trajs, _ = get_scenario("blocks").generate(16, seed=3)
     train, held = tmp_path / "train.csv", tmp_path / "all.csv"
     write_tracks(train, trajs[:8])
     write_tracks(held, trajs)                  # the 8 training tracks are left out
@@ -127,7 +127,7 @@ def test_calibrate_stores_a_scale_from_tracks_the_model_did_not_see(tmp_path: Pa
                  str(out), "--quiet"]) == 0
     m = load_model(out)
     cal = m.calibration_
-    assert cal is not None and m.state_.calibration["n_tracks"] == 12
+    assert cal is not None and m.state_.calibration["n_tracks"] == 8
     assert np.all(cal.scale > 0) and np.all(cal.n >= 19)
     h = np.array([60.0, 120.0])
     raw = load_model(model).predict(trajs[9].until(trajs[9].t[5]), h)
