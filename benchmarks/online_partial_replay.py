@@ -1,0 +1,94 @@
+"""Online DPGP learning from partially observed BLOCKS tracks, without the planner.
+
+    python benchmarks/online_partial_replay.py VARIANT SEED EPISODES [KEY=VALUE,...]
+
+VARIANT: ``add_partial`` (Algorithm 2 online, as the mission planner learns), ``observed``
+(observed runs only, no completion) or ``observed_nowait`` (also without the fixes after a
+target reached its destination). Each episode draws 3 BLOCKS targets (``sample_episode``);
+a synthetic observer flies at 10 m/s towards the nearest target (70 %) or a random one and
+sees within 250 m, for 60 steps of 10 s; each track goes on, waiting at its destination,
+until the episode ends. The DPGP is the ``mission`` preset with the overrides given
+(dotted names, numbers). Prints the pattern count after every episode, then α, the pattern
+sizes and the wall time.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+from firmware_sim.world.scenarios import get_scenario
+from ground.belief.predictor import dpgp_add_partial
+from ground.motion.dpgp import DPGP
+from kestrel.tracks.trajectory import Trajectory
+
+R_OBS, V_HELI, STEP, MAX_STEPS = 250.0, 10.0, 10.0, 60
+VARIANTS = ("add_partial", "observed", "observed_nowait")
+
+
+def observer_path(pos: np.ndarray, start: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Observer positions on the step grid: towards the nearest target (70 %) or a random
+    one, at most ``V_HELI`` m/s; ``pos (targets, steps, 2)``."""
+    heli = np.zeros((pos.shape[1], 2))
+    heli[0] = start
+    for k in range(1, len(heli)):
+        d = np.linalg.norm(pos[:, k - 1] - heli[k - 1], axis=1)
+        j = int(np.argmin(d)) if rng.random() < 0.7 else int(rng.integers(len(pos)))
+        step = pos[j, k - 1] - heli[k - 1]
+        n = float(np.linalg.norm(step))
+        heli[k] = heli[k - 1] + (step if n <= V_HELI * STEP else step / n * V_HELI * STEP)
+    return heli
+
+
+def episode_tracks(trs: list[Trajectory], grid: np.ndarray, heli: np.ndarray, ep: int,
+                   wait: bool) -> list[tuple[Trajectory, np.ndarray]]:
+    """Each target's track with its observed flags and the observer's positions."""
+    out = []
+    for tr in trs:
+        tt = tr.t[tr.t <= grid[-1]]
+        xy = tr.xy[: len(tt)]
+        if wait:
+            tt = np.r_[tt, np.arange(tt[-1] + STEP, grid[-1] + 1e-9, STEP)]
+            xy = np.vstack([xy, np.repeat(xy[-1:], len(tt) - len(xy), 0)])
+        ob = np.column_stack([np.interp(tt, grid, heli[:, 0]), np.interp(tt, grid, heli[:, 1])])
+        seen = np.linalg.norm(xy - ob, axis=1) <= R_OBS
+        if seen.sum() >= 2:
+            out.append((Trajectory(f"{tr.track_id}-{ep}", tt, xy, seen), ob))
+    return out
+
+
+def main() -> None:
+    variant, seed, n_ep = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+    if variant not in VARIANTS:
+        raise SystemExit(f"VARIANT must be one of {', '.join(VARIANTS)}")
+    items = sys.argv[4].split(",") if len(sys.argv) > 4 and sys.argv[4] else []
+    over = {k: float(v) if "." in v else int(v) for k, v in (x.split("=") for x in items)}
+    sc = get_scenario("blocks")
+    rng = np.random.default_rng(seed)
+    model = DPGP.from_preset("mission", over, random_state=seed)
+    start = np.array([sc.bounds.x1 - 50.0, 0.5 * (sc.bounds.y0 + sc.bounds.y1)])
+    grid = np.arange(0, MAX_STEPS + 1) * STEP
+    n_learned, counts, t0 = 0, [], time.time()
+    for ep in range(n_ep):
+        trs = [tr for tr, _ in sc.sample_episode(rng, 3)]
+        pos = np.stack([tr.position_at(np.minimum(grid, tr.t[-1])) for tr in trs])
+        heli = observer_path(pos, start, rng)
+        for traj, ob in episode_tracks(trs, grid, heli, ep, variant != "observed_nowait"):
+            if n_learned == 0:
+                model.fit([traj])
+            elif variant != "add_partial" or traj.observed.all():
+                model.add_trajectory(traj)
+            else:
+                dpgp_add_partial(model, traj, ob, R_OBS)
+            n_learned += 1
+        counts.append(model.n_patterns_)
+        print(ep, model.n_patterns_, flush=True)
+    sizes = sorted((len(p["members"]) for p in model.patterns_), reverse=True)
+    print(f"{variant} seed {seed} {over}: patterns per episode {counts}, "
+          f"alpha {model.alpha_:.2f}, sizes {sizes}, wall {time.time() - t0:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
