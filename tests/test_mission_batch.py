@@ -16,6 +16,7 @@ from harness.experiments.mission_batch_data import (
     log_episodes,
     mfmc_ranges,
     pursuit_index,
+    relative,
     rollout_returns,
 )
 from harness.experiments.mission_batch_srm import QUICK, run_cell, structure
@@ -68,6 +69,10 @@ def test_srm_structure_is_nested_and_the_pipeline_picks_a_class_by_its_bound():
         theta = small.sample(3, rng)
         for t in theta:   # every policy of Π_k is a policy of Π_k+1
             np.testing.assert_allclose(small.policy(t)(s), big.policy(big.lift(t, small))(s))
+    # the relative state's projection gives the same z, so the same policies
+    rel = structure("relative")
+    for t in st[2].sample(3, rng):
+        np.testing.assert_allclose(rel[2].policy(t)(relative(s)), st[2].policy(t)(s))
     scale = replace(QUICK, n_true=4, n_sign_draws=3, search=SearchConfig(
         n_restarts=4, local_rounds=1, local_moves=4, sup_rounds=1, sup_moves=2))
     cell = run_cell(MissionSetup(), scale, 16, 0, 0)

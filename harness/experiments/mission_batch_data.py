@@ -27,6 +27,12 @@ box [−2, 2] (range normalisation as §5.3), or smaller to weigh an action mism
 (choices: the thesis has no mission state; fixed ranges keep Δ the same for every data
 size). :func:`mfmc_ranges` returns the state ranges, :func:`action_box` the action's.
 
+The relative state (x − h_x, y − h_y, v_x, v_y) (:func:`relative`, ranges
+:func:`relative_ranges`: ±W, ±H, ±V/2) drops the helicopter's absolute cell: CORRIDOR's
+target motion and the interception reward are nearly invariant to a common translation, the
+region's edges (the helicopter's moves are clipped there, the target's episode ends there)
+are what it ignores.
+
 :class:`PlannerPolicy` turns a mission planner (belief tracking + forward search) into a
 batch policy state → action: the planner's belief starts at the state's target position with
 the previous position (x − v) as its one-step history, then it decides. Deviation, stated: in a
@@ -37,7 +43,7 @@ state only the last step is known.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from types import SimpleNamespace
 from typing import Any
 
@@ -54,6 +60,8 @@ ACTION_LOW = np.array([-2.0, -2.0])
 ACTION_HIGH = np.array([2.0, 2.0])
 TRACK_ID = "target"
 
+#: a map of batch states (m, 6) to another state representation (m, d)
+StateMap = Callable[[np.ndarray], np.ndarray]
 #: behaviour policy: (state, legal moves, rng) -> index into the legal moves, and the logged
 #: action (its label, or the continuous displacement in cells)
 Behaviour = Callable[[np.ndarray, list, np.random.Generator], tuple[int, Any]]
@@ -89,6 +97,21 @@ def mfmc_ranges(env: MissionEnv) -> tuple[np.ndarray, np.ndarray]:
     low = np.array([x0, y0, x0, y0, -vmax, -vmax])
     high = np.array([x1, y1, x1, y1, vmax, vmax])
     return low, high
+
+
+def relative(states: np.ndarray) -> np.ndarray:
+    """The relative state (x − h_x, y − h_y, v_x, v_y) of states (m, 6) (module docstring)."""
+    s = np.atleast_2d(np.asarray(states, float))
+    return np.column_stack([s[:, 2:4] - s[:, 0:2], s[:, 4:6]])
+
+
+def relative_ranges(env: MissionEnv) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) of Δ over the relative state: ±(W, H) for the offset, ±2√2 cells per step
+    for the displacement."""
+    x0, y0, x1, y1 = env.config.bounds
+    vmax = 2.0 * np.sqrt(2.0) * env.config.cell_m
+    high = np.array([x1 - x0, y1 - y0, vmax, vmax])
+    return -high, high
 
 
 def action_box(width: float) -> tuple[np.ndarray, np.ndarray]:
@@ -140,12 +163,16 @@ class Logged:
     episodes: list[Episode] = field(default_factory=list)
     tracks: list[Trajectory] = field(default_factory=list)
 
-    def transitions(self) -> Transitions:
-        """The logged steps as one-step transitions (continuous actions, module docstring)."""
-        return Transitions.from_episodes(self.episodes, discrete=False)
+    def transitions(self, transform: StateMap | None = None) -> Transitions:
+        """The logged steps as one-step transitions (continuous actions, module docstring),
+        states mapped by ``transform`` (e.g. :func:`relative`) when given."""
+        eps = self.episodes if transform is None else [
+            replace(ep, observations=transform(ep.observations)) for ep in self.episodes]
+        return Transitions.from_episodes(eps, discrete=False)
 
-    def start_states(self) -> np.ndarray:
-        return np.array([ep.observations[0] for ep in self.episodes])
+    def start_states(self, transform: StateMap | None = None) -> np.ndarray:
+        s = np.array([ep.observations[0] for ep in self.episodes])
+        return s if transform is None else transform(s)
 
     def returns(self) -> np.ndarray:
         return np.array([float(ep.rewards.sum()) for ep in self.episodes])
@@ -184,9 +211,10 @@ def log_episodes(setup: MissionSetup, episodes: range, seed: int, behaviour: Beh
 
 
 def rollout_returns(setup: MissionSetup, policy: Callable[[np.ndarray], np.ndarray],
-                    episodes: range, seed: int) -> np.ndarray:
-    """Real lockstep returns of a batch policy (states → displacements in cells, flown as
-    the nearest legal grid move)."""
+                    episodes: range, seed: int, transform: StateMap | None = None
+                    ) -> np.ndarray:
+    """Real lockstep returns of a batch policy (states, mapped by ``transform`` when given →
+    displacements in cells, flown as the nearest legal grid move)."""
     env = setup.env(seed)
     out = []
     for e in episodes:
@@ -195,7 +223,8 @@ def rollout_returns(setup: MissionSetup, policy: Callable[[np.ndarray], np.ndarr
         while not done:
             s = state_of(env)
             acts = env.actions()
-            i = nearest_move(acts, np.asarray(policy(s[None]), float).reshape(2))
+            x = s[None] if transform is None else transform(s[None])
+            i = nearest_move(acts, np.asarray(policy(x), float).reshape(2))
             _, r, done, _ = env.step(acts[i])
             total += r
         out.append(total)

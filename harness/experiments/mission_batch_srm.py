@@ -20,7 +20,9 @@ axis to the state distance); Ñ = min(⌊N/2⌋, ⌊|D|/T⌋) stitched episodes 
 long as the longest CORRIDOR episode, so V_MFMC and the real return measure the same thing)
 from logged start states (the chapter-6 experiments use Ñ = 0.1·N, but CORRIDOR's data sizes
 are small); return range [A, B] = [−10·T, 100] (every step −10 at worst, an interception at
-the first step +100 at best). True returns: real lockstep rollouts on worlds never logged.
+the first step +100 at best). ``--state relative`` runs the same on the relative state
+(:func:`~harness.experiments.mission_batch_data.relative`). True returns: real lockstep
+rollouts on worlds never logged.
 """
 
 from __future__ import annotations
@@ -44,6 +46,8 @@ from harness.experiments.mission_batch_data import (
     epsilon_pursuit,
     log_episodes,
     mfmc_ranges,
+    relative,
+    relative_ranges,
     rollout_returns,
 )
 from kestrel.atomic import write_json_atomic
@@ -51,8 +55,13 @@ from kestrel.cli import InputError, common_options
 
 EVAL_SEED_OFFSET = 2000   # true returns are flown on worlds seed + 2000 (never logged)
 CAPS = (0.25, 0.5, 1.0, 2.0, 4.0)
-#: state → z (module docstring): z = target + displacement − helicopter
-PROJECTION = np.array([[-1.0, 0.0], [0.0, -1.0], [1.0, 0.0], [0.0, 1.0], [1.0, 0.0], [0.0, 1.0]])
+#: state → z (module docstring): z = target + displacement − helicopter, from the absolute
+#: state (6,) or the relative one (4,)
+PROJECTIONS = {
+    "absolute": np.array([[-1.0, 0.0], [0.0, -1.0], [1.0, 0.0], [0.0, 1.0], [1.0, 0.0],
+                          [0.0, 1.0]]),
+    "relative": np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 0.0], [0.0, 1.0]]),
+}
 
 
 @dataclass(frozen=True)
@@ -69,6 +78,7 @@ class SRMScale:
     n_sign_draws: int = 10
     delta: float = 0.05
     action_width: float = 4.0
+    state: str = "absolute"
     search: SearchConfig = SearchConfig(n_restarts=16, local_rounds=4, local_moves=8,
                                         sup_rounds=2, sup_moves=4)
 
@@ -78,9 +88,11 @@ FULL = SRMScale(sizes=(20, 40, 80, 160), trials=4, n_true=200, planner_runs=5,
                 planner_episodes=10, n_sign_draws=20, search=SearchConfig())
 
 
-def structure() -> PolicyStructure:
-    """The nested classes of the module docstring (fixed before any data)."""
-    basis = RBFBasis.grid((-500.0, -400.0), (500.0, 400.0), (3, 3), projection=PROJECTION)
+def structure(state: str = "absolute") -> PolicyStructure:
+    """The nested classes of the module docstring (fixed before any data) over the
+    ``"absolute"`` or ``"relative"`` state."""
+    basis = RBFBasis.grid((-500.0, -400.0), (500.0, 400.0), (3, 3),
+                          projection=PROJECTIONS[state])
     return PolicyStructure.capped(basis, CAPS, (-2.0, -2.0), (2.0, 2.0))
 
 
@@ -91,24 +103,25 @@ def run_cell(setup: MissionSetup, scale: SRMScale, n_data: int, trial: int, seed
     env.reset(0)
     logged = log_episodes(setup, range(n_data), log_seed,
                           epsilon_pursuit(scale.epsilon, env.config.cell_m, uniform_box=True))
-    data = logged.transitions()
+    tf = relative if scale.state == "relative" else None
+    data = logged.transitions(tf)
     p = min(n_data // 2, len(data) // scale.horizon)
     if p < 1:
         raise InputError(f"N = {n_data} logged episodes give no stitched episode; use N >= 2")
-    low, high = mfmc_ranges(env)
+    low, high = relative_ranges(env) if tf is not None else mfmc_ranges(env)
     a_low, a_high = action_box(scale.action_width)
     mfmc = MFMC(data, p, scale.horizon, config=MFMCConfig(
         state_low=low, state_high=high, action_low=a_low, action_high=a_high))
-    starts = logged.start_states()[:p]
+    starts = logged.start_states(tf)[:p]
     rr = (-10.0 * scale.horizon, 100.0)
     fit_seed = seed + 7919 * trial + n_data
-    srm = SRM(structure(), rr, delta=scale.delta, n_sign_draws=scale.n_sign_draws,
+    srm = SRM(structure(scale.state), rr, delta=scale.delta, n_sign_draws=scale.n_sign_draws,
               search=scale.search, seed=fit_seed).fit(mfmc, starts)
-    mr = MR(structure(), rr, search=scale.search, seed=fit_seed).fit(mfmc, starts)
+    mr = MR(structure(scale.state), rr, search=scale.search, seed=fit_seed).fit(mfmc, starts)
     eval_eps = range(scale.n_true)
     eval_seed = seed + EVAL_SEED_OFFSET
-    true_srm = rollout_returns(setup, srm.policy_, eval_eps, eval_seed)
-    true_mr = rollout_returns(setup, mr.policy_, eval_eps, eval_seed)
+    true_srm = rollout_returns(setup, srm.policy_, eval_eps, eval_seed, tf)
+    true_mr = rollout_returns(setup, mr.policy_, eval_eps, eval_seed, tf)
     # how MFMC stitched the chosen policy's episodes: transitions used and Σ_t δ_t per episode
     check = mfmc.evaluate(srm.policy_, starts)
     return {"n_data": n_data, "trial": trial, "transitions": len(data), "n_stitched": p,
@@ -146,8 +159,8 @@ def run_experiment(setup: MissionSetup, scale: SRMScale, seed: int) -> dict:
                       "k_hat": [c["k_hat"] for c in cs]})
     planner = planner_returns(setup, scale, seed)
     settings = {**setup.as_dict(), **asdict(scale), "seed": seed, "caps": list(CAPS),
-                "structure": structure().describe(), "return_range": [-10.0 * scale.horizon,
-                                                                      100.0],
+                "structure": structure(scale.state).describe(),
+                "return_range": [-10.0 * scale.horizon, 100.0],
                 "eval_world_seed": seed + EVAL_SEED_OFFSET, "n_stitched": "min(N // 2, |D| // T)",
                 "dispersion": "0 (no Lipschitz constants given)"}
     return {"experiment": "mission-srm", "settings": settings, "cells": cells, "per_n": per_n,
@@ -158,7 +171,7 @@ def run_experiment(setup: MissionSetup, scale: SRMScale, seed: int) -> dict:
 def _scale(args: argparse.Namespace) -> SRMScale:
     scale = QUICK if args.quick else FULL
     action_box(args.action_width)   # one-line error for a bad width
-    scale = replace(scale, action_width=float(args.action_width))
+    scale = replace(scale, action_width=float(args.action_width), state=args.state)
     if args.sizes:
         if min(args.sizes) < 2:
             raise InputError("--sizes must be >= 2 episodes")
@@ -178,6 +191,8 @@ def cmd_mission_srm(args: argparse.Namespace) -> int:
         cmd.append("--sizes " + " ".join(str(n) for n in args.sizes))
     if args.trials is not None:
         cmd.append(f"--trials {args.trials}")
+    if args.state != "absolute":
+        cmd.append(f"--state {args.state}")
     if args.action_width != 4.0:
         cmd.append(f"--action-width {args.action_width:g}")
     result["settings"]["command"] = " ".join(cmd)
@@ -203,4 +218,7 @@ def register(subparsers) -> None:
                    help="cells per axis normalising MFMC's action term (default 4: the box)")
     p.add_argument("--sizes", type=int, nargs="+", help="data sizes N (logged episodes)")
     p.add_argument("--trials", type=int, help="trials per N")
+    p.add_argument("--state", choices=tuple(PROJECTIONS), default="absolute",
+                   help="MFMC's state: absolute (helicopter, target, displacement) or "
+                        "relative (target − helicopter, displacement)")
     p.set_defaults(func=cmd_mission_srm)
