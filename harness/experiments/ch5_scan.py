@@ -22,7 +22,7 @@ import numpy as np
 from scipy import stats
 from threadpoolctl import threadpool_limits
 
-from ground.batch.mfmc import MFMC
+from ground.batch.mfmc import MFMC, MFMCConfig
 from ground.batch.planning import plan
 from harness.experiments import ch5_problems as problems
 from harness.experiments.ch5_stats import true_return
@@ -36,11 +36,23 @@ def _problem(args: argparse.Namespace) -> problems.Problem:
     return problems.hydro((7, 11, 11, 11), args.seed)
 
 
+def _variants(prob: problems.Problem, data) -> dict[str, MFMC]:
+    """MFMC as ``rbms`` uses it, with T = 150, and with Δ over the grid's ranges."""
+    grid = prob.task.grid
+    acts = np.asarray(prob.task.actions, dtype=float)
+    ranges = MFMCConfig(state_low=np.asarray(grid.low), state_high=np.asarray(grid.high),
+                        action_low=acts.min(keepdims=True), action_high=acts.max(keepdims=True))
+    return {"T500_data": MFMC(data, 10, prob.task.horizon),
+            "T150_data": MFMC(data, 10, 150),
+            "T500_grid": MFMC(data, 10, prob.task.horizon, config=ranges)}
+
+
 def scan(args: argparse.Namespace) -> dict:
     """Plan, roll out and MFMC-score every θ on the grid and θ_ML (see the module doc)."""
     prob = _problem(args)
     data = prob.collect(args.episodes, args.seed)
-    mfmc = MFMC(data, 10, prob.task.horizon)
+    variants = _variants(prob, data)
+    mfmc = variants["T500_data"]
     starts = prob.starts(10, np.random.default_rng(args.seed + 7919))
     theta_ml = prob.fit(data)
     true_table = None
@@ -59,7 +71,9 @@ def scan(args: argparse.Namespace) -> dict:
         res = true_return(prob.truth, pol, args.rollouts, prob.task.horizon, 1, prob.obs_map)
         agree = None if true_table is None else float(np.mean(pol.table == true_table))
         rows.append({"model": label, "theta": [float(t) for t in theta], **res,
-                     "mfmc": mfmc.evaluate(pol, starts).value, "agreement": agree})
+                     "mfmc": mfmc.evaluate(pol, starts).value, "agreement": agree,
+                     "mfmc_variants": {k: m.evaluate(pol, starts).value
+                                       for k, m in variants.items()}})
     grid = [r for r in rows if r["model"] == "grid"]
     best = max(r["return"] for r in rows)
     ret = np.array([r["return"] for r in grid])
@@ -72,6 +86,9 @@ def scan(args: argparse.Namespace) -> dict:
                         "n_within_90pct": int(np.sum(ret >= 0.9 * best)), "n_grid": len(grid),
                         "ml_return": rows[-len(grid) - 1]["return"],
                         "spearman_mfmc_truth": float(stats.spearmanr(mf, ret).statistic),
+                        "spearman_variants": {
+                            k: float(stats.spearmanr([r["mfmc_variants"][k] for r in grid],
+                                                     ret).statistic) for k in variants},
                         "mfmc_pick": pick["theta"], "mfmc_pick_return": pick["return"]}}
 
 
@@ -99,6 +116,8 @@ def _run(args: argparse.Namespace) -> int:
           f"{s['best_return']:.1f}; ML {s['ml_return']:.1f}; Spearman(MFMC, truth) = "
           f"{s['spearman_mfmc_truth']:.2f}; MFMC's pick {s['mfmc_pick']} returns "
           f"{s['mfmc_pick_return']:.1f}")
+    print("# Spearman by MFMC variant: " + ", ".join(
+        f"{k} {v:.2f}" for k, v in s["spearman_variants"].items()))
     return 0
 
 
