@@ -6,8 +6,10 @@ data by maximising a bound on return.
 * :mod:`~ground.batch.srm.rademacher` — empirical Rademacher complexity on per-episode returns
   (eq. 6.8; eq. 6.9 as a variant);
 * :mod:`~ground.batch.srm.bound` — the terms of the bound on return (eqs. 6.7, 2.17, 2.19);
-* :mod:`~ground.batch.srm.search` — random restarts + local search, shared by the fit of π̂_k
-  and the suprema of eq. 6.8;
+* :mod:`~ground.batch.srm.search` — random restarts + batched coordinate search, shared by
+  the fit of π̂_k and the suprema of eq. 6.8;
+* :mod:`~ground.batch.srm.batch_mfmc` — MFMC for many policies of a class in one pass (the
+  same numbers as one :class:`ground.batch.mfmc.MFMC` call per policy);
 * :mod:`~ground.batch.srm.srm` — :class:`SRM` (eqs. 6.14–6.15) and the :class:`MR` baseline.
 
 Returns are estimated off-policy by any estimator with MFMC's ``evaluate(policy,

@@ -8,7 +8,7 @@ in [0, 1], ℓ = (B − G̃_n)/(B − A) (eqs. 6.2–6.4 map risk to −return; 
 the supremum is a maximum over its members (:func:`rademacher_finite`), and for a class
 small enough :func:`rademacher_exact` enumerates all 2^Ñ sign vectors (the closed form the
 Monte Carlo estimate is tested against). For a parametric class the supremum is searched by
-:class:`ground.batch.srm.search.Searcher` (see :mod:`ground.batch.srm.srm`).
+:func:`ground.batch.srm.search.coordinate_search` (see :mod:`ground.batch.srm.srm`).
 
 Eq. 6.9 of the thesis replaces the per-episode returns by their mean (the summand then no
 longer depends on n) and is a *lower* bound on R̂, so used as a penalty it is not a valid
