@@ -55,8 +55,9 @@ c0, w0 = time.process_time(), time.perf_counter()
 m = DPGP.from_preset("default", over, random_state=0).fit(tracks)
 cpu, wall = time.process_time() - c0, time.perf_counter() - w0
 pts = sum(len(x) for x in m.state_.X)
-out = {"cpu": cpu, "wall": wall, "patterns": int(m.n_patterns_), "tuples": int(pts),
-       "trips": len(tracks)}
+import ground
+out = {"code": ground.__file__, "cpu": cpu, "wall": wall, "patterns": int(m.n_patterns_),
+       "tuples": int(pts), "trips": len(tracks)}
 if n_test > 0:
     from ground.motion.evaluate import evaluate_method, make_cuts, summarise
     test = read_tracks(test_path)
@@ -94,7 +95,8 @@ def baseline_tree(rev: str, into: Path) -> Path:
 
 def run_fit(pythonpath: Path | None, csv: Path, n: int, args: argparse.Namespace,
             test: Path) -> dict:
-    """One fit (and, with ``--test-trips``, its scores) in a fresh interpreter."""
+    """One fit (and, with ``--test-trips``, its scores) in a fresh interpreter, started
+    outside the working tree so that ``PYTHONPATH`` decides which ``ground`` it imports."""
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
     if pythonpath is not None:
         env["PYTHONPATH"] = str(pythonpath)
@@ -102,7 +104,7 @@ def run_fit(pythonpath: Path | None, csv: Path, n: int, args: argparse.Namespace
         env.pop("PYTHONPATH", None)
     out = subprocess.run([sys.executable, "-c", WORKER, str(csv), str(n), args.sweeps,
                           str(test), str(args.test_trips)],
-                         check=True, capture_output=True, text=True, env=env, cwd=ROOT)
+                         check=True, capture_output=True, text=True, env=env, cwd=csv.parent)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -136,7 +138,8 @@ def main() -> None:
         print(f"baseline {args.baseline_rev}; new = this working tree; sweeps {args.sweeps}")
         print(f"{'trips':>6} {'tuples':>7} {'base cpu s':>11} {'base K':>6} {'new cpu s':>10} "
               f"{'new wall s':>10} {'new K':>5} {'ratio':>6} {'load':>5}")
-        jobs = [(tree, n) for n in sizes for tree in (None, base)
+        # largest first, so that the slowest fits start first
+        jobs = [(tree, n) for n in sorted(sizes, reverse=True) for tree in (base, None)
                 if tree is None or n <= args.baseline_max]
         with ThreadPoolExecutor(max_workers=args.jobs) as ex:
             futs = {(tree is not None, n): ex.submit(run_fit, tree, csv, n, args, test)

@@ -23,7 +23,13 @@ import numpy as np
 from scipy.special import gammaln
 
 from ground.motion.dpgp.hyperparameters import fit_hyper, pool_noise
-from ground.motion.dpgp.likelihoods import cluster_logml, log_weights, lp, self_hyp
+from ground.motion.dpgp.likelihoods import (
+    cluster_logml,
+    log_weights,
+    lp,
+    query_stride,
+    self_hyp,
+)
 from ground.motion.dpgp.options import Settings
 from ground.motion.dpgp.state import DPGPState, Pattern
 from ground.motion.gp import OutputFactor
@@ -141,12 +147,16 @@ def assign_sequential(cfg: Settings, st: DPGPState, i: int) -> None:
 def _anchor_probabilities(cfg: Settings, st: DPGPState, i: int, j: int, S: list[int],
                           hyp: np.ndarray) -> np.ndarray:
     """p_k = P(k follows i's flow | anchors i, j) for k ∈ S, clipped to [ε, 1 − ε]: each
-    anchor alone conditions a GP with θ (eq. 3.3 likelihoods)."""
-    facs = {a: [OutputFactor.build(st.X[a], st.Y[a][:, d], self_hyp(cfg, hyp[d]))
-                for d in range(2)] for a in (i, j)}
+    anchor alone conditions a GP with θ (eq. 3.3 likelihoods). Anchors and members enter
+    with at most ``QUERY_CAP`` tuples each (every k-th, :func:`query_stride`): this is only
+    the proposal, a function of (i, j, k) alone, so the move stays exact."""
+    sub = {a: slice(None, None, query_stride(len(st.X[a]))) for a in {i, j, *S}}
+    facs = {a: [OutputFactor.build(st.X[a][sub[a]], st.Y[a][sub[a], d],
+                                   self_hyp(cfg, hyp[d])) for d in range(2)] for a in (i, j)}
     p = np.empty(len(S))
     for n, k in enumerate(S):
-        ll = [sum(lp(cfg, st.X[a], facs[a][d], hyp[d], st.X[k], st.Y[k][:, d])
+        Xk, Yk = st.X[k][sub[k]], st.Y[k][sub[k]]
+        ll = [sum(lp(cfg, st.X[a][sub[a]], facs[a][d], hyp[d], Xk, Yk[:, d])
                   for d in range(2)) for a in (i, j)]
         p[n] = 1.0 / (1.0 + np.exp(np.clip(ll[1] - ll[0], -700.0, 700.0)))
     return np.clip(p, SM_EPS, 1.0 - SM_EPS)
