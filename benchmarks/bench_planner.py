@@ -145,9 +145,10 @@ def other_core_busy(enabled: bool):
     if len(cpus) < 2:
         raise SystemExit("--busy needs two CPUs")
     os.sched_setaffinity(0, {cpus[0]})
+    # the spinner stops by itself when this process dies (its parent changes)
     spin = subprocess.Popen([sys.executable, "-c",
                              f"import os; os.sched_setaffinity(0, {{{cpus[1]}}})\n"
-                             "while True: pass"])
+                             f"while os.getppid() == {os.getpid()}: pass"])
     try:
         yield
     finally:
