@@ -29,7 +29,7 @@ from firmware_sim.cli import main
         (["charger", "--stream", "--pack-seed", "1", "--log", "{tmp}/x.nope"], "x.nope"),
         (["charger", "--stream", "--pack-seed", "1", "--can-interface", "udp_multicast"],
          "udp_multicast"),
-        (["charger", "--stream", "--pack-seed", "1", "--packs", "3"], "--packs"),
+        (["charger", "--stream", "--pack-seed", "1", "--packs", "0"], "--packs"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(argv, needle, tmp_path: Path, capsys) -> None:

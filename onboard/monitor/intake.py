@@ -103,19 +103,22 @@ def bus_messages(
     """
     last = time.monotonic()
     while stop is None or not stop():
-        try:
-            msg = bus.recv(timeout=poll_s)
-        except (can.CanError, OSError) as exc:  # a flaky transport must not end monitoring
-            log.warning("bus receive error: %s", exc)
-            msg = None
-            time.sleep(poll_s)
-        now = time.monotonic()
+        msg = _recv(bus, poll_s)
         if msg is None:
-            if idle_timeout is not None and now - last >= idle_timeout:
+            if idle_timeout is not None and time.monotonic() - last >= idle_timeout:
                 return
             continue
-        last = now
         yield msg
+        last = time.monotonic()  # idle from when the consumer is ready again
+
+
+def _recv(bus: can.BusABC, timeout: float) -> can.Message | None:
+    try:
+        return bus.recv(timeout=timeout)
+    except (can.CanError, OSError) as exc:  # a flaky transport must not end monitoring
+        log.warning("bus receive error: %s", exc)
+        time.sleep(timeout)
+        return None
 
 
 MAX_BATCH = 4096
@@ -133,20 +136,20 @@ def bus_batches(
 ) -> Iterator[list[can.Message]]:
     """Yield receive batches from ``bus``: wait (``poll_s`` at a time) for a frame, then take
     every frame already buffered (``recv(timeout=0)``) up to ``max_batch``. Stops like
-    :func:`bus_messages`."""
-    first = bus_messages(bus, stop=stop, idle_timeout=idle_timeout, poll_s=poll_s)
-    for msg in first:
+    :func:`bus_messages` (the idle time counts from when the consumer asks for the next
+    batch, so a long batch never looks like an idle bus)."""
+    last = time.monotonic()
+    while stop is None or not stop():
+        msg = _recv(bus, poll_s)
+        if msg is None:
+            if idle_timeout is not None and time.monotonic() - last >= idle_timeout:
+                return
+            continue
         batch = [msg]
-        while len(batch) < max_batch:
-            try:
-                more = bus.recv(timeout=0.0)
-            except (can.CanError, OSError) as exc:
-                log.warning("bus receive error: %s", exc)
-                more = None
-            if more is None:
-                break
+        while len(batch) < max_batch and (more := _recv(bus, 0.0)) is not None:
             batch.append(more)
         yield batch
+        last = time.monotonic()
 
 
 def batched(messages: Iterable[can.Message], size: int = 512) -> Iterator[list[can.Message]]:
