@@ -8,7 +8,8 @@ receive FIFO would), and one :class:`onboard.monitor.Monitor` with ``--state`` (
 (:func:`onboard.monitor.intake.bus_batches`). Three paces:
 
 * ``real``: the rack's real frame rate -- simulated time runs at wall-clock time (the stand
-  samples every 20-60 s, so a pack sends about 2 frames per 40 s);
+  samples every 20-60 s, so a pack sends about 2 frames per 40 s), from the moment every
+  pack's clock has started;
 * ``bus``: as fast as the Elcon bus carries, 250 kbit/s = 1,908 frames/s (131 bits per
   extended 8-byte frame before stuffing);
 * ``flat``: no pacing and an unbounded receive queue: how many frames/s the monitor holds.
@@ -58,14 +59,13 @@ from typing import Any
 
 import can
 import numpy as np
+from bench_monitor import train_model
 
 import onboard.monitor.monitor as monitor_mod
 from firmware_sim.charger.cli import BUS_FRAMES_PER_S
-from firmware_sim.charger.stand import TestStand
 from firmware_sim.charger.stream import RackSpec, rack_samples, sample_frames
 from kestrel.can import FrameCodec
 from kestrel.can.e2e import _TABLE
-from onboard.health.data import CoolingCycle
 from onboard.health.dpmixture import CoolingBehaviourModel
 from onboard.monitor.intake import bus_batches
 from onboard.monitor.monitor import Monitor, MonitorSettings
@@ -115,11 +115,13 @@ def _crc8(ids: np.ndarray, data: np.ndarray) -> np.ndarray:
     return crc ^ 0xFF
 
 
-def rack_frames(k: int, n_frames: int, lives: dict[int, Frames], seed: int = 0) -> Frames:
-    """The first ``n_frames`` frames (in time order) of a rack of ``k`` packs (each pack's
-    life is cut to what it can contribute, so that a big rack is built in bounded memory)."""
+def rack_frames(k: int, n_frames: int, lives: dict[int, Frames], seed: int = 0,
+                t_from: float = 0.0) -> Frames:
+    """The first ``n_frames`` frames at or after rack time ``t_from`` (in time order) of a
+    rack of ``k`` packs (each pack's life is cut to what it can contribute, so that a big
+    rack is built in bounded memory)."""
     offsets = np.random.default_rng(seed).uniform(0.0, STAGGER_S, k)
-    cap = math.ceil(3 * n_frames / k) + 5 * FRAMES_PER_CYCLE
+    cap = math.ceil(3 * n_frames / k + t_from / 10.0) + 5 * FRAMES_PER_CYCLE
     parts_id, parts_data, parts_t = [], [], []
     for p in range(k):
         life = lives[p % DISTINCT]
@@ -131,7 +133,8 @@ def rack_frames(k: int, n_frames: int, lives: dict[int, Frames], seed: int = 0) 
         parts_data.append(data)
         parts_t.append(life.t[:cap] + offsets[p])
     t = np.concatenate(parts_t)
-    order = np.argsort(t, kind="stable")[:n_frames]
+    order = np.argsort(t, kind="stable")
+    order = order[t[order] >= t_from][:n_frames]
     t_last = t[order[-1]]
     for part, life in zip(parts_t, (lives[p % DISTINCT] for p in range(k)), strict=True):
         if len(part) < len(life.t) and part[-1] <= t_last:
@@ -243,7 +246,7 @@ def run_rack(model: Any, frames: Frames, spec: RunSpec, root: Path) -> dict[str,
             prod.start()
             got = [0]
             for batch in bus_batches(rx, stop=lambda: done.is_set() and got[0] >= sent[0],
-                                     poll_s=0.01, idle_timeout=2.0):
+                                     poll_s=0.01, idle_timeout=spec.window_s + 2.0):
                 mon.process_batch(batch)
                 got[0] += len(batch)
             wall = time.perf_counter() - t0
@@ -295,22 +298,6 @@ def _fmt(x: float | None, spec: str = ".2f") -> str:
     return "-" if x is None else format(x, spec)
 
 
-def _train(path: Path) -> None:
-    cycles, remaining = [], []
-    for seed in (11, 12):
-        stand = TestStand(seed, pack_id=seed, record_all=False)
-        rows: dict[int, list[tuple[float, float, float]]] = {}
-        for s in stand.samples():
-            if s.phase == 2 and s.cycle % 3 == 0:
-                rows.setdefault(s.cycle, []).append((s.phase_time_s, s.voltage_v, s.temp_c))
-        assert stand.death_cycle is not None
-        for c, r in rows.items():
-            a = np.asarray(r)
-            cycles.append(CoolingCycle(str(seed), c, a[:, 0], a[:, 1], a[:, 2]))
-            remaining.append(stand.death_cycle - c)
-    CoolingBehaviourModel(n_sweeps=5, random_state=0).fit(cycles, remaining).save(path)
-
-
 def _lives_needed(ks: list[int], n_bus: int) -> dict[int, int]:
     """Cycles each distinct pack needs so that no run's window runs dry."""
     need = {d: 2 for d in range(DISTINCT)}
@@ -349,7 +336,10 @@ def run_packs(model_path: Path, lives_path: Path, k: int, args: argparse.Namespa
     # 0.1 ms (not 5 ms) so that it never holds the monitor up after a flush returns
     sys.setswitchinterval(1e-4)
     n_bus = int(BUS_FRAMES_PER_S * args.window_s)
-    frames = rack_frames(k, n_bus * 3, _load_lives(lives_path))
+    lives = _load_lives(lives_path)
+    frames = rack_frames(k, n_bus * 3, lives)
+    # the real rate starts once every pack's clock has started
+    real = rack_frames(k, 2 * k + 16, lives, t_from=STAGGER_S)
     root = Path(tempfile.mkdtemp(prefix=f"bench-rack-{k}-"))
     floor = _fdatasync_ms(root / "probe")
     mem = rack_memory(model, k)  # first, in this fresh process: its growth is its own
@@ -358,8 +348,8 @@ def run_packs(model_path: Path, lives_path: Path, k: int, args: argparse.Namespa
                                ("bus", True, args.window_s / 2),
                                ("flat", False, args.window_s / 3),
                                ("real", False, args.real_window_s)):
-        rows.append(run_rack(model, frames, RunSpec(k, pace, full, window, args.rx_queue),
-                             root))
+        rows.append(run_rack(model, real if pace == "real" else frames,
+                             RunSpec(k, pace, full, window, args.rx_queue), root))
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     for r in rows:
         r["peak_rss_mb"] = peak
@@ -391,7 +381,7 @@ def _print(k: int, rows: list[dict[str, Any]]) -> None:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--model", help="trained model (default: train a small one first)")
+    ap.add_argument("--model", help="trained model (default: train bench_monitor.py's)")
     ap.add_argument("--packs", default="1,16,128,512", help="comma-separated K values")
     ap.add_argument("--window-s", type=float, default=30.0,
                     help="wall seconds of traffic per bus-rate run (default 30; flat-out "
@@ -412,7 +402,7 @@ def main() -> int:
     tmp = Path(tempfile.mkdtemp(prefix="bench-rack-"))
     model_path = Path(args.model) if args.model else tmp / "model.json"
     if not args.model:
-        _train(model_path)
+        train_model(model_path)
     need = _lives_needed(ks, int(BUS_FRAMES_PER_S * args.window_s))
     t0 = time.perf_counter()
     lives = {d: pack_life(d, need[d]) for d in range(DISTINCT)}
