@@ -94,12 +94,15 @@ class LifeModel:
 
     @classmethod
     def of(cls, model: object) -> LifeModel:
-        """From a fitted :class:`~onboard.health.dpmixture.CoolingBehaviourModel`."""
+        """From a fitted :class:`~onboard.health.dpmixture.CoolingBehaviourModel`; p_T is
+        :func:`new_pack_life_prior` of its smoothed training lives."""
         counts = np.asarray(model.counts_, float)  # type: ignore[attr-defined]
         alpha = float(model.alpha_)  # type: ignore[attr-defined]
         w = np.append(counts, alpha) / (counts.sum() + alpha)
+        n_lives = len(model.train_lives_)  # type: ignore[attr-defined]
         return cls(np.asarray(model.life_pmf_, float), w,  # type: ignore[attr-defined]
-                   np.asarray(model.initial_pmf_, float))  # type: ignore[attr-defined]
+                   new_pack_life_prior(np.asarray(model.initial_pmf_, float),  # type: ignore
+                                       n_lives))
 
     @property
     def size(self) -> int:
@@ -109,6 +112,23 @@ class LifeModel:
         """q(j | l) [M+1, G] = w_j p(l | j) / Σ_k w_k p(l | k)."""
         joint = self.weights[:, None] * self.life_pmf + EPS
         return joint / joint.sum(axis=0, keepdims=True)
+
+
+def new_pack_life_prior(smoothed: np.ndarray, n_lives: int) -> np.ndarray:
+    """p_T of a pack not seen in training: the Chinese-restaurant predictive of its life.
+
+    The n training lives, smoothed as in eq. 4.9 (``smoothed``), give the pack's life with
+    probability n / (n + 1); with probability 1 / (n + 1) (a DP over pack lives with
+    concentration 1, kestrel's choice: the thesis gives no prior over lives) it is unlike all
+    of them, uniform on the grid::
+
+        p_T(T) = n/(n+1) · smoothed(T) + 1/(n+1) · 1/G
+
+    Without the second term a pack that dies earlier than every training pack could never be
+    predicted to (p(l | alive at c) would be 0 there), whatever its cooling curves say."""
+    g = len(smoothed)
+    n = max(int(n_lives), 0)
+    return (n * np.asarray(smoothed, float) + 1.0 / g) / (n + 1)
 
 
 def survival_prior(total_pmf: np.ndarray, cycle: int) -> np.ndarray:

@@ -46,6 +46,7 @@ from onboard.health.filters import (
     LifeModel,
     hmm_filter,
     hmm_filters,
+    new_pack_life_prior,
     per_cycle,
     tempered_filter,
 )
@@ -92,7 +93,11 @@ class NestedPlan:
 
 
 def _life_model(res: dict[str, np.ndarray]) -> LifeModel:
-    return LifeModel(res["life_pmf"], res["weights"], res["total_pmf"])
+    """As :meth:`LifeModel.of` of the fold's model (training lives = the distinct
+    age + remaining of its training trajectories)."""
+    n_lives = len(np.unique(res["member_age"] + res["member_remaining"]))
+    return LifeModel(res["life_pmf"], res["weights"],
+                     new_pack_life_prior(res["total_pmf"], n_lives))
 
 
 def _stage_table(res: dict[str, np.ndarray]) -> StageTable:
