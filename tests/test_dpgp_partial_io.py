@@ -285,6 +285,8 @@ def test_fit_holds_out_tracks_and_stores_a_conformal_scale(tmp_path) -> None:
                                                      if i not in set(held.tolist())}
     cal = m.calibration_
     assert cal is not None and m.state_.calibration["n_tracks"] == 7
+    other = make(n_sweeps=0, random_state=1).fit(trajs)      # another chain: same hold-out
+    assert sorted(other.track_ids_) == sorted(m.track_ids_)
     m2 = load_model(save_model(m, tmp_path / "m.npz"))
     assert m2.state_.calibration == m.state_.calibration
     p = m2.propagate(np.zeros(2), np.eye(2), None, 5.0, 3)[1]

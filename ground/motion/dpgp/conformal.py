@@ -5,7 +5,8 @@
 ``c = q̂ / χ²₂(level)``, ``q̂`` the split-conformal quantile of held-out Mahalanobis² scores.
 Done by ``predict-eval --calibration`` it calibrates one evaluation; stored in the model it
 calibrates every later use of it: ``predict``, the mission planner's ``propagate`` and any
-results computed from a saved model. :meth:`DPGP.fit` therefore holds out a seeded random
+results computed from a saved model. :meth:`DPGP.fit` therefore holds out a random (fixed
+seed ``HOLDOUT_SEED``, the same for every chain)
 ``prediction.calibration_fraction`` of the training tracks (at most
 ``prediction.calibration_max_tracks``), learns the patterns from the rest, and scores the
 held-out tracks at their cut points (the cuts of :mod:`ground.motion.evaluate`: a quarter,
@@ -29,6 +30,7 @@ from ground.motion.base import Prediction
 from ground.motion.calibration import CovarianceCalibration
 from kestrel.tracks.trajectory import Trajectory
 
+HOLDOUT_SEED = 0        # the hold-out depends on the tracks only, not on the chain's seed
 MIN_HELD_OUT = 7        # 3 cuts each: at least 21 scores, enough for a 95 % quantile
 N_HORIZONS = 8          # calibrated horizons, geometric from the step to the longest
 CUT_FRACTIONS = (0.25, 0.5, 0.75)

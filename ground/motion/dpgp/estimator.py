@@ -12,6 +12,7 @@ from scipy.special import logsumexp
 from ground.motion.base import Prediction
 from ground.motion.calibration import CovarianceCalibration
 from ground.motion.dpgp.conformal import (
+    HOLDOUT_SEED,
     fit_calibration,
     from_json,
     holdout_split,
@@ -86,8 +87,7 @@ class DPGP:
     prediction : PredictionOptions
         History points, nearest members, support size and noise of :meth:`predict`.
     random_state : int or None
-        Seed (``numpy.random.default_rng``); every draw of the sampler and the calibration
-        hold-out come from it.
+        Seed (``numpy.random.default_rng``); every draw of the sampler comes from it.
 
     Named configurations: :meth:`from_preset` (:data:`ground.motion.dpgp.PRESETS`).
 
@@ -258,12 +258,14 @@ class DPGP:
     def fit(self, trajectories: Sequence[Trajectory]) -> DPGP:
         """Learn patterns from complete trajectories: :meth:`initialise`, then
         ``sampler.n_sweeps`` sweeps of Algorithm 1. With ``prediction.calibration_fraction``
-        > 0 a seeded random part of the trajectories is held out of the fit and calibrates
+        > 0 a random part of the trajectories (drawn with the fixed ``HOLDOUT_SEED``, so that
+        chains of different seeds hold out the same ones) is held out of the fit and calibrates
         the predicted covariances (:mod:`ground.motion.dpgp.conformal`, stored as
         ``calibration_``)."""
         p = self.prediction
+        # a fixed seed: chains fitted on the same tracks hold out the same ones
         fit_idx, held = holdout_split(len(trajectories), p.calibration_fraction,
-                                      p.calibration_max_tracks, self.random_state)
+                                      p.calibration_max_tracks, HOLDOUT_SEED)
         self.initialise([trajectories[i] for i in fit_idx])
         for _ in range(self.sampler.n_sweeps):
             self.sweep()
