@@ -87,6 +87,7 @@ def nyharbor_csv(out: Path, days: str) -> Path:
 
 def baseline_tree(rev: str, into: Path) -> Path:
     """``ground`` and ``kestrel`` of revision ``rev`` extracted under ``into``."""
+    into.mkdir()
     archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "ground", "kestrel"],
                              check=True, capture_output=True).stdout
     subprocess.run(["tar", "-x", "-C", str(into)], input=archive, check=True)
@@ -104,7 +105,8 @@ def run_fit(pythonpath: Path | None, csv: Path, n: int, args: argparse.Namespace
         env.pop("PYTHONPATH", None)
     out = subprocess.run([sys.executable, "-c", WORKER, str(csv), str(n), args.sweeps,
                           str(test), str(args.test_trips)],
-                         check=True, capture_output=True, text=True, env=env, cwd=csv.parent)
+                         check=True, capture_output=True, text=True, env=env,
+                         cwd=csv.parent / "run")
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -134,7 +136,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         csv = nyharbor_csv(Path(tmp) / "ny_train5.csv", DAYS)
         test = nyharbor_csv(Path(tmp) / "ny_test.csv", "2020-12-07")
-        base = baseline_tree(args.baseline_rev, Path(tmp))
+        base = baseline_tree(args.baseline_rev, Path(tmp) / "baseline")
+        (Path(tmp) / "run").mkdir()
         print(f"baseline {args.baseline_rev}; new = this working tree; sweeps {args.sweeps}")
         print(f"{'trips':>6} {'tuples':>7} {'base cpu s':>11} {'base K':>6} {'new cpu s':>10} "
               f"{'new wall s':>10} {'new K':>5} {'ratio':>6} {'load':>5}")
