@@ -316,3 +316,21 @@ def test_cli_bad_input_is_one_line_exit_2(tmp_path: Path, capsys: pytest.Capture
     assert rc == 2, err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], err
+
+
+def test_a_receive_batch_spanning_cycles_after_the_alert_sends_it_once() -> None:
+    """A live bus that fell behind hands the monitor several cycles in one receive batch; a
+    cycle that completes after the alert cycle but before the batch's commit must not queue
+    the alert again (one alert, not marked resent, the frame-by-frame run's cycle)."""
+    from onboard.health.dpmixture import CoolingBehaviourModel
+
+    model = CoolingBehaviourModel.load(trained_model_path())
+    settings = MonitorSettings(threshold_w=alert_threshold(8))
+    msgs = list(log_messages(recorded_log(12)))
+    one_by_one = Monitor(model, None, settings=settings).run(iter(msgs))
+    batched = Monitor(model, None, settings=settings)
+    batched.process_batch(msgs)  # the whole stream in one receive batch
+    s = batched.summary()
+    assert len(one_by_one["alerts"]) == 1
+    assert s["alerts"] == one_by_one["alerts"]
+    assert s["packs"]["1"]["last_health"] == one_by_one["packs"]["1"]["last_health"]

@@ -144,7 +144,6 @@ class Monitor:
         self.send_errors = 0
         self.uptime_s = 0.0
         self._next_hb = 0.0
-        self._alert_ts = 0.0
         self._drops_reported = 0
         self._bad_at_hb = 0
         self._missed_total = 0  # over all packs, for MonitorStatus
@@ -170,7 +169,8 @@ class Monitor:
         self._load_tracker = tracker_loader
         self.failpoint: Callable[[str, int, int], None] | None = None
         self._out: list[can.Message] = []
-        self._alert_due: list[PackRuntime] = []
+        # packs whose alert is due, with the timestamp of the cycle that raised it
+        self._alert_due: dict[int, tuple[PackRuntime, float]] = {}
         self.store = StateStore(state_dir, durability) if state_dir is not None else None
         self._rerun, self._own_rerun = _open_rerun(rrd, model)
         if self.store is not None:
@@ -240,7 +240,7 @@ class Monitor:
                 self._send(health_frames(self.out_codec, pr.last_health, timestamp=0.0,
                                          missed=pr.cycles_missed))
             if pr.alert_status == "pending":
-                self._alert_due.append(pr)
+                self._alert_due.setdefault(pr.pack_id, (pr, 0.0))
         self.flush(resent=True)
 
     # ------------------------------------------------------------------ per frame
@@ -287,9 +287,9 @@ class Monitor:
         self._fail("durable")
         out, self._out = self._out, []
         self._transmit(out)
-        due, self._alert_due = self._alert_due, []
-        for pr in due:
-            self._send_alert(pr, resent)
+        due, self._alert_due = self._alert_due, {}
+        for pr, ts in due.values():
+            self._send_alert(pr, resent, ts)
 
     def _fail(self, point: str, pack_id: int = -1, cycle: int = -1) -> None:
         if self.failpoint is not None:
@@ -414,15 +414,15 @@ class Monitor:
         if self._rerun is not None:
             self._rerun.log_cycle(rest, est, report)
         if pr.alert_status == "pending":
-            self._alert_due.append(pr)
-            self._alert_ts = timestamp
+            # once per pack: a receive batch may complete further cycles before it is sent
+            self._alert_due.setdefault(pr.pack_id, (pr, timestamp))
 
-    def _send_alert(self, pr: PackRuntime, resent: bool) -> None:
+    def _send_alert(self, pr: PackRuntime, resent: bool, timestamp: float) -> None:
         assert pr.alert_cycle is not None and pr.alert_prob is not None
         ev = AlertEvent(pr.pack_id, int(pr.alert_cycle), float(pr.alert_prob), self.threshold_w,
                         resent)
         self._transmit([alert_frame(self.out_codec, ev.pack_id, ev.cycle, ev.prob,
-                                    ev.threshold_w, timestamp=0.0 if resent else self._alert_ts)])
+                                    ev.threshold_w, timestamp=0.0 if resent else timestamp)])
         self._fail("alert_sent", ev.pack_id, ev.cycle)
         self.alerts.append(ev)
         if self.on_alert is not None:
