@@ -99,17 +99,11 @@ def bus_messages(
 
     ``idle_timeout`` is wall-clock seconds without any frame (an operational limit, it never
     affects results); ``None`` waits forever. ``stop`` is checked between receives, at least
-    every ``poll_s`` seconds.
+    every ``poll_s`` seconds. (One-frame receive batches of :func:`bus_batches`.)
     """
-    last = time.monotonic()
-    while stop is None or not stop():
-        msg = _recv(bus, poll_s)
-        if msg is None:
-            if idle_timeout is not None and time.monotonic() - last >= idle_timeout:
-                return
-            continue
-        yield msg
-        last = time.monotonic()  # idle from when the consumer is ready again
+    for batch in bus_batches(bus, stop=stop, idle_timeout=idle_timeout, poll_s=poll_s,
+                             max_batch=1):
+        yield batch[0]
 
 
 def _recv(bus: can.BusABC, timeout: float) -> can.Message | None:
@@ -149,7 +143,7 @@ def bus_batches(
         while len(batch) < max_batch and (more := _recv(bus, 0.0)) is not None:
             batch.append(more)
         yield batch
-        last = time.monotonic()
+        last = time.monotonic()  # idle from when the consumer is ready again
 
 
 def batched(messages: Iterable[can.Message], size: int = 512) -> Iterator[list[can.Message]]:
