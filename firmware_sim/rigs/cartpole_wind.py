@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
+from firmware_sim.rigs.batch_env import BatchEnv
 from firmware_sim.rigs.rollout import BatchDynamics
 
 PSI_MAX = np.pi / 15
@@ -99,10 +100,8 @@ def dynamics(p: CartPoleParams) -> BatchDynamics:
                          observe=lambda s, rng: s.copy())
 
 
-class CartPoleWindEnv(gym.Env):
+class CartPoleWindEnv(BatchEnv):
     """Gymnasium env of the rig: observation (x, ψ, ẋ, ψ̇), actions 0 = -5 N, 1 = +5 N."""
-
-    metadata = {"render_modes": []}
 
     def __init__(self, wind_f: float = 0.0, wind_form: str = "gravity") -> None:
         if not np.isfinite(wind_f):
@@ -115,15 +114,5 @@ class CartPoleWindEnv(gym.Env):
         self.action_space = gym.spaces.Discrete(2)
         self._state = np.zeros(4)
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed, options=options)
-        self._state = np.zeros(4)
-        return self._state.copy(), {}
-
-    def step(self, action):
-        if not self.action_space.contains(int(action)):
-            raise ValueError(f"action {action!r} not in {self.action_space}")
-        nxt, rew, done = step_batch(self.params, self._state[None], np.array([int(action)]),
-                                    self.np_random)
-        self._state = nxt[0]
-        return self._state.copy(), float(rew[0]), bool(done[0]), False, {}
+    def batch_dynamics(self) -> BatchDynamics:
+        return dynamics(self.params)

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
+from firmware_sim.rigs.batch_env import BatchEnv
 from firmware_sim.rigs.rollout import BatchDynamics
 
 
@@ -67,16 +68,15 @@ def reset_batch(p: IceParams, n: int, rng: np.random.Generator,
     return s
 
 
-def dynamics(p: IceParams) -> BatchDynamics:
-    return BatchDynamics(reset=lambda n, rng: reset_batch(p, n, rng),
+def dynamics(p: IceParams, start: str = "fixed") -> BatchDynamics:
+    """The world's moves for vectorised rollouts (from the fixed start by default)."""
+    return BatchDynamics(reset=lambda n, rng: reset_batch(p, n, rng, start),
                          step=lambda s, a, rng: step_batch(p, s, a),
                          observe=lambda s, rng: s.copy())
 
 
-class IceConcreteEnv(gym.Env):
+class IceConcreteEnv(BatchEnv):
     """Gymnasium env of the world: observation (x1, x2), actions 0 = up, 1 = right."""
-
-    metadata = {"render_modes": []}
 
     def __init__(self, slide: float = 0.05, start: str = "fixed") -> None:
         if not 0 <= slide < 1:
@@ -90,14 +90,5 @@ class IceConcreteEnv(gym.Env):
         self.action_space = gym.spaces.Discrete(2)
         self._state = np.zeros(2)
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed, options=options)
-        self._state = reset_batch(self.params, 1, self.np_random, self.start)[0]
-        return self._state.copy(), {}
-
-    def step(self, action):
-        if not self.action_space.contains(int(action)):
-            raise ValueError(f"action {action!r} not in {self.action_space}")
-        nxt, rew, done = step_batch(self.params, self._state[None], np.array([int(action)]))
-        self._state = nxt[0]
-        return self._state.copy(), float(rew[0]), bool(done[0]), False, {}
+    def batch_dynamics(self) -> BatchDynamics:
+        return dynamics(self.params, self.start)

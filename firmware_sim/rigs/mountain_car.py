@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
+from firmware_sim.rigs.batch_env import BatchEnv
 from firmware_sim.rigs.rollout import BatchDynamics
 
 LEFT_HILLTOP = -np.pi / 2
@@ -83,17 +84,15 @@ def reset_batch(p: MountainCarParams, n: int, rng: np.random.Generator,
     return np.stack([x, np.zeros(n)], axis=1)
 
 
-def dynamics(p: MountainCarParams) -> BatchDynamics:
-    """The true dynamics for vectorised rollouts from the thesis's start."""
-    return BatchDynamics(reset=lambda n, rng: reset_batch(p, n, rng),
+def dynamics(p: MountainCarParams, start: str = "thesis") -> BatchDynamics:
+    """The true dynamics for vectorised rollouts (from the thesis's start by default)."""
+    return BatchDynamics(reset=lambda n, rng: reset_batch(p, n, rng, start),
                          step=lambda s, a, rng: step_batch(p, s, a),
                          observe=lambda s, rng: s.copy())
 
 
-class MountainCarRockEnv(gym.Env):
+class MountainCarRockEnv(BatchEnv):
     """Gymnasium env of the rig: observation (x, ẋ), actions 0 = -0.001, 1 = +0.001."""
-
-    metadata = {"render_modes": []}
 
     def __init__(self, rock_c: float = 0.0, start: str = "thesis") -> None:
         if rock_c < 0 or not np.isfinite(rock_c):
@@ -108,14 +107,5 @@ class MountainCarRockEnv(gym.Env):
         self.action_space = gym.spaces.Discrete(2)
         self._state = np.zeros(2)
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed, options=options)
-        self._state = reset_batch(self.params, 1, self.np_random, self.start)[0]
-        return self._state.copy(), {}
-
-    def step(self, action):
-        if not self.action_space.contains(int(action)):
-            raise ValueError(f"action {action!r} not in {self.action_space}")
-        nxt, rew, done = step_batch(self.params, self._state[None], np.array([int(action)]))
-        self._state = nxt[0]
-        return self._state.copy(), float(rew[0]), bool(done[0]), False, {}
+    def batch_dynamics(self) -> BatchDynamics:
+        return dynamics(self.params, self.start)
