@@ -54,6 +54,7 @@ from harness.experiments.mission_batch_data import (
     log_episodes,
     mfmc_ranges,
 )
+from harness.experiments.mission_batch_options import mission_batch_options, recorded_command
 from harness.experiments.mission_batch_srm import register as register_srm
 from kestrel.atomic import write_json_atomic
 from kestrel.cli import InputError, common_options
@@ -194,13 +195,10 @@ def _scale(args: argparse.Namespace) -> HyperScale:
 def cmd_mission_rbms(args: argparse.Namespace) -> int:
     scale = _scale(args)
     result = run_experiment(MissionSetup(), scale, args.seed)
-    cmd = ["kestrel-lab mission-rbms"] + (["--quick"] if args.quick else [])
-    cmd += [f"--seed {args.seed}"] + ([f"--runs {args.runs}"] if args.runs else [])
+    extra = [f"--runs {args.runs}"] if args.runs else []
     if args.rhos:
-        cmd.append("--rhos " + " ".join(str(r) for r in args.rhos))
-    if args.action_width != 4.0:
-        cmd.append(f"--action-width {args.action_width:g}")
-    result["settings"]["command"] = " ".join(cmd)
+        extra.append("--rhos " + " ".join(str(r) for r in args.rhos))
+    result["settings"]["command"] = recorded_command("mission-rbms", args, extra)
     write_json_atomic(args.json, result, indent=1)
     if not args.quiet:
         for g in result["grid"]:
@@ -214,13 +212,8 @@ def cmd_mission_rbms(args: argparse.Namespace) -> int:
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        "mission-rbms", parents=[common_options()],
+        "mission-rbms", parents=[common_options(), mission_batch_options()],
         help="DPGP's flow deviation chosen by MFMC mission return, then flown (CORRIDOR)")
-    p.add_argument("--quick", action="store_true", help="small sizes (minutes)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--json", required=True, help="results file")
-    p.add_argument("--action-width", type=float, default=4.0,
-                   help="cells per axis normalising MFMC's action term (default 4: the box)")
     p.add_argument("--runs", type=int, help="paired real runs per setting (default 5)")
     p.add_argument("--rhos", type=float, nargs="+", help="grid of kernel.track_effect")
     p.set_defaults(func=cmd_mission_rbms)

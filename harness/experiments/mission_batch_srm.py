@@ -50,6 +50,7 @@ from harness.experiments.mission_batch_data import (
     relative_ranges,
     rollout_returns,
 )
+from harness.experiments.mission_batch_options import mission_batch_options, recorded_command
 from kestrel.atomic import write_json_atomic
 from kestrel.cli import InputError, common_options
 
@@ -185,17 +186,12 @@ def _scale(args: argparse.Namespace) -> SRMScale:
 
 def cmd_mission_srm(args: argparse.Namespace) -> int:
     result = run_experiment(MissionSetup(), _scale(args), args.seed)
-    cmd = ["kestrel-lab mission-srm"] + (["--quick"] if args.quick else [])
-    cmd += [f"--seed {args.seed}"]
-    if args.sizes:
-        cmd.append("--sizes " + " ".join(str(n) for n in args.sizes))
+    extra = ["--sizes " + " ".join(str(n) for n in args.sizes)] if args.sizes else []
     if args.trials is not None:
-        cmd.append(f"--trials {args.trials}")
+        extra.append(f"--trials {args.trials}")
     if args.state != "absolute":
-        cmd.append(f"--state {args.state}")
-    if args.action_width != 4.0:
-        cmd.append(f"--action-width {args.action_width:g}")
-    result["settings"]["command"] = " ".join(cmd)
+        extra.append(f"--state {args.state}")
+    result["settings"]["command"] = recorded_command("mission-srm", args, extra)
     write_json_atomic(args.json, result, indent=1)
     if not args.quiet:
         for r in result["per_n"]:
@@ -209,13 +205,8 @@ def cmd_mission_srm(args: argparse.Namespace) -> int:
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        "mission-srm", parents=[common_options()],
+        "mission-srm", parents=[common_options(), mission_batch_options()],
         help="SRM vs MR vs the DPGP planner over RBF interception policies (CORRIDOR)")
-    p.add_argument("--quick", action="store_true", help="small sizes (minutes)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--json", required=True, help="results file")
-    p.add_argument("--action-width", type=float, default=4.0,
-                   help="cells per axis normalising MFMC's action term (default 4: the box)")
     p.add_argument("--sizes", type=int, nargs="+", help="data sizes N (logged episodes)")
     p.add_argument("--trials", type=int, help="trials per N")
     p.add_argument("--state", choices=tuple(PROJECTIONS), default="absolute",
