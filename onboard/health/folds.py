@@ -129,7 +129,9 @@ def run_task(task: FoldTask) -> dict[str, np.ndarray]:
                             model.assignments_, rem[dp_idx], lm)
     test = [cycles[i] for i in te_idx]
     out: dict[str, np.ndarray] = {
-        "life_pmf": lm.life_pmf, "weights": lm.weights, "total_pmf": lm.total_pmf,
+        "life_pmf": lm.life_pmf, "weights": lm.weights,
+        # the smoothed training lives; the evaluation adds the new-pack term itself
+        "total_pmf": np.asarray(model.initial_pmf_, float),
         "persistence": np.array(lam), "n_behaviours": np.array(model.n_behaviours_),
         "spread": np.array(list(behaviour_spread(model, s.sigma_age).values())),
         "member_behaviour": np.asarray(model.assignments_, np.int64),
