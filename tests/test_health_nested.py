@@ -11,8 +11,9 @@ import pytest
 
 from onboard.health.data import CoolingCycle
 from onboard.health.folds import TrainSettings
-from onboard.health.nested import NestedPlan, _choose_dp
+from onboard.health.nested import InnerPack, NestedPlan, variant_scores
 from onboard.health.report import mean_ci
+from onboard.health.selection import choose_calibrated
 from onboard.health.synthetic import synthetic_stand
 
 
@@ -47,12 +48,21 @@ def test_inner_models_never_train_on_the_held_out_pack() -> None:
         inner = plan.inner(plan.group_of(p))
         assert p in inner.held_out          # the inner model never saw p
         assert plan.outer(p).held_out == (p,)
-    table = {"a": {"hmm": 9.0, "hmm_0.99": 1.0, "per_cycle": 0.0, "tempered_1": 0.0,
-                   "_n": 5.0},
-             "b": {"hmm": 1.0, "hmm_0.99": 5.0, "per_cycle": 0.0, "tempered_1": 0.0,
-                   "_n": 5.0}}
-    assert _choose_dp(table, "a") == "hmm"          # chosen on b only
-    assert _choose_dp(table, "b") == "hmm_0.99"     # chosen on a only
+    def pack(crps: dict[str, float], hits: dict[str, int], near: dict[str, int]) -> InnerPack:
+        return InnerPack(n=10, n_near=5, crps=crps, hits90=hits, hits90_near=near,
+                         pit={k: np.zeros(10) for k in crps})
+    # on pack a, hmm_0.99 has the lower CRPS but under-covers; on b, hmm has, and covers
+    table = {"a": pack({"hmm": 9.0, "hmm_0.99": 1.0}, {"hmm": 9, "hmm_0.99": 6},
+                       {"hmm": 5, "hmm_0.99": 2}),
+             "b": pack({"hmm": 1.0, "hmm_0.99": 5.0}, {"hmm": 9, "hmm_0.99": 9},
+                       {"hmm": 4, "hmm_0.99": 5})}
+    a_out = {v.name: v for v in variant_scores(table, "a")}   # scores of b only
+    assert a_out["hmm"].crps == pytest.approx(0.1) and a_out["hmm"].cov_near == 0.8
+    assert choose_calibrated(list(a_out.values())) == "hmm"
+    both = {v.name: v for v in variant_scores({**table, "c": table["b"]}, "a")}
+    assert both["hmm_0.99"].cov_all == pytest.approx(0.9)
+    assert choose_calibrated(variant_scores(table, "b")) == "hmm"   # none calibrated on a:
+    # hmm (90 / 100 %) is nearer nominal than hmm_0.99 (60 / 40 %)
 
 
 def test_mean_ci() -> None:

@@ -14,7 +14,10 @@ Choices:
 * k-NN / k-means: k with the lowest inner MAE;
 * DP: among the HMM filter (with the life-stage table q(j | l, c) of
   :mod:`~onboard.health.stages`) for the persistence λ learned from the training assignments
-  and for each λ of ``DEFAULT_LAMBDAS``, the lowest inner mean CRPS (a proper score). Its PIT
+  and for each λ of ``DEFAULT_LAMBDAS``, the sharpest calibrated one on the inner packs
+  (:func:`~onboard.health.selection.choose_calibrated`: lowest inner mean CRPS among the
+  variants whose inner 90 % intervals cover 85–95 % overall and near death, else the one
+  closest to nominal; Gneiting, Balabdaoui & Raftery 2007). Its PIT
   recalibration (:func:`~onboard.health.calibration.pit_recalibrate`) from the inner packs'
   PIT values is reported as ``dp_recalibrated``, not used: the inner models see fewer packs
   (fewer short lives) than the outer one, so their PIT values misstate the outer model's
@@ -29,7 +32,7 @@ mid-PIT and whether the 50 % / 90 % central intervals cover the truth.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
@@ -51,6 +54,7 @@ from onboard.health.filters import (
     tempered_filter,
 )
 from onboard.health.folds import FoldTask, TrainSettings
+from onboard.health.selection import NEAR_DEATH, VariantScore, choose_calibrated
 from onboard.health.stages import StageTable
 
 DEFAULT_KAPPAS: tuple[float, ...] = (0.01, 0.03, 0.1, 0.3, 1.0)
@@ -136,24 +140,43 @@ def dp_variants(res: dict[str, np.ndarray], mask: np.ndarray, kappas: tuple[floa
     return out
 
 
-Pits = dict[str, dict[str, np.ndarray]]
+@dataclass(frozen=True)
+class InnerPack:
+    """One inner pack's scores per candidate DP filter: summed CRPS, 90 % interval hits over
+    all its cycles and over those near death, and the PIT values."""
+
+    n: int
+    n_near: int
+    crps: dict[str, float]
+    hits90: dict[str, int]
+    hits90_near: dict[str, int]
+    pit: dict[str, np.ndarray]
 
 
-def inner_crps(inner: dict[str, np.ndarray], kappas: tuple[float, ...],
-               lambdas: tuple[float, ...] = DEFAULT_LAMBDAS
-               ) -> tuple[dict[str, dict[str, float]], Pits]:
-    """Summed CRPS and the PIT values of each DP filter variant per inner pack (computed once
-    per group)."""
+Inner = dict[str, InnerPack]
+
+
+def _candidates(names: Iterable[str]) -> list[str]:
+    """The filters the nested protocol may choose: the life-stage HMM filters."""
+    return [n for n in names if n.startswith("hmm") and n != AGE_FREE]
+
+
+def inner_scores(inner: dict[str, np.ndarray], kappas: tuple[float, ...],
+                 lambdas: tuple[float, ...] = DEFAULT_LAMBDAS) -> Inner:
+    """:class:`InnerPack` of every inner pack (computed once per group)."""
     pm = dp_variants(inner, np.ones(len(inner["true"]), bool), kappas, lambdas)
-    out: dict[str, dict[str, float]] = {}
-    pits: Pits = {}
+    scores = {n: _scores(pm[n], inner["true"]) for n in _candidates(pm)}
+    near = inner["true"] < NEAR_DEATH
+    out: Inner = {}
     for p in np.unique(inner["pack"]):
         m = inner["pack"] == p
-        out[str(p)] = {n: float(crps(v[m], inner["true"][m]).sum()) for n, v in pm.items()}
-        out[str(p)]["_n"] = float(m.sum())
-        pits[str(p)] = {n: pit(v[m], inner["true"][m]) for n, v in pm.items()
-                        if n.startswith("hmm")}
-    return out, pits
+        out[str(p)] = InnerPack(
+            n=int(m.sum()), n_near=int((m & near).sum()),
+            crps={n: float(s["crps"][m].sum()) for n, s in scores.items()},
+            hits90={n: int(s["in90"][m].sum()) for n, s in scores.items()},
+            hits90_near={n: int(s["in90"][m & near].sum()) for n, s in scores.items()},
+            pit={n: s["pit"][m] for n, s in scores.items()})
+    return out
 
 
 def _scores(pmfs: np.ndarray, true: np.ndarray) -> dict[str, np.ndarray]:
@@ -167,12 +190,15 @@ def _scores(pmfs: np.ndarray, true: np.ndarray) -> dict[str, np.ndarray]:
             "in50": inside(0.5), "in90": inside(0.9)}
 
 
-def _choose_dp(table: dict[str, dict[str, float]], held_out: str) -> str:
-    """Filter variant with the lowest inner mean CRPS over the group's other packs (the
-    per-cycle, age-free and tempered filters are reported, not chosen)."""
+def variant_scores(table: Inner, held_out: str) -> list[VariantScore]:
+    """Each candidate's mean CRPS and pooled 90 % coverage (all, near death) over the
+    group's inner packs other than ``held_out``."""
     rows = [v for p, v in table.items() if p != held_out]
-    names = [n for n in rows[0] if n.startswith("hmm") and n != AGE_FREE]
-    return min(names, key=lambda n: sum(r[n] for r in rows))
+    n, n_near = sum(r.n for r in rows), sum(r.n_near for r in rows)
+    return [VariantScore(name, sum(r.crps[name] for r in rows) / n,
+                         sum(r.hits90[name] for r in rows) / n,
+                         sum(r.hits90_near[name] for r in rows) / n_near if n_near else np.nan)
+            for name in rows[0].crps]
 
 
 def _choose_point(inner: dict[str, np.ndarray], mask: np.ndarray, name: str,
@@ -187,24 +213,27 @@ def _choose_point(inner: dict[str, np.ndarray], mask: np.ndarray, name: str,
     return j, true - pred[j, mask]
 
 
-def _recalibration(pits: Pits, choice: str, held_out: str) -> tuple[np.ndarray, np.ndarray]:
+def _recalibration(table: Inner, choice: str, held_out: str) -> tuple[np.ndarray, np.ndarray]:
     """PIT map of the chosen variant from the group's other packs (never ``held_out``)."""
-    vals = [v[choice] for p, v in pits.items() if p != held_out]
+    vals = [v.pit[choice] for p, v in table.items() if p != held_out]
     return pit_map(np.concatenate(vals) if vals else np.empty(0))
 
 
 def evaluate_outer(plan: NestedPlan, pack: str, outer: dict[str, np.ndarray],
-                   inner: dict[str, np.ndarray], table: dict[str, dict[str, float]],
-                   pits: Pits, kappas: tuple[float, ...] = DEFAULT_KAPPAS) -> dict[str, Any]:
+                   inner: dict[str, np.ndarray], table: Inner,
+                   kappas: tuple[float, ...] = DEFAULT_KAPPAS) -> dict[str, Any]:
     """All methods' per-cycle scores on held-out ``pack``, choices made on ``inner``: the DP
-    variant by inner CRPS (``dp``) and, reported beside it, that variant recalibrated by its
-    inner PIT values (``dp_recalibrated``)."""
+    variant by :func:`~onboard.health.selection.choose_calibrated` of the group's other
+    packs' :func:`variant_scores` (``dp``; the per-cycle, age-free and tempered filters are
+    reported, not chosen) and, reported beside it, that variant recalibrated
+    by its inner PIT values (``dp_recalibrated``)."""
     inner_mask = inner["pack"] != pack
     true = outer["true"]
     mask = np.ones(len(true), bool)
-    choice = _choose_dp(table, pack)
+    inner_dp = variant_scores(table, pack)
+    choice = choose_calibrated(inner_dp)
     variants = dp_variants(outer, mask, kappas)
-    knots = _recalibration(pits, choice, pack)
+    knots = _recalibration(table, choice, pack)
     scores = {"dp": _scores(variants[choice], true),
               "dp_recalibrated": _scores(pit_recalibrate(variants[choice], knots), true),
               "dp_hmm": _scores(variants["hmm"], true),
@@ -225,6 +254,7 @@ def evaluate_outer(plan: NestedPlan, pack: str, outer: dict[str, np.ndarray],
         scores[name] = _scores(residual_pmfs(pred, resid, size), true)
         scores[name]["pred"] = pred  # the point prediction itself, not the pmf's median
     return {"pack": pack, "true": true, "scores": scores, "dp_choice": choice,
+            "dp_inner": [asdict(v) for v in inner_dp],
             "chosen_k": chosen_k, "persistence": float(outer["persistence"]),
             "n_behaviours": int(outer["n_behaviours"]), "spread": outer["spread"].tolist()}
 
@@ -234,10 +264,10 @@ def run_plan(plan: NestedPlan, run: Callable[[list[FoldTask]], list[dict[str, np
     """Run every task of ``plan`` with ``run`` (e.g. a process pool) → one record per pack."""
     tasks = plan.tasks()
     results = dict(zip([t.key() for t in tasks], run(tasks), strict=True))
-    tables = {g: inner_crps(results[plan.inner(g).key()], kappas) for g in plan.groups}
+    tables = {g: inner_scores(results[plan.inner(g).key()], kappas) for g in plan.groups}
     out = []
     for p in plan.packs:
         g = plan.group_of(p)
         out.append(evaluate_outer(plan, p, results[plan.outer(p).key()],
-                                  results[plan.inner(g).key()], *tables[g], kappas))
+                                  results[plan.inner(g).key()], tables[g], kappas))
     return out

@@ -113,6 +113,7 @@ def stand_summary(records: Sequence[dict[str, Any]], thresholds: Sequence[int]
         "methods": {m: method_metrics(records, m, thresholds) for m in methods},
         "per_pack": per_pack(records, methods),
         "dp_choice_per_fold": [r["dp_choice"] for r in records],
+        "dp_inner_per_fold": [r["dp_inner"] for r in records],
         "chosen_k_per_fold": [r["chosen_k"] for r in records],
         "persistence_per_fold": [r["persistence"] for r in records],
         "n_behaviours_per_fold": [r["n_behaviours"] for r in records],

@@ -23,6 +23,7 @@ from onboard.health.filters import EVIDENCE_FLOOR
 from onboard.health.folds import FoldTask, TrainSettings, cached_task, settings_dict
 from onboard.health.nested import DEFAULT_KAPPAS, DEFAULT_LAMBDAS, NestedPlan, run_plan
 from onboard.health.report import across_stands, stand_summary
+from onboard.health.selection import BAND, NEAR_DEATH
 
 DEFAULT_THRESHOLDS: tuple[int, ...] = (10, 20, 30, 50, 75, 100, 150, 200)
 
@@ -78,8 +79,12 @@ def evaluate_stands(stand_dirs: Sequence[str], settings: TrainSettings, *,
            "settings": {**settings_dict(settings), "kappas": list(kappas),
                         "n_groups": n_groups, "thresholds": list(thresholds),
                         "filter_mixing": 1e-3, "tempered_floor": 1e-6,
-                        "dp_selection": "lowest inner mean CRPS among the life-stage HMM "
-                                        "filters (learned λ and the λ grid)",
+                        "dp_selection": "among the life-stage HMM filters (learned λ and the "
+                                        "λ grid) whose inner 90 % intervals cover within "
+                                        "dp_coverage_band overall and at remaining < "
+                                        f"{NEAR_DEATH}, the lowest inner mean CRPS; if none, "
+                                        "the one closest to nominal",
+                        "dp_coverage_band": list(BAND),
                         "dp_lambdas": list(DEFAULT_LAMBDAS),
                         "dp_recalibrated": "the chosen filter's PIT map from the inner packs "
                                            "(reported, not used)",
