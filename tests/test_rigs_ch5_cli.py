@@ -76,7 +76,8 @@ def test_rbms_scan_shows_most_cartpole_models_balance_in_a_light_wind(capsys, tm
 
     out_json = tmp_path / "scan.json"
     rc, out, err = _run_scan(capsys, "cartpole", "--knob", "0.3", "--episodes", "400",
-                             "--values", "0.3", "3", "--rollouts", "10", "--json", str(out_json))
+                             "--values", "0.3", "3", "--rollouts", "10", "--history", "0",
+                             "--json", str(out_json))
     assert rc == 0, err
     res = json.loads(out_json.read_text())
     rows = {r["model"]: r for r in res["rows"] if r["model"] != "grid"}

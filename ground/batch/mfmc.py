@@ -33,6 +33,35 @@ eq. 5.8 ``d(π; D) = max_n Σ_t L_{T-t} δ_t^n`` with ``L_{T-t} = L_ρ Σ_{i<T-t
 with a confidence δ and the return range B - A, the Hoeffding term of eq. 5.13
 ``(B - A) sqrt(-ln δ / 2N)`` where we take N = p, the number of stitched episodes whose mean
 is the estimate (the thesis's N is ambiguous).
+
+Finite action history (``MFMCConfig.history = k``; not in the thesis). Eq. 5.6 takes the
+logged successor s' of the nearest (s, a) as a sample of the stitched episode's next state.
+That is sound when the successor depends on (s, a) only — the Markov state of §5.1, which
+the analysis of §5.2.1 (Lipschitz m over S × A) assumes. On a rig with hidden states h
+(an actuator lag, a wake) the observed s is not Markov: s' = m(s, h, a, w), and a matched
+transition carries the h of the logged controller's past, not the evaluated policy's. The
+general remedy for partial observation is a finite-history state: when h is a stable function
+of the past commands, e.g. a first-order lag u_t = Σ_{j≥0} β(1 - β)^j a_{t-1-j}, the
+augmented state::
+
+    z_t = (s_t, a_{t-1}, ..., a_{t-k})      (a k-th order Markov state)
+
+determines h up to the tail (1 - β)^k of the history it drops, so matching on z makes eq. 5.6
+pick transitions whose hidden state is near the stitched episode's, and eq. 5.8 holds with
+Lipschitz constants over z. Δ extends in the range-normalised form of §5.3, each history
+coordinate divided by its action's data range (as a state coordinate by its own)::
+
+    Δ((z, a), (z', a')) = Σ_d |s_d - s'_d| / range_d
+                          + Σ_{j=1..k} Σ_c |a_{t-j,c} - a'_{t-j,c}| / range_c
+                          [+ Σ_c |a_c - a'_c| / range_c]
+
+The stitched episode's own history holds the actions the evaluated policy chose (with
+discrete actions these are the matched ones); before the first step it is 0 in data and
+query alike (a rig at rest; our choice). Discrete labels enter the history as numbers. A
+longer history adds k·d_a dimensions to the nearest-neighbour search, so at fixed |D| the
+matched distances δ (and d(π; D)) grow: k trades the hidden-state bias against the matching
+error, and :mod:`ground.batch.history` chooses it from the batch. ``history = 0`` is
+Alg. 4 as printed.
 """
 
 from __future__ import annotations
@@ -66,6 +95,8 @@ class MFMCConfig:
     give the normalising ranges of Δ; ``None`` means the data's min/max. ``lipschitz`` enables
     the dispersion term d(π; D) (eq. 5.8); ``delta`` with ``return_range`` (B - A) enables the
     Hoeffding term of eq. 5.13. ``initial_k`` is how many neighbours a query asks first.
+    ``history`` is k, the number of previous actions appended to the matching state (see
+    the module docstring; 0 = Alg. 4 as printed); their ranges are the action ranges.
     """
 
     state_low: np.ndarray | None = None
@@ -76,6 +107,7 @@ class MFMCConfig:
     delta: float | None = None
     return_range: float | None = None
     initial_k: int = 8
+    history: int = 0
 
 
 @dataclass(frozen=True)
@@ -193,34 +225,41 @@ class MFMC:
         self.config = config or MFMCConfig()
         if self.config.initial_k < 1:
             raise InputError("mfmc: initial_k must be >= 1")
+        if self.config.history < 0:
+            raise InputError(f"mfmc: history must be >= 0, got {self.config.history}")
         self.state_scale_ = 1.0 / _ranges(data.observations, self.config.state_low,
                                           self.config.state_high, "state")
+        act = data.actions.reshape(len(data), -1).astype(float)
+        unit = 1.0 / _ranges(act, self.config.action_low, self.config.action_high, "action")
+        # Δ over z = (s, a_{t-1}, ..., a_{t-k}): each lagged action by its action's range
+        self.history_scale_ = np.tile(unit, self.config.history)
+        states = np.hstack([data.observations * self.state_scale_,
+                            data.previous_actions(self.config.history) * self.history_scale_])
         if data.discrete:
             self.actions_ = np.unique(data.actions)
-            self.pools_ = {int(a): _Pool(data.observations[rows] * self.state_scale_, rows)
+            self.pools_ = {int(a): _Pool(states[rows], rows)
                            for a in self.actions_
                            for rows in [np.flatnonzero(data.actions == a)]}
             self.action_scale_ = None
         else:
-            self.action_scale_ = 1.0 / _ranges(data.actions, self.config.action_low,
-                                               self.config.action_high, "action")
-            pts = np.hstack([data.observations * self.state_scale_,
-                             data.actions * self.action_scale_])
-            self.pools_ = {0: _Pool(pts, np.arange(len(data)))}
+            self.action_scale_ = unit
+            self.pools_ = {0: _Pool(np.hstack([states, act * unit]), np.arange(len(data)))}
 
-    def _start(self, start_states: np.ndarray) -> np.ndarray:
+    def _start(self, start_states: np.ndarray, m: int | None = None) -> np.ndarray:
         s = np.asarray(start_states, dtype=float)
         d = self.data.state_dim
+        m = self.n_episodes if m is None else m
         if s.ndim == 1 and s.shape == (d,):
-            s = np.tile(s, (self.n_episodes, 1))
-        if s.shape != (self.n_episodes, d) or not np.all(np.isfinite(s)):
+            s = np.tile(s, (m, 1))
+        if s.shape != (m, d) or not np.all(np.isfinite(s)):
             raise InputError(f"mfmc: start_states must be finite (p, d_s) = "
-                             f"({self.n_episodes}, {d}), got shape {s.shape}")
+                             f"({m}, {d}), got shape {s.shape}")
         return s.copy()
 
     def _actions(self, policy: BatchPolicy, states: np.ndarray) -> np.ndarray:
-        a = np.asarray(policy(states))
-        m = states.shape[0]
+        return self._checked(np.asarray(policy(states)), states.shape[0])
+
+    def _checked(self, a: np.ndarray, m: int) -> np.ndarray:
         if self.data.discrete:
             if a.shape != (m,):
                 raise InputError(f"mfmc: the policy must return ({m},) actions, got {a.shape}")
@@ -231,10 +270,10 @@ class MFMC:
                              f"{self.data.actions.shape[1]}) actions, got {a.shape}")
         return a.astype(float)
 
-    def _match(self, states: np.ndarray, actions: np.ndarray,
+    def _match(self, states: np.ndarray, history: np.ndarray, actions: np.ndarray,
                used: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         k0 = max(self.config.initial_k, 1)
-        q = states * self.state_scale_
+        q = np.hstack([states * self.state_scale_, history * self.history_scale_])
         if not self.data.discrete:
             pts = np.hstack([q, actions * self.action_scale_])
             return self.pools_[0].nearest_unused(pts, used, k0, "")
@@ -256,29 +295,58 @@ class MFMC:
         ``policy`` maps a batch of states (m, d_s) to actions, (m,) labels for discrete data
         or (m, d_a) for continuous; it is called once per step on the still-running episodes.
         """
-        p, horizon = self.n_episodes, self.horizon
         s = self._start(start_states)
+        return self._stitch(lambda idx, t, states: self._actions(policy, states), s,
+                            np.full(self.n_episodes, self.horizon))
+
+    def replay(self, actions: np.ndarray, start_states: np.ndarray,
+               lengths: np.ndarray) -> MFMCEstimate:
+        """Stitch m episodes that play given action sequences open-loop (a time-indexed policy).
+
+        ``actions`` is (m, L) labels or (m, L, d_a) values with L <= T; episode n plays its
+        first ``lengths[n]`` actions from ``start_states[n]``. Used to score MFMC against
+        logged episodes (:mod:`ground.batch.history`); m need not be p.
+        """
+        a = np.asarray(actions)
+        m = a.shape[0] if a.ndim else 0
+        n = np.asarray(lengths, dtype=np.int64)
+        if a.ndim < 2 or n.shape != (m,) or a.shape[1] > self.horizon or np.any(n < 0) \
+                or np.any(n > a.shape[1]):
+            raise InputError(f"mfmc: replay needs (m, L[, d_a]) actions with L <= T = "
+                             f"{self.horizon} and m lengths within L, got {a.shape}, {n.shape}")
+        s = self._start(start_states, m)
+        return self._stitch(lambda idx, t, states: self._checked(a[idx, t], idx.size), s, n)
+
+    def _stitch(self, choose: Callable[[np.ndarray, int, np.ndarray], np.ndarray],
+                s: np.ndarray, lengths: np.ndarray) -> MFMCEstimate:
+        """Alg. 4 for len(s) episodes at once; ``choose(episodes, t, states)`` gives ã_t."""
+        p, horizon = len(s), self.horizon
         used = np.zeros(len(self.data), dtype=bool)
         active = np.ones(p, dtype=bool)
         returns = np.zeros(p)
-        lengths = np.zeros(p, dtype=np.int64)
+        steps = np.zeros(p, dtype=np.int64)
         dist = np.zeros((p, horizon))
         used_rows = np.full((p, horizon), -1, dtype=np.int64)
+        history = np.zeros((p, self.history_scale_.size))
+        d_a = self.history_scale_.size // max(self.config.history, 1)
         for t in range(horizon):
+            active &= lengths > t
             idx = np.flatnonzero(active)
             if idx.size == 0:
                 break
-            a = self._actions(policy, s[idx])
-            rows, d = self._match(s[idx], a, used)
+            a = choose(idx, t, s[idx])
+            rows, d = self._match(s[idx], history[idx], a, used)
             # eq. 5.7: the stitched return sums the rewards of the matched transitions
             returns[idx] += self.data.rewards[rows]
             s[idx] = self.data.next_observations[rows]
+            if history.shape[1]:  # z' = (s', ã_t, ã_{t-1}, ..., ã_{t-k+1})
+                history[idx] = np.hstack([a.reshape(idx.size, -1), history[idx, :-d_a]])
             dist[idx, t] = d
             used_rows[idx, t] = rows
-            lengths[idx] += 1
+            steps[idx] += 1
             active[idx[self.data.terminals[rows]]] = False
         return MFMCEstimate(float(returns.mean()), returns, p, horizon,
-                            self._dispersion(dist), self._hoeffding(), lengths, dist,
+                            self._dispersion(dist), self._hoeffding(), steps, dist,
                             used_rows)
 
     def _dispersion(self, dist: np.ndarray) -> float | None:

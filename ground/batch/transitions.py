@@ -120,6 +120,34 @@ class Transitions:
                            self.next_observations[mask], self.terminals[mask], self.discrete,
                            ids)
 
+    def previous_actions(self, k: int, pad: float = 0.0) -> np.ndarray:
+        """The k actions before each row's action in its episode, newest first: (N, k·d_a).
+
+        Row i at step t of its episode gets (a_{t-1}, ..., a_{t-k}); steps before the episode's
+        start are ``pad`` (a rig at rest before its first command; our choice). Discrete labels
+        are returned as numbers. Needs ``episode_ids`` with each episode's rows consecutive and
+        in time order (s'_i = s_{i+1} inside an episode), as :meth:`from_episodes` writes them.
+        """
+        if k < 0:
+            _fail(f"the action history length must be >= 0, got {k}")
+        act = self.actions.reshape(len(self), -1).astype(float)
+        if k == 0:
+            return np.empty((len(self), 0))
+        ids = self.episode_ids
+        if ids is None:
+            _fail("an action history needs episode_ids")
+        same = ids[1:] == ids[:-1]
+        starts = np.flatnonzero(np.r_[True, ~same])
+        if np.unique(ids[starts]).size != starts.size or not np.allclose(
+                self.next_observations[:-1][same], self.observations[1:][same]):
+            _fail("an action history needs each episode's rows consecutive and in time order")
+        pos = np.arange(len(self)) - np.repeat(starts, np.diff(np.r_[starts, len(self)]))
+        out = np.full((len(self), k, act.shape[1]), float(pad))
+        for j in range(1, k + 1):
+            ok = pos >= j
+            out[ok, j - 1] = act[np.flatnonzero(ok) - j]
+        return out.reshape(len(self), -1)
+
     def first_episodes(self, n: int) -> Transitions:
         """The transitions of the first ``n`` episodes (by episode id order)."""
         if self.episode_ids is None:

@@ -6,8 +6,11 @@ as the rig does. This command plans a policy for every θ = (m_c, m_p, l) on a s
 values (and for θ_ML), and reports for each its true return and mean time upright (real
 rollouts), its MFMC score from the same batch data (Alg. 4, p = 10, T = 500) and, where the
 rig has a true model (cart-pole), the share of grid nodes where its greedy action equals the
-true-model policy's. The summary gives how many θ keep ≥ 90 % of the best return, ML's
-place, and the Spearman rank correlation between MFMC and the truth over the class.
+true-model policy's. MFMC matches on the action history that ``rbms`` would choose from the
+data (:func:`ground.batch.history.choose_history`); each candidate history length, T = 150
+and Δ over the grid's ranges are also scored as variants. The summary gives how many θ keep
+≥ 90 % of the best return, ML's place, and the Spearman rank correlation between MFMC and
+the truth over the class (per variant too).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import numpy as np
 from scipy import stats
 from threadpoolctl import threadpool_limits
 
+from ground.batch.history import DEFAULT_CANDIDATES, choose_history
 from ground.batch.mfmc import MFMC, MFMCConfig
 from ground.batch.planning import plan
 from harness.experiments import ch5_problems as problems
@@ -36,23 +40,34 @@ def _problem(args: argparse.Namespace) -> problems.Problem:
     return problems.hydro((7, 11, 11, 11), args.seed)
 
 
-def _variants(prob: problems.Problem, data) -> dict[str, MFMC]:
-    """MFMC as ``rbms`` uses it, with T = 150, and with Δ over the grid's ranges."""
+def _variants(prob: problems.Problem, data, histories: tuple[int, ...]) -> dict[str, MFMC]:
+    """Plain MFMC (T = 500, Δ over the data's ranges), with T = 150, with Δ over the grid's
+    ranges, and with each candidate action-history length k > 0 (``T500_data_h<k>``)."""
     grid = prob.task.grid
     acts = np.asarray(prob.task.actions, dtype=float)
     ranges = MFMCConfig(state_low=np.asarray(grid.low), state_high=np.asarray(grid.high),
                         action_low=acts.min(keepdims=True), action_high=acts.max(keepdims=True))
-    return {"T500_data": MFMC(data, 10, prob.task.horizon),
-            "T150_data": MFMC(data, 10, 150),
-            "T500_grid": MFMC(data, 10, prob.task.horizon, config=ranges)}
+    out = {"T500_data": MFMC(data, 10, prob.task.horizon),
+           "T150_data": MFMC(data, 10, 150),
+           "T500_grid": MFMC(data, 10, prob.task.horizon, config=ranges)}
+    out.update({f"T500_data_h{k}": MFMC(data, 10, prob.task.horizon,
+                                        config=MFMCConfig(history=k))
+                for k in histories if k > 0})
+    return out
 
 
 def scan(args: argparse.Namespace) -> dict:
     """Plan, roll out and MFMC-score every θ on the grid and θ_ML (see the module doc)."""
     prob = _problem(args)
     data = prob.collect(args.episodes, args.seed)
-    variants = _variants(prob, data)
-    mfmc = variants["T500_data"]
+    histories = tuple(sorted(set(args.history)))
+    variants = _variants(prob, data, histories)
+    if len(histories) > 1:
+        choice = choose_history(data, histories, n_episodes=10, seed=args.seed).as_dict()
+    else:
+        choice = {"k": histories[0], "candidates": list(histories)}
+    main = "T500_data" if choice["k"] == 0 else f"T500_data_h{choice['k']}"
+    mfmc = variants[main]
     starts = prob.starts(10, np.random.default_rng(args.seed + 7919))
     theta_ml = prob.fit(data)
     true_table = None
@@ -70,10 +85,9 @@ def scan(args: argparse.Namespace) -> dict:
         pol = prob.planner(theta, 30)
         res = true_return(prob.truth, pol, args.rollouts, prob.task.horizon, 1, prob.obs_map)
         agree = None if true_table is None else float(np.mean(pol.table == true_table))
+        scores = {k: m.evaluate(pol, starts).value for k, m in variants.items()}
         rows.append({"model": label, "theta": [float(t) for t in theta], **res,
-                     "mfmc": mfmc.evaluate(pol, starts).value, "agreement": agree,
-                     "mfmc_variants": {k: m.evaluate(pol, starts).value
-                                       for k, m in variants.items()}})
+                     "mfmc": scores[main], "agreement": agree, "mfmc_variants": scores})
     grid = [r for r in rows if r["model"] == "grid"]
     best = max(r["return"] for r in rows)
     ret = np.array([r["return"] for r in grid])
@@ -82,6 +96,7 @@ def scan(args: argparse.Namespace) -> dict:
     return {"rig": args.rig, "knob": args.knob, "wind_form": args.wind_form,
             "episodes": args.episodes, "n_transitions": len(data), "seed": args.seed,
             "rollouts": args.rollouts, "values": list(args.values), "rows": rows,
+            "mfmc_history": choice,
             "summary": {"best_return": best,
                         "n_within_90pct": int(np.sum(ret >= 0.9 * best)), "n_grid": len(grid),
                         "ml_return": rows[-len(grid) - 1]["return"],
@@ -97,6 +112,8 @@ def _run(args: argparse.Namespace) -> int:
         args.episodes = 316 if args.rig == "hydro" else 2000
     if args.episodes < 1 or args.rollouts < 1 or len(args.values) < 2:
         raise InputError("--episodes and --rollouts must be >= 1, and give >= 2 --values")
+    if any(k < 0 for k in args.history):
+        raise InputError("--history lengths must be >= 0")
     if any(v <= 0 for v in args.values):
         raise InputError("--values (masses and lengths) must be > 0")
     threadpool_limits(1)
@@ -112,6 +129,10 @@ def _run(args: argparse.Namespace) -> int:
         print(f"{r['model']} | {th} | {r['return']:.1f} | {r['length']:.1f} | "
               f"{r['mfmc']:.1f} | {ag}")
     s = out["summary"]
+    h = out["mfmc_history"]
+    if "mse" in h:
+        print(f"# MFMC history k = {h['k']} chosen from {h['candidates']} by held-out replay "
+              f"MSE {[round(v, 1) for v in h['mse']]}")
     print(f"# {s['n_within_90pct']} of {s['n_grid']} θ within 90 % of the best return "
           f"{s['best_return']:.1f}; ML {s['ml_return']:.1f}; Spearman(MFMC, truth) = "
           f"{s['spearman_mfmc_truth']:.2f}; MFMC's pick {s['mfmc_pick']} returns "
@@ -134,5 +155,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="values of each of m_c, m_p, l (default 0.2 1 5)")
     p.add_argument("--rollouts", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--history", type=int, nargs="+", default=list(DEFAULT_CANDIDATES),
+                   help="candidate MFMC action-history lengths, chosen by held-out replay "
+                        "error and each scored as a variant (default 0 1 2 4 8; 0 = plain)")
     p.add_argument("--json", default=None)
     p.set_defaults(func=_run)
