@@ -8,7 +8,7 @@ temporaries, sorting and gathering. Here it runs compiled in three passes:
 
 1. :func:`pair_index` — the distinct (belief of target t, helicopter position) pairs of the
    level (beliefs of a far, unseen target repeat across nodes, positions across move
-   sequences; on a large depth-4 level 76k pairs stand for 1.05M (node, action, target)
+   sequences; on a large depth-4 level they are far fewer than the (node, action, target)
    triples);
 2. :func:`pair_stats` — per pair, over the ``S`` integration points :math:`g_s = L z_s` of
    the belief,
@@ -16,13 +16,17 @@ temporaries, sorting and gathering. Here it runs compiled in three passes:
    .. math:: \\|x_s - h\\|^2 = \\|g_s\\|^2 - 2\\,(h - m) \\cdot g_s + \\|h - m\\|^2
 
    (the numpy expansion, so the inside/outside test of each point is the same), the masses
-   :math:`p^{obs}, p^{int}`, the seen / unseen means and the distances of
-   :func:`~ground.planner.search.leaf_terms`;
-3. :func:`combine` — per (node, action), the reward of :mod:`ground.planner.problem`, the
-   ``K`` most probable joint outcomes (ties to the lower outcome index, as the stable sort)
-   and the expected fringe value over them; when at most one target's sighting is
-   uncertain the two possible outcomes are both kept and no ranking is needed
-   (:func:`_few_outcomes`).
+   :math:`p^{obs}, p^{int}`, the seen / unseen means, and from them everything the pair
+   adds to a (node, action): its two reward terms, the heuristic's terms
+   (:func:`~ground.planner.search.leaf_terms`) for the seen and the unseen state and their
+   expectation (:func:`_pair_values`; a belief is numbered with its P(not intercepted), so
+   each pair has one);
+3. :func:`combine` — per (node, action), the reward of :mod:`ground.planner.problem` and
+   the expected fringe value over the ``K`` most probable joint outcomes: when at most one
+   target's sighting is uncertain the two possible outcomes are both kept and the value is
+   a sum of the pairs' expected terms (most (node, action)s of a large depth-4 level);
+   otherwise the outcomes are ranked (ties to the lower outcome index, as the
+   stable sort, :func:`_ranked_ev`).
 
 Values agree with the numpy version up to float rounding (tested), without its
 temporaries.
@@ -36,12 +40,16 @@ import numpy as np
 from numba import njit
 
 from ground.belief.disc import chol2
+from ground.planner.disc_level import disc_stats
+from ground.planner.level_ids import NodeIds, child_ids, first_occurrence, node_ids
 from ground.planner.problem import PlanningProblem, RewardSpec
 from ground.planner.search_arrays import unique_rows
 
-#: columns of the per-pair statistics: p_obs, p_int, seen mean (2), unseen mean (2), and the
-#: fringe heuristic's two distances in steps for the seen and for the unseen mean (2 + 2)
-NST = 10
+#: columns of the per-pair values: p_obs; the two reward terms X, Y of :func:`_pair_values`;
+#: the fringe heuristic's term for the seen and for the unseen state; the pair's expected term
+#: E (the certain state's term, or the seen / unseen mixture when p_obs is in (0, 1)); and a
+#: 0/1 flag for "p_obs is in (0, 1)"
+NST = 7
 
 #: positions of the scalar parameters in the ``par`` array of the kernels
 PAR = ("r_obs2", "r_int2", "step_penalty", "intercept_bonus", "track_bonus", "delta",
@@ -51,14 +59,14 @@ PAR = ("r_obs2", "r_int2", "step_penalty", "intercept_bonus", "track_bonus", "de
 
 @njit(cache=True)
 def _target_stats(h: tuple[float, float], m: tuple[float, float], pts: tuple,
-                  gmax: float, par: np.ndarray, out: np.ndarray, k: int) -> None:
+                  gmax: float, par: np.ndarray) -> tuple:
     """Masses and seen / unseen means of one target's belief (mean ``m``) at helicopter
     position ``h``; ``pts`` = (g (S, 2), g2 (S,), gsum (2,)) its points :math:`g_s = L z_s`,
     their squared norms and their sum; ``gmax`` = the largest :math:`\\|g_s\\|` (a belief
     farther than ``r_obs + gmax`` has no point inside, which skips the loop and changes
     nothing). Scalars in and out (no array views: each would cost a reference count).
 
-    out[k, :6] = (p_obs, p_int, seen x, seen y, unseen x, unseen y)."""
+    Returns (p_obs, p_int, seen x, seen y, unseen x, unseen y)."""
     g, g2, gsum = pts
     mx, my = m
     S = g.shape[0]
@@ -80,35 +88,66 @@ def _target_stats(h: tuple[float, float], m: tuple[float, float], pts: tuple,
         sx += inside * g[s, 0]
         sy += inside * g[s, 1]
         n_int += 1 if d2 <= r_int2 else 0
-    out[k, 0] = n_in / S
-    out[k, 1] = n_int / S
-    out[k, 2] = mx + sx / n_in if n_in > 0 else mx
-    out[k, 3] = my + sy / n_in if n_in > 0 else my
+    in_x = mx + sx / n_in if n_in > 0 else mx
+    in_y = my + sy / n_in if n_in > 0 else my
     n_out = S - n_in
+    out_x, out_y = mx, my
     if par[7] > 0 and n_out > 0:
-        out[k, 4] = mx + (gsum[0] - sx) / n_out
-        out[k, 5] = my + (gsum[1] - sy) / n_out
-    else:
-        out[k, 4] = mx
-        out[k, 5] = my
+        out_x = mx + (gsum[0] - sx) / n_out
+        out_y = my + (gsum[1] - sy) / n_out
+    return n_in / S, n_int / S, in_x, in_y, out_x, out_y
 
 
 @njit(cache=True)
-def _leaf_steps(hx: float, hy: float, mx: float, my: float, par: np.ndarray
-                ) -> tuple[float, float]:
-    """The two distances of one target's fringe-heuristic term
-    (:func:`ground.planner.search.leaf_terms`), in steps:
-    ((d - r_int)_+ / v, (d - r_obs)_+ / v) with d = ‖m − h‖."""
+def _leaf_term(hx: float, hy: float, mx: float, my: float, q: float, par: np.ndarray
+               ) -> float:
+    """One target's term of the fringe heuristic (:func:`ground.planner.search.leaf_terms`)
+    from its two distances in steps, ((d - r_int)_+ / v, (d - r_obs)_+ / v) with
+    d = ‖m − h‖."""
     dx = mx - hx
     dy = my - hy
     d = np.sqrt(dx * dx + dy * dy)
-    return max(d - par[12], 0.0) / par[10], max(d - par[13], 0.0) / par[10]
+    s_int = max(d - par[12], 0.0) / par[10]
+    s_obs = max(d - par[13], 0.0) / par[10]
+    return -par[11] * (q * abs(par[2]) * s_int + (1.0 - q) * par[4] * s_obs)
 
 
 @njit(cache=True)
-def _leaf_term(s_int: float, s_obs: float, q: float, par: np.ndarray) -> float:
-    """One target's term of the fringe heuristic from its two distances in steps."""
-    return -par[11] * (q * abs(par[2]) * s_int + (1.0 - q) * par[4] * s_obs)
+def _pair_values(stats: tuple, h: tuple[float, float], qt: float, par: np.ndarray,
+                 out: np.ndarray, k: int) -> None:
+    """out[k] = the :data:`NST` values of one pair from its :func:`_target_stats` ``stats``,
+    the helicopter position ``h`` and the target's P(not intercepted) ``qt``: the reward
+    terms of :mod:`ground.planner.problem`,
+
+    .. math:: X = q\\,(1 - \\delta\\,p^{int})\\,r_{step} + q\\,p^{int}\\,r_{int},\\qquad
+              Y = \\beta\\,p^{obs}\\,r_{track},
+
+    the heuristic's terms :math:`\\hat v(\\text{seen})` (with
+    :math:`q\\,(1 - p^{int}/p^{obs})`) and :math:`\\hat v(\\text{unseen})`, and the pair's
+    expected term: the certain state's term when :math:`p^{obs}` is 0 or 1, else
+    :math:`(w_s \\hat v(\\text{seen}) + w_n \\hat v(\\text{unseen})) / (w_s + w_n)` with
+    :math:`w_s = p^{obs}`, :math:`w_n = 1 - p^{obs}`, each set to 0 at or below ``min_prob``
+    (the same expressions, in the same order, as the numpy level)."""
+    p_obs, p_int, in_x, in_y, out_x, out_y = stats
+    out[k, 0] = p_obs
+    out[k, 1] = qt * (1.0 - par[5] * p_int) * par[2] + qt * p_int * par[3]
+    beta = (1.0 - qt * (1.0 - p_int)) if par[6] > 0 else 1.0
+    out[k, 2] = beta * p_obs * par[4]
+    ratio = p_int / p_obs if p_obs > 0 else 0.0
+    vs = _leaf_term(h[0], h[1], in_x, in_y, qt * (1.0 - ratio), par)
+    vu = _leaf_term(h[0], h[1], out_x, out_y, qt, par)
+    out[k, 3] = vs
+    out[k, 4] = vu
+    out[k, 6] = 0.0
+    if p_obs >= 1.0:
+        out[k, 5] = vs
+    elif p_obs <= 0.0:
+        out[k, 5] = vu
+    else:
+        ws = p_obs if p_obs > par[9] else 0.0
+        wn = 1.0 - p_obs if 1.0 - p_obs > par[9] else 0.0
+        out[k, 5] = (ws * vs + wn * vu) / (ws + wn)
+        out[k, 6] = 1.0
 
 
 @njit(cache=True)
@@ -155,11 +194,13 @@ def pair_index(bid: np.ndarray, hid: np.ndarray, order: np.ndarray, n_pos: int
 
 
 @njit(cache=True)
-def pair_stats(pair_b: np.ndarray, pair_h: np.ndarray, bm: np.ndarray, bL: np.ndarray,
-               hpos: np.ndarray, z: np.ndarray, par: np.ndarray) -> np.ndarray:
-    """(Q, NST) statistics of every distinct pair: :func:`_target_stats`, then the
-    :func:`_leaf_steps` of its seen and unseen means; the points :math:`g_s = L z_s`
-    of a belief are computed once for its consecutive pairs."""
+def pair_stats(pair_b: np.ndarray, pair_h: np.ndarray, beliefs: tuple, hpos: np.ndarray,
+               z: np.ndarray, par: np.ndarray) -> np.ndarray:
+    """(Q, NST) values of every distinct pair (:func:`_target_stats`, then
+    :func:`_pair_values`); ``beliefs`` = (means (B, 2), Cholesky factors (B, 2, 2), P(not
+    intercepted) (B,)) of the level's distinct beliefs. The points :math:`g_s = L z_s` of a
+    belief are computed once for its consecutive pairs."""
+    bm, bL, bq = beliefs
     Q, S = pair_b.shape[0], z.shape[0]
     st = np.empty((Q, NST))
     g = np.empty((S, 2))
@@ -181,10 +222,9 @@ def pair_stats(pair_b: np.ndarray, pair_h: np.ndarray, bm: np.ndarray, bL: np.nd
                 gsum[0] += g[s, 0]
                 gsum[1] += g[s, 1]
             gmax = np.sqrt(g2.max())
-        hx, hy = hpos[pair_h[k], 0], hpos[pair_h[k], 1]
-        _target_stats((hx, hy), (bm[b, 0], bm[b, 1]), pts, gmax, par, st, k)
-        st[k, 6], st[k, 7] = _leaf_steps(hx, hy, st[k, 2], st[k, 3], par)
-        st[k, 8], st[k, 9] = _leaf_steps(hx, hy, st[k, 4], st[k, 5], par)
+        h = (hpos[pair_h[k], 0], hpos[pair_h[k], 1])
+        stats = _target_stats(h, (bm[b, 0], bm[b, 1]), pts, gmax, par)
+        _pair_values(stats, h, bq[b], par, st, k)
     return st
 
 
@@ -233,94 +273,85 @@ def _top_k(probs: np.ndarray, K: int, min_prob: float, idx: np.ndarray, w: np.nd
 
 
 @njit(cache=True)
-def _few_outcomes(p_seen: np.ndarray, v_seen: np.ndarray, v_uns: np.ndarray, n_unc: int,
-                  t_unc: int, min_prob: float) -> float:
-    """E[V̂] over the kept outcomes when every target but at most one (``t_unc``) is seen
-    with probability exactly 0 or 1: at most two outcomes have a positive probability and
-    both are among the K kept (K >= 2**n_unc), so the top-K selection is not needed —
-
-    .. math:: E[\\hat V] = \\sum_{t \\ne u} \\hat v_t(s_t)
-              + \\frac{w_s \\hat v_u(\\text{seen}) + w_n \\hat v_u(\\text{unseen})}{w_s + w_n}
-
-    with :math:`w_s = p_u`, :math:`w_n = 1 - p_u`, each set to 0 at or below ``min_prob``
-    (the same value as the general path up to float rounding)."""
+def _ranked_ev(pidx: np.ndarray, n: int, a: int, st: np.ndarray, K: int, min_prob: float,
+               scratch: tuple) -> float:
+    """E[V̂] of (node ``n``, action ``a``) over its ``K`` most probable joint outcomes
+    (:func:`_outcome_probs`, :func:`_top_k`): the general case, two or more targets whose
+    sighting is uncertain."""
+    probs, idx, w, p_seen = scratch
+    T = pidx.shape[2]
+    for t in range(T):
+        p_seen[t] = st[pidx[n, a, t], 0]
+    _outcome_probs(p_seen, probs)
+    _top_k(probs, K, min_prob, idx, w)
     ev = 0.0
-    for t in range(p_seen.shape[0]):
-        if t != t_unc:
-            ev += v_seen[t] if p_seen[t] >= 1.0 else v_uns[t]
-    if n_unc == 0:
-        return ev
-    p = p_seen[t_unc]
-    ws = p if p > min_prob else 0.0
-    wn = 1.0 - p if 1.0 - p > min_prob else 0.0
-    return ev + (ws * v_seen[t_unc] + wn * v_uns[t_unc]) / (ws + wn)
+    for k in range(K):
+        c = idx[k]
+        vk = 0.0
+        for t in range(T):
+            j = pidx[n, a, t]
+            vk += st[j, 4] if (c >> (T - 1 - t)) & 1 else st[j, 3]
+        ev += w[k] * vk
+    return ev
 
 
 @njit(cache=True)
-def combine(pidx: np.ndarray, st: np.ndarray, q: np.ndarray, par: np.ndarray,
-            costs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(R, E[V̂]) both (N, A) from the pair statistics (module docstring)."""
+def combine(pidx: np.ndarray, st: np.ndarray, par: np.ndarray, costs: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """(R, E[V̂]) both (N, A) from the pair values (module docstring).
+
+    When every target but at most one (``u``) is seen with probability exactly 0 or 1, at
+    most two outcomes have a positive probability and both are among the K kept
+    (K >= 2**n_unc), so no ranking is needed:
+
+    .. math:: E[\\hat V] = \\sum_{t \\ne u} E_t + E_u
+
+    with :math:`E_t` the pairs' expected terms (:func:`_pair_values`); otherwise
+    :func:`_ranked_ev`."""
     N, A, T = pidx.shape[0], pidx.shape[1], pidx.shape[2]
     C = 1 << T
     K = min(int(par[8]), C)
     R = np.empty((N, A))
     EV = np.empty((N, A))
-    probs = np.empty(C)
-    idx = np.empty(K, dtype=np.int64)
-    w = np.empty(K)
-    v_seen = np.empty(T)
-    v_uns = np.empty(T)
-    p_seen = np.empty(T)
+    scratch = (np.empty(C), np.empty(K, dtype=np.int64), np.empty(K), np.empty(T))
     for n in range(N):
         for a in range(A):
             r = costs[a]
             n_unc = 0                     # targets whose seen probability is not 0 or 1
             t_unc = -1
+            ev = 0.0
             for t in range(T):
                 j = pidx[n, a, t]                # scalar reads: no array views
-                p_obs, p_int, qt = st[j, 0], st[j, 1], q[n, t]
-                r += qt * (1.0 - par[5] * p_int) * par[2] + qt * p_int * par[3]
-                beta = (1.0 - qt * (1.0 - p_int)) if par[6] > 0 else 1.0
-                r += beta * p_obs * par[4]
-                ratio = p_int / p_obs if p_obs > 0 else 0.0
-                v_seen[t] = _leaf_term(st[j, 6], st[j, 7], qt * (1.0 - ratio), par)
-                v_uns[t] = _leaf_term(st[j, 8], st[j, 9], qt, par)
-                p_seen[t] = p_obs
-                if 0.0 < p_obs < 1.0:
+                r += st[j, 1]
+                r += st[j, 2]
+                if st[j, 6] > 0:
                     n_unc += 1
                     t_unc = t
+                else:
+                    ev += st[j, 5]
             R[n, a] = r
             if n_unc <= 1 and (1 << n_unc) <= K:
-                EV[n, a] = _few_outcomes(p_seen, v_seen, v_uns, n_unc, t_unc, par[9])
-                continue
-            _outcome_probs(p_seen, probs)
-            _top_k(probs, K, par[9], idx, w)
-            ev = 0.0
-            for k in range(K):
-                c = idx[k]
-                vk = 0.0
-                for t in range(T):
-                    vk += v_uns[t] if (c >> (T - 1 - t)) & 1 else v_seen[t]
-                ev += w[k] * vk
-            EV[n, a] = ev
+                EV[n, a] = ev + st[pidx[n, a, t_unc], 5] if n_unc == 1 else ev
+            else:
+                EV[n, a] = _ranked_ev(pidx, n, a, st, K, par[9], scratch)
     return R, EV
 
 
-def fringe_level(pb: PlanningProblem, d: int, heli: np.ndarray, m: np.ndarray, P: np.ndarray,
-                 q: np.ndarray, z: np.ndarray, settings: tuple[int, float, float]
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """(R, E[V̂]) (N, A) of the fringe level at depth index ``d`` for N nodes (heli (N, 2),
-    m (N, T, 2), P (N, T, 2, 2), q (N, T)) of a partial-information interception problem;
-    ``settings`` = (max_branches, min_branch_prob, heuristic_weight) of the search.
+def fringe_level(pb: PlanningProblem, d: int, nodes: NodeIds, z: np.ndarray,
+                 settings: tuple[int, float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """(R, E[V̂]) (N, A) of the fringe level at depth index ``d`` for the N ``nodes``
+    (:class:`~ground.planner.level_ids.NodeIds`: positions and per-target belief ids) of a
+    partial-information interception problem; ``settings`` = (max_branches,
+    min_branch_prob, heuristic_weight) of the search.
 
     The sample-point work is done once per distinct (belief of target t, helicopter
     position) pair (:func:`pair_index`, :func:`pair_stats`), as the numpy levels do; the
     arithmetic of each pair is the same, so the values are those of one loop per (node,
-    action, target)."""
-    T = m.shape[1]
-    N = m.shape[0]
-    m1 = m + pb.dm[d]
-    P1 = P + pb.dP[d]
+    action, target). Each target's beliefs are propagated once per belief
+    (:math:`m + \\Delta m_d`, :math:`P + \\Delta P_d`) and numbered by first occurrence
+    among the nodes, so the pairs follow the node order (locality)."""
+    heli, T = nodes.heli, nodes.bid.shape[1]
+    N = len(heli)
     # positions after each move: distinct node positions x actions, then distinct results
     hf, hinv = unique_rows(heli)
     h1u = pb.move(heli[hf])                                   # (Hn, A, 2)
@@ -329,27 +360,23 @@ def fringe_level(pb: PlanningProblem, d: int, heli: np.ndarray, m: np.ndarray, P
     hpos = np.ascontiguousarray(h1u.reshape(-1, 2)[pf])       # (H, 2)
     hid = np.ascontiguousarray(pinv.reshape(-1, A)[hinv])     # (N, A)
     bid = np.empty((N, T), dtype=np.int64)
-    bms, bPs = [], []
+    order = np.empty((T, N), dtype=np.int64)
+    bms, bPs, bqs = [], [], []
     off = 0
     for t in range(T):
-        bf, binv = unique_rows(np.concatenate([m1[:, t], P1[:, t].reshape(N, 4)], axis=1))
-        # beliefs numbered by first occurrence, so pairs follow the node order (locality)
-        by_first = np.argsort(bf, kind="stable")
-        rank = np.empty_like(by_first)
-        rank[by_first] = np.arange(len(bf))
-        bf = bf[by_first]
-        bid[:, t] = rank[binv] + off
-        off += len(bf)
-        bms.append(m1[bf, t])
-        bPs.append(P1[bf, t])
-    bm = np.ascontiguousarray(np.concatenate(bms))
-    bL = chol2(np.concatenate(bPs))
-    order = np.ascontiguousarray(np.argsort(bid, axis=0, kind="stable").T)
+        tm, tP, tq = nodes.tables[t]
+        rank, used, order[t] = first_occurrence(np.ascontiguousarray(nodes.bid[:, t]), len(tq))
+        bid[:, t] = rank + off
+        off += len(used)
+        bms.append(tm[used] + pb.dm[d, t])
+        bPs.append(tP[used] + pb.dP[d, t])
+        bqs.append(tq[used])
+    beliefs = (np.ascontiguousarray(np.concatenate(bms)), chol2(np.concatenate(bPs)),
+               np.ascontiguousarray(np.concatenate(bqs), dtype=float))
     par = _par(pb, settings)
     pidx, pair_b, pair_h = pair_index(bid, hid, order, len(hpos))
-    st = pair_stats(pair_b, pair_h, bm, bL, hpos, np.ascontiguousarray(z), par)
-    return combine(pidx, st, np.ascontiguousarray(q, dtype=float), par,
-                   np.ascontiguousarray(pb.action_costs, dtype=float))
+    st = pair_stats(pair_b, pair_h, beliefs, hpos, np.ascontiguousarray(z), par)
+    return combine(pidx, st, par, np.ascontiguousarray(pb.action_costs, dtype=float))
 
 
 def _par(pb: PlanningProblem, settings: tuple[int, float, float]) -> np.ndarray:
@@ -372,8 +399,9 @@ _warm = False
 
 
 def warm_up() -> None:
-    """Compile (or load from numba's cache) the kernels of :func:`fringe_level` now, on a
-    one-node, one-target problem, so that the first timed decision does not pay for it (a
+    """Compile (or load from numba's cache) the kernels of :func:`fringe_level` and of the
+    materialised levels (:mod:`.disc_level`, :mod:`.level_ids`) now, on a one-node,
+    one-target problem, so that the first timed decision does not pay for it (a
     cold compile takes seconds, during which a real-time vehicle flies on). Later calls in
     the same process return at once."""
     global _warm
@@ -383,5 +411,10 @@ def warm_up() -> None:
     pb = PlanningProblem(heli=[0.0, 0.0], actions=[[0.0, 0.0], [1.0, 0.0]], means=[[5.0, 0.0]],
                          covs=[np.eye(2)], q=[1.0], dm=np.zeros((1, 1, 2)),
                          dP=np.zeros((1, 1, 2, 2)), reward=RewardSpec(r_obs=2.0, r_int=1.0))
-    fringe_level(pb, 0, pb.heli[None], pb.means[None], pb.covs[None], pb.q[None],
-                 np.zeros((8, 2)), (2, 1e-6, 1.0))
+    z = np.zeros((8, 2))
+    nodes = node_ids(pb.heli[None], pb.means[None], pb.covs[None], pb.q[None])
+    fringe_level(pb, 0, nodes, z, (2, 1e-6, 1.0))
+    # the materialised levels' kernels (disc sums, child ids) on the same problem
+    st = disc_stats(pb, z, (pb.means[None], pb.covs[None], pb.q[None]), pb.move(pb.heli[None]),
+                    (True, True))
+    child_ids(st, np.arange(2), np.ones((2, 1), dtype=bool))

@@ -59,10 +59,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ground.belief.disc import chol2, mass_in_square, standard_normal_points
+from ground.belief.disc import mass_in_square, standard_normal_points
+from ground.planner.disc_level import DiscStats, disc_stats, seen_q
 from ground.planner.fringe_kernel import fringe_level
+from ground.planner.level_ids import NodeIds, child_ids, node_ids
 from ground.planner.problem import PlanningProblem, RewardSpec
-from ground.planner.search_arrays import dense_unique, moments, next_level_ms, unique_rows
+from ground.planner.search_arrays import next_level_ms, unique_rows
 
 # --------------------------------------------------------------------------------------------
 # Primitives shared by the vectorised search and the reference
@@ -251,20 +253,6 @@ class _Level:
     n: int               # N belief nodes at this level
 
 
-@dataclass
-class _DiscStats:
-    """Per (node, action, target) disc statistics, each computed once per distinct
-    (belief, helicopter position) pair and gathered."""
-
-    p_obs: np.ndarray    # (N, A, T) mass within r_obs
-    p_int: np.ndarray    # (N, A, T) mass within r_int
-    m_in: np.ndarray     # (P, T, 2) seen-branch means of the distinct pairs (per target)
-    C_in: list           # per target (P_t, 2, 2) or None
-    m_out: list          # per target (P_t, 2) unseen-branch means (None: unchanged belief)
-    C_out: list
-    pair: np.ndarray     # (N, A, T) pair index of each (node, action, target)
-
-
 class ForwardSearch:
     """Anytime, vectorised POMDP forward search (module docstring).
 
@@ -305,79 +293,6 @@ class ForwardSearch:
         #: (nodes, ms) of the last 20 levels searched, over decisions (the cost model's data)
         self.level_costs_: collections.deque = collections.deque(maxlen=20)
 
-    # ---- disc statistics on distinct (belief, position) pairs ----------------------------
-    def _disc_stats(self, pb: PlanningProblem, m1: np.ndarray, P1: np.ndarray, h1: np.ndarray,
-                    need_moments: bool, need_cov: bool) -> _DiscStats:
-        """Masses and seen/unseen moments for every (node, action, target).
-
-        Beliefs of one target repeat across nodes (an unseen target far from every
-        helicopter position keeps the same belief on many branches) and helicopter positions
-        repeat across action sequences, so the sample-point work (``S`` points each) is done
-        once per distinct (belief of target t, helicopter position) pair and gathered.
-        With :math:`x_s = m + L z_s`, :math:`r = h - m`:
-
-        .. math:: \\|x_s - h\\|^2 = \\|L z_s\\|^2 - 2\\, r \\cdot L z_s + \\|r\\|^2
-
-        and sums of the 0/1 inside-indicator times :math:`(1, x, y, x^2, xy, y^2)` give the
-        count, first and second moments inside the disc; the outside part is the total minus
-        the inside. Costs O(Q S) per target for Q distinct pairs (Q <= N A).
-        """
-        spec, z = pb.reward, self.z_
-        S = len(z)
-        N, A = h1.shape[:2]
-        T = m1.shape[1]
-        hfirst, hinv = unique_rows(h1.reshape(-1, 2))
-        uh = h1.reshape(-1, 2)[hfirst]                             # (H, 2)
-        H = len(uh)
-        p_obs = np.empty((N, A, T))
-        p_int = np.empty((N, A, T))
-        pair = np.empty((N, A, T), dtype=np.intp)
-        m_in: list = []
-        C_in: list = []
-        m_out: list = []
-        C_out: list = []
-        for t in range(T):
-            bfirst, binv = unique_rows(np.concatenate(
-                [m1[:, t], P1[:, t].reshape(N, 4)], axis=1))
-            mu_b, P_b = m1[bfirst, t], P1[bfirst, t]                # (U, 2), (U, 2, 2)
-            code = (binv[:, None] * H + hinv.reshape(N, A)).reshape(-1)
-            pc, pinv = dense_unique(code, (int(binv.max()) + 1) * H)
-            pair[:, :, t] = pinv.reshape(N, A)
-            ub, uhh = pc // H, pc % H                               # (Q,)
-            xs = np.einsum("ude,se->usd", chol2(P_b), z)            # (U, S, 2) around m
-            # per-belief columns (U, S): x, y [, xx, xy, yy]; gathered per pair (Q, S)
-            cols = [xs[..., 0], xs[..., 1]]
-            if need_moments and need_cov:
-                cols += [cols[0] ** 2, cols[0] * cols[1], cols[1] ** 2]
-            rel = uh[uhh] - mu_b[ub]                                # (Q, 2)
-            g0, g1 = cols[0][ub], cols[1][ub]
-            d2 = ((xs**2).sum(-1)[ub] - 2.0 * (rel[:, :1] * g0 + rel[:, 1:] * g1)
-                  + (rel**2).sum(-1)[:, None])                      # (Q, S)
-            inside = d2 <= spec.r_obs**2
-            p_int[:, :, t] = (np.count_nonzero(d2 <= spec.r_int**2, axis=-1) / S)[pinv].reshape(
-                N, A)
-            if not need_moments:
-                p_obs[:, :, t] = (np.count_nonzero(inside, axis=-1) / S)[pinv].reshape(N, A)
-                continue
-            w_in = inside.astype(float)
-            # sums over the points inside: (n, Σx, Σy[, Σxx, Σxy, Σyy]) per pair (Q, 3|6)
-            st_in = np.stack([w_in.sum(axis=1), (w_in * g0).sum(axis=1), (w_in * g1).sum(axis=1)]
-                             + [(w_in * c[ub]).sum(axis=1) for c in cols[2:]], axis=1)
-            st_tot = np.stack([np.full(len(xs), float(S))] + [c.sum(axis=1) for c in cols],
-                              axis=1)                               # (U, 3|6)
-            p_obs[:, :, t] = (st_in[:, 0] / S)[pinv].reshape(N, A)
-            mb, Pb = mu_b[ub], P_b[ub]
-            mi, ci = moments(st_in, mb, Pb, need_cov)
-            m_in.append(mi)
-            C_in.append(ci)
-            if pb.negative_information:
-                mo, co = moments(st_tot[ub] - st_in, mb, Pb, need_cov)
-            else:
-                mo, co = None, None
-            m_out.append(mo)
-            C_out.append(co)
-        return _DiscStats(p_obs, p_int, m_in, C_in, m_out, C_out, pair)
-
     # ---- one level of expansion --------------------------------------------------------
     def _branch(self, pb: PlanningProblem, d: int, heli: np.ndarray, m: np.ndarray,
                 P: np.ndarray, q: np.ndarray, need_cov: bool) -> dict:
@@ -397,9 +312,9 @@ class ForwardSearch:
         Pb = np.broadcast_to(P1[:, None], (N, A, T, 2, 2))
         qb = np.broadcast_to(q[:, None], (N, A, T))
         full = pb.full_information or spec.kind == "cell"
-        st: _DiscStats | None = None
+        st: DiscStats | None = None
         if spec.kind == "intercept":
-            st = self._disc_stats(pb, m1, P1, h1, need_moments=not full, need_cov=need_cov)
+            st = disc_stats(pb, self.z_, (m1, P1, q), h1, (not full, need_cov))
             p_obs, p_int = st.p_obs, st.p_int
         else:
             p_obs = np.ones((N, A, T))
@@ -411,17 +326,29 @@ class ForwardSearch:
         return {"m1": m1, "P1": P1, "h1": h1, "q": q, "st": st, "p_obs": p_obs,
                 "p_int": p_int, "R": R, "idx": idx, "w": w, "table": table, "full": full}
 
-    @staticmethod
-    def _seen_q(b: dict) -> np.ndarray:
-        """(N,A,T) P(not intercepted) after a *seen* outcome: :math:`q (1 - p_{int}/p_{obs})`
-        (the target was inside r_obs; the part of it inside r_int was intercepted)."""
-        p_obs, p_int = b["p_obs"], b["p_int"]
-        ratio = np.where(p_obs > 0, p_int / np.where(p_obs > 0, p_obs, 1.0), 0.0)
-        return b["q"][:, None] * (1.0 - ratio)
+    def _expand(self, pb: PlanningProblem, d: int, nodes: tuple, as_ids: bool):
+        """Expand N nodes (heli, m, P, q) into their distinct (action, kept outcome)
+        children: (R (N, A), parent (M,), w (M,), inv (M,) the distinct child of each
+        child, the distinct children) — as arrays (heli, m, P, q), or with ``as_ids`` and
+        partial information as :class:`~.level_ids.NodeIds` (not materialised: the
+        compiled fringe reads the ids).
 
-    def _expand(self, pb: PlanningProblem, d: int, heli: np.ndarray, m: np.ndarray,
-                P: np.ndarray, q: np.ndarray, need_cov: bool):
-        """Expand N nodes into their (action, kept outcome) children, materialised."""
+        Identical children (same position, beliefs, q) are one belief node: expanding them
+        once is exact, a node's value being a function of its state."""
+        R, parent, w, children = self._children(pb, d, nodes, as_ids)
+        if isinstance(children, tuple) and len(children) == 2:
+            inv, ids = children
+            return R, parent, w, inv, ids
+        hc, mc, Pc, qc = children
+        T = mc.shape[1]
+        first, inv = unique_rows(np.concatenate(
+            [hc, mc.reshape(-1, 2 * T), qc, Pc.reshape(-1, 4 * T)], axis=1))
+        return R, parent, w, inv, (hc[first], mc[first], Pc[first], qc[first])
+
+    def _children(self, pb: PlanningProblem, d: int, nodes: tuple, as_ids: bool):
+        """(R, parent, w, children) of :meth:`_expand`, the children not yet deduplicated
+        (or, with ``as_ids`` and partial information, (inv, NodeIds) already)."""
+        heli, m, P, q = nodes
         N, T = m.shape[0], m.shape[1]
         A = len(pb.actions)
         if T == 0:
@@ -430,13 +357,15 @@ class ForwardSearch:
             children = (h1.reshape(-1, 2), np.zeros((N * A, 0, 2)), np.zeros((N * A, 0, 2, 2)),
                         np.zeros((N * A, 0)))
             return R, np.arange(N * A), np.ones(N * A), children
-        b = self._branch(pb, d, heli, m, P, q, need_cov)
+        b = self._branch(pb, d, heli, m, P, q, True)
         m1, P1, h1, st, w, idx = b["m1"], b["P1"], b["h1"], b["st"], b["w"], b["idx"]
         K = idx.shape[-1]
         keep = (w > 0).reshape(-1)
         parent = np.repeat(np.arange(N * A), K)[keep]
         wk = w.reshape(-1)[keep]
         seen = b["table"][idx.reshape(-1)[keep]]                   # (M, T)
+        if as_ids and not b["full"]:
+            return b["R"], parent, wk, child_ids(st, parent, seen)
         node = parent // A                                         # (M,) belief node
         flat = (N * A, T)
         if b["full"]:
@@ -447,23 +376,23 @@ class ForwardSearch:
             assert st is not None
             M = len(parent)
             mc = np.empty((M, T, 2))
-            Pc = np.empty((M, T, 2, 2)) if need_cov else None
+            Pc = np.empty((M, T, 2, 2))
             pr = st.pair.reshape(flat)[parent]                    # (M, T) pair per target
             for t in range(T):
                 s_t, k_t = seen[:, t], pr[:, t]
                 mo = st.m_out[t][k_t] if st.m_out[t] is not None else m1[node, t]
                 mc[:, t] = np.where(s_t[:, None], st.m_in[t][k_t], mo)
-                if Pc is not None:
-                    Co = st.C_out[t][k_t] if st.C_out[t] is not None else P1[node, t]
-                    Pc[:, t] = np.where(s_t[:, None, None], st.C_in[t][k_t], Co)
-            q_seen = self._seen_q(b).reshape(flat)[parent]
+                Co = st.C_out[t][k_t] if st.C_out[t] is not None else P1[node, t]
+                Pc[:, t] = np.where(s_t[:, None, None], st.C_in[t][k_t], Co)
+            q_seen = seen_q(b["q"][:, None], b["p_obs"], b["p_int"]).reshape(flat)[parent]
             qc = np.where(seen, q_seen, q[node])
         hc = h1.reshape(N * A, 2)[parent]
         return b["R"], parent, wk, (hc, mc, Pc, qc)
 
-    def _expand_last(self, pb: PlanningProblem, d: int, heli: np.ndarray, m: np.ndarray,
-                     P: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The fringe level without materialising its children: (R, E[V̂]) both (N, A).
+    def _expand_last(self, pb: PlanningProblem, d: int, nodes: tuple | NodeIds
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """The fringe level without materialising its children: (R, E[V̂]) both (N, A),
+        for N ``nodes`` given as arrays (heli, m, P, q) or as :class:`~.level_ids.NodeIds`.
 
         The heuristic :func:`leaf_value` is a sum of per-target terms and a child's target
         ``t`` is in one of two states (seen / unseen), so
@@ -472,12 +401,19 @@ class ForwardSearch:
 
         needs :math:`\\hat v_t` only for the two states of each (node, action, target).
         """
-        N, T = m.shape[0], m.shape[1]
+        if isinstance(nodes, NodeIds) and not self.compiled_fringe:
+            nodes = nodes.arrays()
+        if isinstance(nodes, NodeIds):
+            N, T = nodes.bid.shape
+        else:
+            heli, m, P, q = nodes
+            N, T = m.shape[0], m.shape[1]
         A = len(pb.actions)
         if T == 0:
             return np.broadcast_to(pb.action_costs, (N, A)).copy(), np.zeros((N, A))
         if self.compiled_fringe and not (pb.full_information or pb.reward.kind == "cell"):
-            return fringe_level(pb, d, heli, m, P, q, self.z_, (
+            ids = nodes if isinstance(nodes, NodeIds) else node_ids(*nodes)
+            return fringe_level(pb, d, ids, self.z_, (
                 self.params.max_branches, self.params.min_branch_prob,
                 self.params.heuristic_weight))
         b = self._branch(pb, d, heli, m, P, q, need_cov=False)
@@ -494,7 +430,8 @@ class ForwardSearch:
             k_t = st.pair[:, :, t]
             m_seen[:, :, t] = st.m_in[t][k_t]
             m_uns[:, :, t] = st.m_out[t][k_t] if st.m_out[t] is not None else m1[:, None, t]
-        v_seen = leaf_terms(pb, h1, m_seen, self._seen_q(b), self.params)   # (N, A, T)
+        q_seen = seen_q(b["q"][:, None], b["p_obs"], b["p_int"])
+        v_seen = leaf_terms(pb, h1, m_seen, q_seen, self.params)            # (N, A, T)
         v_uns = leaf_terms(pb, h1, m_uns, np.broadcast_to(q[:, None], (N, A, T)), self.params)
         seen = b["table"][idx]                                               # (N, A, K, T)
         vk = np.where(seen, v_seen[:, :, None], v_uns[:, :, None]).sum(axis=-1)
@@ -531,8 +468,9 @@ class ForwardSearch:
         if D < 1:
             raise ValueError("problem has no predicted steps (horizon 0)")
         A = len(problem.actions)
-        heli = problem.heli[None]
-        m, P, q = problem.means[None], problem.covs[None], problem.q[None]
+        cur: tuple | NodeIds = (problem.heli[None], problem.means[None], problem.covs[None],
+                                problem.q[None])
+        n_cur = 1
         levels: list[_Level] = []
         best: SearchResult | None = None
         nodes = 0
@@ -540,32 +478,29 @@ class ForwardSearch:
         for d in range(D):
             now = self.clock()
             if best is not None and self.budget_ms is not None:
-                pred = next_level_ms(costs, len(m), list(self.level_costs_))
+                pred = next_level_ms(costs, n_cur, list(self.level_costs_))
                 if (now - t0) * 1e3 + pred > self.budget_ms:
                     break
             ts = self.clock()
             if d == D - 1:
                 # the fringe: children are leaves, only their expected value is needed
-                R, ev = self._expand_last(problem, d, heli, m, P, q)
-                nodes += len(m)
+                R, ev = self._expand_last(problem, d, cur)
+                nodes += n_cur
                 qv = self._backup(levels, None, A, last=(R, ev))
             else:
-                R, parent, w, (hc, mc, Pc, qc) = self._expand(problem, d, heli, m, P, q, True)
-                nodes += len(m)
-                # identical children (same position, beliefs, q) are one belief node:
-                # expanding them once is exact, a node's value being a function of its state
-                T = mc.shape[1]
-                first, inv = unique_rows(np.concatenate(
-                    [hc, mc.reshape(-1, 2 * T), qc, Pc.reshape(-1, 4 * T)], axis=1))
-                hc, mc, Pc, qc = hc[first], mc[first], Pc[first], qc[first]
-                levels.append(_Level(R, parent, w, inv, len(m)))
-                heli, m, P, q = hc, mc, Pc, qc
+                # the fringe's nodes stay ids when the compiled fringe will read them
+                R, parent, w, inv, cur = self._expand(
+                    problem, d, cur, as_ids=self.compiled_fringe and d == D - 2)
+                nodes += n_cur
+                levels.append(_Level(R, parent, w, inv, n_cur))
+                n_cur = len(cur.heli) if isinstance(cur, NodeIds) else len(cur[0])
                 if self.budget_ms is None:      # no early stop: only depth D's answer is used
                     self._record(costs, (levels[-1].n, (self.clock() - ts) * 1e3))
                     continue
+                hc, mc, Pc, qc = cur.arrays() if isinstance(cur, NodeIds) else cur
                 v_leaf = leaf_value(problem, hc, mc, qc, self.params, covs=Pc, depth=d + 1)
                 qv = self._backup(levels, v_leaf, A)
-            self._record(costs, (len(m) if d == D - 1 else levels[-1].n,
+            self._record(costs, (n_cur if d == D - 1 else levels[-1].n,
                                  (self.clock() - ts) * 1e3))
             a = int(np.argmax(qv))
             best = SearchResult(a, float(qv[a]), qv, d + 1, nodes)
