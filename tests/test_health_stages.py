@@ -112,3 +112,33 @@ def test_pit_recalibration_widens_overconfident_forecasts() -> None:
     # uniform PIT values leave a forecast (almost) unchanged
     ident = pit_recalibrate(pmfs[:5], pit_map(np.linspace(0, 1, 2001)))
     np.testing.assert_allclose(ident, pmfs[:5], atol=2e-3)
+
+
+def _dense_q(st: StageTable, cycle: int) -> np.ndarray:
+    """q(j | l, c) built whole, as the table did before it computed rows on demand."""
+    c = round(cycle / st.age_step) * st.age_step
+    near = np.abs(c - st._pair_age) <= 5 * st.sigma_age
+    wi = np.exp(-0.5 * ((c - st._pair_age) / st.sigma_age) ** 2)
+    joint = np.empty((st.n_behaviours + 1, st.size))
+    joint[:-1] = st._by_behaviour(near, wi[near]) + st._floor
+    joint[-1] = joint[:-1].sum(axis=0) * (st.alpha / st._n)
+    joint += 1e-300
+    return joint / joint.sum(axis=0, keepdims=True)
+
+
+def test_rows_on_demand_equal_the_whole_table() -> None:
+    rng = np.random.default_rng(3)
+    n, m, g = 400, 6, 120
+    z = rng.integers(0, m, n)
+    age = rng.integers(0, 300, n)
+    st = StageTable(z, age, rng.integers(0, g, n), n_behaviours=m, alpha=1.3, size=g,
+                    sigma_l=4.0, sigma_age=10.0)
+    for cycle in (0, 7, 151, 299, 340, 2000):        # 340, 2000: past every member's age
+        want = _dense_q(st, cycle)
+        rows = np.array([m, 2, 0])
+        np.testing.assert_allclose(st.at(cycle)[rows], want[rows], rtol=1e-12, atol=1e-300)
+        np.testing.assert_allclose(st.behaviour_given_life(cycle), want, rtol=1e-12,
+                                   atol=1e-300)
+    assert st.at(151)[np.array([], np.int64)].shape == (0, g)
+    with pytest.raises(IndexError):
+        st.at(0)[np.array([m + 1])]

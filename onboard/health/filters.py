@@ -73,7 +73,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from onboard.health.stages import StageTable
+from onboard.health.stages import AgeRows, StageTable
 
 DEFAULT_MIXING = 1e-3
 """Restart probability ρ per update (the thesis gives none; small, so the filter can recover)."""
@@ -196,9 +196,9 @@ class HmmState:
         return self.block.sum(axis=0)
 
 
-def hmm_step(lm: LifeModel, q: np.ndarray, state: HmmState | None, delta: int, cycle: int,
-             evidence: np.ndarray, persistence: float, mixing: float = DEFAULT_MIXING
-             ) -> HmmState:
+def hmm_step(lm: LifeModel, q: np.ndarray | AgeRows, state: HmmState | None, delta: int,
+             cycle: int, evidence: np.ndarray, persistence: float,
+             mixing: float = DEFAULT_MIXING) -> HmmState:
     """One predict + update of the behaviour HMM (module docstring) → normalised a_t.
 
     ``state`` is a_{t−1} (None at the first cycle), ``delta`` = c_t − c_{t−1}, ``evidence``
@@ -228,7 +228,7 @@ def hmm_step(lm: LifeModel, q: np.ndarray, state: HmmState | None, delta: int, c
         tot = a.sum()
         if tot > 0 and np.isfinite(tot):
             return HmmState(rows, a / tot)
-    full = q * survival_prior(lm.total_pmf, int(cycle))[None, :]
+    full = q[np.arange(len(q))] * survival_prior(lm.total_pmf, int(cycle))[None, :]
     return HmmState(np.arange(len(q)), full / full.sum())
 
 
@@ -249,7 +249,7 @@ def hmm_filters(lm: LifeModel, posteriors: np.ndarray, cycles: Sequence[int] | n
     states: list[HmmState | None] = [None] * len(lambdas)
     for t, c in enumerate(cyc):
         delta = 0 if t == 0 else int(c - cyc[t - 1])
-        q = q0 if stages is None else stages.behaviour_given_life(int(c))
+        q = q0 if stages is None else stages.at(int(c))
         for i, lam in enumerate(lambdas):
             states[i] = a = hmm_step(lm, q, states[i], delta, int(c), obs[t], lam, mixing)
             out[i, t] = a.marginal()

@@ -122,7 +122,7 @@ class RemainingLifeTracker:
         posterior = np.asarray(posterior, float)
         evidence = evidence_from_posteriors(posterior[None, :], self._lm.weights)[0]
         delta = 0 if self.last_cycle is None else int(cycle) - self.last_cycle
-        q = self._q if self._stages is None else self._stages.behaviour_given_life(int(cycle))
+        q = self._q if self._stages is None else self._stages.at(int(cycle))
         self._state = hmm_step(self._lm, q, self._state, delta, int(cycle), evidence,
                                self.persistence, self.mixing)
         self.last_cycle = int(cycle)

@@ -22,10 +22,14 @@ grid). A floor ε on the age weights (``AGE_FLOOR``) makes q fall back to that a
 no training member was near age c (a pack older than any the stand saw). σ_c is kestrel's
 choice (the thesis has no age kernel): σ_c = σ_l by default, both in cycles.
 
-The filters need q at the pack's current age only. Ages (the members' and the pack's) are
-rounded to a grid of step ``age_step`` = σ_c / 5 cycles; the members' smoothed life rows are
-precomputed once per (behaviour, age on the grid), so building q at one age is a weighted sum
-of the rows within 5 σ_c, and the last tables are cached (one build every ``age_step`` cycles).
+The filters need q at the pack's current age only, and only for the few behaviours in play
+(those with evidence, :data:`~onboard.health.filters.EVIDENCE_FLOOR`). Ages (the members' and
+the pack's) are rounded to a grid of step ``age_step`` = σ_c / 5 cycles; the members' smoothed
+life rows are precomputed once per (behaviour, age on the grid). The denominator
+Σ_k J(k, l; c) = (1 + α/N) Σ_{j<M} J(j, l; c) is precomputed for every age on the grid (one
+matrix product per model), so q(j | ·, c) for one behaviour j is a weighted sum of j's rows
+within 5 σ_c divided by it (:class:`AgeRows`, O(rows of j × G)); a full table at one age costs
+what one row costs times M + 1.
 """
 
 from __future__ import annotations
@@ -85,9 +89,32 @@ class StageTable:
         self._pair_age = (pairs % width).astype(float) * self.age_step
         self._floor = AGE_FLOOR * self._by_behaviour(np.ones(len(pairs), bool),
                                                      np.ones(len(pairs)))
+        self._bounds = np.searchsorted(self._pair_j, np.arange(self.n_behaviours + 1))
         self._members = (z, c, r)
-        self._cache: OrderedDict[int, np.ndarray] = OrderedDict()
+        # Σ_{j<M} J(j, l; c) at every age on the grid up to the last one any member reaches
+        # (the last age is past every member's 5 σ_c: the floor alone, used for older ages)
+        n_keys = int(np.ceil((self._pair_age.max() + 5 * self.sigma_age) / self.age_step)) + 2
+        ages = np.arange(n_keys)[:, None] * float(self.age_step)
+        self._totals = (self._age_weights(ages, self._pair_age[None, :]) @ self._rows
+                        + self._floor.sum(axis=0))
+        self._cache: OrderedDict[int, AgeRows] = OrderedDict()
         self.cache_size = 4
+
+    def _age_weights(self, c: np.ndarray | float, age: np.ndarray) -> np.ndarray:
+        """N(c; c_i, σ_c²) with peak 1, cut at 5 σ_c (below 4e-6 of its peak)."""
+        w = np.exp(-0.5 * ((c - age) / self.sigma_age) ** 2)
+        return np.where(np.abs(c - age) <= 5 * self.sigma_age, w, 0.0)
+
+    def _total(self, key: int) -> np.ndarray:
+        """Σ_{j<M} J(j, l; c) [G] at age key·``age_step`` (the floor alone past the last)."""
+        return self._totals[min(key, len(self._totals) - 1)]
+
+    def _behaviour_row(self, j: int, key: int) -> np.ndarray:
+        """J(j, l; c) [G] at age key·``age_step``: j's rows within 5 σ_c, plus the floor."""
+        lo, hi = self._bounds[j], self._bounds[j + 1]
+        w = self._age_weights(key * float(self.age_step), self._pair_age[lo:hi])
+        near = np.flatnonzero(w)
+        return w[near] @ self._rows[lo + near] + self._floor[j]
 
     def _by_behaviour(self, sel: np.ndarray, wi: np.ndarray) -> np.ndarray:
         """Σ over the selected (behaviour, age) rows, weighted by ``wi``, per behaviour [M, G]
@@ -122,30 +149,24 @@ class StageTable:
         """(behaviour, age, remaining) of the training trajectories."""
         return self._members
 
-    def _build(self, c: float) -> np.ndarray:
-        # J(j, l; c) = Σ_i [N(c; c_i, σ_c²) + ε] N(l; l_i, σ_l²) (age kernel peak 1), the age
-        # kernel cut at 5 σ_c (below 4e-6 of its peak), ε's share precomputed
-        near = np.abs(c - self._pair_age) <= 5 * self.sigma_age
-        wi = np.exp(-0.5 * ((c - self._pair_age) / self.sigma_age) ** 2)
-        joint = np.empty((self.n_behaviours + 1, self.size))
-        joint[:-1] = self._by_behaviour(near, wi[near]) + self._floor
-        joint[-1] = joint[:-1].sum(axis=0) * (self.alpha / self._n)
-        joint += 1e-300
-        # q(j | l, c) = J(j, l; c) / Σ_k J(k, l; c)
-        return joint / joint.sum(axis=0, keepdims=True)
-
-    def behaviour_given_life(self, cycle: int) -> np.ndarray:
-        """q(j | l, c) [M+1, G] at age ``cycle`` (rounded to the age grid, cached)."""
+    def at(self, cycle: int) -> AgeRows:
+        """q(j | l, c) at age ``cycle`` (rounded to the age grid), row by row on demand; the
+        last ``cache_size`` ages are kept."""
         key = int(round(max(float(cycle), 0.0) / self.age_step))
         q = self._cache.get(key)
         if q is None:
-            q = self._build(key * self.age_step)
+            q = AgeRows(self, key)
             self._cache[key] = q
             while len(self._cache) > self.cache_size:
                 self._cache.popitem(last=False)
         else:
             self._cache.move_to_end(key)
         return q
+
+    def behaviour_given_life(self, cycle: int) -> np.ndarray:
+        """The full q(j | l, c) [M+1, G] at age ``cycle``."""
+        q = self.at(cycle)
+        return q[np.arange(len(q))]
 
     def spread_by_age(self, width: float = 50.0) -> float:
         """Count-weighted sd of remaining life inside behaviour × age band (``width`` cycles):
@@ -157,3 +178,40 @@ class StageTable:
         mean = np.bincount(inv, weights=r) / cnt
         var = np.bincount(inv, weights=(r - mean[inv]) ** 2) / cnt
         return float(cnt @ np.sqrt(var) / cnt.sum())
+
+
+class AgeRows:
+    """q(j | l, c) [M+1, G] of one :class:`StageTable` at one age, computed row by row when
+    indexed (``q[rows]`` → [len(rows), G]); rows are kept once computed::
+
+        q(j | l, c) = (J(j, l; c) + 10⁻³⁰⁰) / Σ_k (J(k, l; c) + 10⁻³⁰⁰)
+        J(new, l; c) = α/N Σ_{j<M} J(j, l; c)
+
+    (the 10⁻³⁰⁰ keeps q defined where no member has mass: there it is uniform over j)."""
+
+    def __init__(self, table: StageTable, key: int) -> None:
+        self._table = table
+        self._key = key
+        m = table.n_behaviours
+        tot = table._total(key)
+        share = table.alpha / table._n
+        self._norm = tot * (1.0 + share) + (m + 1) * 1e-300
+        self._rows: dict[int, np.ndarray] = {m: (tot * share + 1e-300) / self._norm}
+
+    def __len__(self) -> int:
+        return self._table.n_behaviours + 1
+
+    def _row(self, j: int) -> np.ndarray:
+        r = self._rows.get(j)
+        if r is None:
+            if not 0 <= j < len(self):
+                raise IndexError(f"behaviour {j} out of range")
+            r = (self._table._behaviour_row(j, self._key) + 1e-300) / self._norm
+            self._rows[j] = r
+        return r
+
+    def __getitem__(self, rows: np.ndarray) -> np.ndarray:
+        idx = np.atleast_1d(np.asarray(rows, np.int64))
+        if len(idx) == 0:
+            return np.empty((0, self._table.size))
+        return np.stack([self._row(int(j)) for j in idx])
