@@ -228,29 +228,14 @@ def pair_stats(pair_b: np.ndarray, pair_h: np.ndarray, beliefs: tuple, hpos: np.
     return st
 
 
-@njit(cache=True)
-def _outcome_probs(p_seen: np.ndarray, probs: np.ndarray) -> None:
-    """Joint outcome probabilities :math:`\\prod_t p_t^{s_t}(1-p_t)^{1-s_t}` of the T targets
-    in :func:`ground.planner.search.outcome_table`'s order (outcome ``c``: bit ``T-1-t`` of
-    ``c`` is 0 when target ``t`` is seen), built target by target (2C products, not C T)."""
-    probs[0] = 1.0
-    size = 1
-    for t in range(p_seen.shape[0]):
-        p = p_seen[t]
-        for i in range(size - 1, -1, -1):
-            x = probs[i]
-            probs[2 * i] = x * p
-            probs[2 * i + 1] = x * (1.0 - p)
-        size *= 2
-
-
-@njit(cache=True)
-def _top_k(probs: np.ndarray, K: int, min_prob: float, idx: np.ndarray, w: np.ndarray) -> None:
-    """The ``K`` largest of ``probs`` (ties to the lower index, as the stable sort of
+@njit(cache=True, inline="always")
+def _top_k(probs: np.ndarray, n: int, K: int, min_prob: float, idx: np.ndarray,
+           w: np.ndarray) -> None:
+    """The ``K`` largest of ``probs[:n]`` (ties to the lower index, as the stable sort of
     :func:`ground.planner.search.select_branches`), pruned at ``min_prob`` and renormalised;
     one pass, inserting into the sorted list of the K best so far."""
     nk = 0
-    for c in range(probs.shape[0]):
+    for c in range(n):
         pc = probs[c]
         if nk == K and not pc > probs[idx[K - 1]]:
             continue
@@ -272,26 +257,103 @@ def _top_k(probs: np.ndarray, K: int, min_prob: float, idx: np.ndarray, w: np.nd
         w[0] = 1.0
 
 
-@njit(cache=True)
-def _ranked_ev(pidx: np.ndarray, n: int, a: int, st: np.ndarray, K: int, min_prob: float,
-               scratch: tuple) -> float:
-    """E[V̂] of (node ``n``, action ``a``) over its ``K`` most probable joint outcomes
-    (:func:`_outcome_probs`, :func:`_top_k`): the general case, two or more targets whose
-    sighting is uncertain."""
-    probs, idx, w, p_seen = scratch
-    T = pidx.shape[2]
+@njit(cache=True, inline="always")
+def _ranked_ev(js: np.ndarray, st: np.ndarray, K: int, min_prob: float, scratch: tuple
+               ) -> float:
+    """E[V̂] of one (node, action) — ``js`` (T,) its pairs — over its ``K`` most probable
+    joint outcomes: the general case, two or more targets (``u``) whose sighting is
+    uncertain.
+
+    The joint outcome probabilities :math:`\\prod_t p_t^{s_t}(1-p_t)^{1-s_t}`
+    (:func:`ground.planner.search.outcome_probs`; outcome ``c``: bit ``T-1-t`` is 1 when
+    target ``t`` is unseen) are positive only for the :math:`2^{|u|}` outcomes in which
+    every other target is in its certain state, where its factor is exactly 1: so only
+    those are enumerated (in increasing ``c``, the products taken in target order), and
+    the K best ranked (:func:`_top_k`). Outcomes of probability 0 that a K larger than
+    :math:`2^{|u|}` would keep have weight 0 and change no sum."""
+    probs, idx, w, unc = scratch
+    T = js.shape[0]
+    nu = 0
     for t in range(T):
-        p_seen[t] = st[pidx[n, a, t], 0]
-    _outcome_probs(p_seen, probs)
-    _top_k(probs, K, min_prob, idx, w)
+        if st[js[t], 6] > 0:
+            unc[nu] = t
+            nu += 1
+    L = 1 << nu
+    for c in range(L):
+        x = 1.0
+        for i in range(nu):
+            p = st[js[unc[i]], 0]
+            x *= (1.0 - p) if (c >> (nu - 1 - i)) & 1 else p
+        probs[c] = x
+    Kc = min(K, L)
+    _top_k(probs, L, Kc, min_prob, idx, w)
     ev = 0.0
-    for k in range(K):
+    for k in range(Kc):
         c = idx[k]
         vk = 0.0
+        i = 0
         for t in range(T):
-            j = pidx[n, a, t]
-            vk += st[j, 4] if (c >> (T - 1 - t)) & 1 else st[j, 3]
+            j = js[t]
+            if i < nu and unc[i] == t:
+                vk += st[j, 4] if (c >> (nu - 1 - i)) & 1 else st[j, 3]
+                i += 1
+            else:
+                vk += st[j, 5]
         ev += w[k] * vk
+    return ev
+
+
+@njit(cache=True, inline="always")
+def _before(pa: float, ia: int, pb: float, ib: int) -> bool:
+    """Outcome (pa, ia) ranks before (pb, ib): more probable, ties to the lower index."""
+    return pa > pb or (pa == pb and ia < ib)
+
+
+@njit(cache=True, inline="always")
+def _outcome_value(js: np.ndarray, st: np.ndarray, us: tuple[int, int], c: int) -> float:
+    """Σ_t V̂_t of outcome ``c`` of the two uncertain targets ``us`` (bit 1: the first
+    unseen, bit 0: the second), the other targets in their certain state; in target order."""
+    vk = 0.0
+    for t in range(js.shape[0]):
+        j = js[t]
+        if t == us[0]:
+            vk += st[j, 4] if c >> 1 else st[j, 3]
+        elif t == us[1]:
+            vk += st[j, 4] if c & 1 else st[j, 3]
+        else:
+            vk += st[j, 5]
+    return vk
+
+
+@njit(cache=True, inline="always")
+def _two_uncertain_ev(js: np.ndarray, st: np.ndarray, us: tuple[int, int], min_prob: float
+                      ) -> float:
+    """:func:`_ranked_ev` for exactly two uncertain targets ``us`` and K = 3, on scalars:
+    the four positive outcomes (the same products), the least probable dropped (ties: the
+    higher index), the other three in rank order, then the same weights and sums."""
+    pa, pb = st[js[us[0]], 0], st[js[us[1]], 0]
+    p0, p1, p2, p3 = pa * pb, pa * (1.0 - pb), (1.0 - pa) * pb, (1.0 - pa) * (1.0 - pb)
+    # a sorting network on (probability, outcome) pairs: best first
+    a, ia, b, ib, c, ic, d, id_ = p0, 0, p1, 1, p2, 2, p3, 3
+    if _before(b, ib, a, ia):
+        a, ia, b, ib = b, ib, a, ia
+    if _before(d, id_, c, ic):
+        c, ic, d, id_ = d, id_, c, ic
+    if _before(c, ic, a, ia):
+        a, ia, c, ic = c, ic, a, ia
+    if _before(d, id_, b, ib):
+        b, ib, d, id_ = d, id_, b, ib
+    if _before(c, ic, b, ib):
+        b, ib, c, ic = c, ic, b, ib
+    wa = a if a > min_prob else 0.0
+    wb = b if b > min_prob else 0.0
+    wc = c if c > min_prob else 0.0
+    total = 0.0 + wa + wb + wc
+    if total <= 0:
+        return _outcome_value(js, st, us, ia)
+    ev = 0.0 + (wa / total) * _outcome_value(js, st, us, ia)
+    ev += (wb / total) * _outcome_value(js, st, us, ib)
+    ev += (wc / total) * _outcome_value(js, st, us, ic)
     return ev
 
 
@@ -313,27 +375,34 @@ def combine(pidx: np.ndarray, st: np.ndarray, par: np.ndarray, costs: np.ndarray
     K = min(int(par[8]), C)
     R = np.empty((N, A))
     EV = np.empty((N, A))
-    scratch = (np.empty(C), np.empty(K, dtype=np.int64), np.empty(K), np.empty(T))
+    scratch = (np.empty(C), np.empty(K, dtype=np.int64), np.empty(K),
+               np.empty(T, dtype=np.int64))
+    js = np.empty(T, dtype=np.int64)
     for n in range(N):
         for a in range(A):
             r = costs[a]
             n_unc = 0                     # targets whose seen probability is not 0 or 1
             t_unc = -1
+            t_first = -1
             ev = 0.0
             for t in range(T):
                 j = pidx[n, a, t]                # scalar reads: no array views
+                js[t] = j
                 r += st[j, 1]
                 r += st[j, 2]
                 if st[j, 6] > 0:
                     n_unc += 1
+                    t_first = t if n_unc == 1 else t_first
                     t_unc = t
                 else:
                     ev += st[j, 5]
             R[n, a] = r
             if n_unc <= 1 and (1 << n_unc) <= K:
                 EV[n, a] = ev + st[pidx[n, a, t_unc], 5] if n_unc == 1 else ev
+            elif n_unc == 2 and K == 3:
+                EV[n, a] = _two_uncertain_ev(js, st, (t_first, t_unc), par[9])
             else:
-                EV[n, a] = _ranked_ev(pidx, n, a, st, K, par[9], scratch)
+                EV[n, a] = _ranked_ev(js, st, K, par[9], scratch)
     return R, EV
 
 
