@@ -2,14 +2,17 @@
 
     python benchmarks/online_partial_replay.py VARIANT SEED EPISODES [KEY=VALUE,...]
 
-VARIANT: ``add_partial`` (Algorithm 2 online, as the mission planner learns), ``observed``
-(observed runs only, no completion) or ``observed_nowait`` (also without the fixes after a
-target reached its destination). Each episode draws 3 BLOCKS targets (``sample_episode``);
-a synthetic observer flies at 10 m/s towards the nearest target (70 %) or a random one and
-sees within 250 m, for 60 steps of 10 s; each track goes on, waiting at its destination,
-until the episode ends. The DPGP is the ``mission`` preset with the overrides given
-(dotted names, numbers). Prints the pattern count after every episode, then α, the pattern
-sizes and the wall time.
+VARIANT: ``add_partial`` (Algorithm 2 online, as the mission planner learns) or ``observed``
+(observed runs only, no completion), each with the suffix ``_nowait`` for tracks that end
+when the target reaches its destination, as the mission world's do (it makes a target
+inactive, never seen, outside its track's time span). Without the suffix each track goes on,
+waiting at its destination, until the episode ends. Each episode draws 3 BLOCKS targets
+(``sample_episode``); a synthetic observer flies at 10 m/s towards the nearest target (70 %)
+or a random one and sees within 250 m, for 60 steps of 10 s. The DPGP is the ``mission``
+preset with the overrides given (dotted names, numbers). Prints the pattern count after
+every episode, then α, the pattern sizes, the adjusted Rand index of the learned
+assignments against the true routes (``above-j`` / ``below-j``, 6 in all; 1 = the same
+partition, 0 = chance) and the wall time.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import sys
 import time
 
 import numpy as np
+from sklearn.metrics import adjusted_rand_score
 
 from firmware_sim.world.scenarios import get_scenario
 from ground.belief.predictor import dpgp_add_partial
@@ -25,7 +29,7 @@ from ground.motion.dpgp import DPGP
 from kestrel.tracks.trajectory import Trajectory
 
 R_OBS, V_HELI, STEP, MAX_STEPS = 250.0, 10.0, 10.0, 60
-VARIANTS = ("add_partial", "observed", "observed_nowait")
+VARIANTS = ("add_partial", "observed", "add_partial_nowait", "observed_nowait")
 
 
 def observer_path(pos: np.ndarray, start: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -42,11 +46,13 @@ def observer_path(pos: np.ndarray, start: np.ndarray, rng: np.random.Generator) 
     return heli
 
 
-def episode_tracks(trs: list[Trajectory], grid: np.ndarray, heli: np.ndarray, ep: int,
-                   wait: bool) -> list[tuple[Trajectory, np.ndarray]]:
-    """Each target's track with its observed flags and the observer's positions."""
+def episode_tracks(trs: list[Trajectory], labels: list[str], grid: np.ndarray,
+                   heli: np.ndarray, ep: int, wait: bool
+                   ) -> list[tuple[Trajectory, np.ndarray, str]]:
+    """Each target's track with its observed flags, the observer's positions and the true
+    route."""
     out = []
-    for tr in trs:
+    for tr, lab in zip(trs, labels, strict=True):
         tt = tr.t[tr.t <= grid[-1]]
         xy = tr.xy[: len(tt)]
         if wait:
@@ -55,7 +61,7 @@ def episode_tracks(trs: list[Trajectory], grid: np.ndarray, heli: np.ndarray, ep
         ob = np.column_stack([np.interp(tt, grid, heli[:, 0]), np.interp(tt, grid, heli[:, 1])])
         seen = np.linalg.norm(xy - ob, axis=1) <= R_OBS
         if seen.sum() >= 2:
-            out.append((Trajectory(f"{tr.track_id}-{ep}", tt, xy, seen), ob))
+            out.append((Trajectory(f"{tr.track_id}-{ep}", tt, xy, seen), ob, lab))
     return out
 
 
@@ -70,15 +76,18 @@ def main() -> None:
     model = DPGP.from_preset("mission", over, random_state=seed)
     start = np.array([sc.bounds.x1 - 50.0, 0.5 * (sc.bounds.y0 + sc.bounds.y1)])
     grid = np.arange(0, MAX_STEPS + 1) * STEP
-    n_learned, counts, t0 = 0, [], time.time()
+    n_learned, counts, truth, t0 = 0, [], [], time.time()
     for ep in range(n_ep):
-        trs = [tr for tr, _ in sc.sample_episode(rng, 3)]
+        drawn = sc.sample_episode(rng, 3)
+        trs, labels = [tr for tr, _ in drawn], [lab for _, lab in drawn]
         pos = np.stack([tr.position_at(np.minimum(grid, tr.t[-1])) for tr in trs])
         heli = observer_path(pos, start, rng)
-        for traj, ob in episode_tracks(trs, grid, heli, ep, variant != "observed_nowait"):
+        for traj, ob, lab in episode_tracks(trs, labels, grid, heli, ep,
+                                            not variant.endswith("_nowait")):
+            truth.append(lab)
             if n_learned == 0:
                 model.fit([traj])
-            elif variant != "add_partial" or traj.observed.all():
+            elif not variant.startswith("add_partial") or traj.observed.all():
                 model.add_trajectory(traj)
             else:
                 dpgp_add_partial(model, traj, ob, R_OBS)
@@ -86,8 +95,11 @@ def main() -> None:
         counts.append(model.n_patterns_)
         print(ep, model.n_patterns_, flush=True)
     sizes = sorted((len(p["members"]) for p in model.patterns_), reverse=True)
+    used = model.assignments_ >= 0
+    ari = adjusted_rand_score(np.asarray(truth)[used], model.assignments_[used])
     print(f"{variant} seed {seed} {over}: patterns per episode {counts}, "
-          f"alpha {model.alpha_:.2f}, sizes {sizes}, wall {time.time() - t0:.0f} s")
+          f"alpha {model.alpha_:.2f}, sizes {sizes}, ARI {ari:.2f}, "
+          f"wall {time.time() - t0:.0f} s")
 
 
 if __name__ == "__main__":

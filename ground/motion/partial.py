@@ -31,6 +31,21 @@ are moved radially onto the circle of radius ``r_obs`` (documented fallback; it 
 "could not have been seen" constraint exact, at the cost of a small bias; counted in
 ``n_fallback``).
 
+Online (§3.3.3, :func:`add_partial`). A mission learns one partial track at a time and refits
+every ``sampler.refit_every`` tracks (``sampler.n_sweeps`` sweeps). The completions are latent
+variables of Algorithm 2's Gibbs sampler, like the assignments: its step 1 redraws *every*
+track's unobserved positions at every sweep from the flow of the pattern the track is in at
+that sweep. :func:`add_partial` therefore keeps each partial track (its observed span and the
+observer's positions) in ``model.partial_tracks_`` (model index → :class:`PartialTrajectory`)
+and runs the model's refits itself (:func:`refit_partial`): each sweep of Algorithm 1 is
+followed by a blocked step per kept track (:func:`reassign_partial`) that draws its pattern
+from its observed part and then its gaps from that pattern. The first draw, made when the
+track arrives, comes from its most likely pattern at that time, like the thesis's online
+classification. A completion drawn once and kept (kestrel before 0.3) is a draw from an
+early, poorer model that the sampler never revisits: where that model had little data the
+draw carries eq. 3.5's prior variance, fits no later pattern, and holds its track in a
+pattern of its own.
+
 Model averaging: the model states after each of the last ``n_completions`` sweeps are
 retained (``DPGP.completion_models_``, :meth:`DPGP.snapshot`) with weights ∝ p(observed
 data | model) (the product over trajectories of eq. 3.3 for their observed parts), and
@@ -42,14 +57,16 @@ the thesis's Bayesian model averaging). Because the retained states are already 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.special import logsumexp
 
 from ground.motion.dpgp import DPGP
+from ground.motion.dpgp.hyperparameters import finish_ingest
 from ground.motion.dpgp.likelihoods import loglik, nearest, set_track_data
+from ground.motion.dpgp.sampler import gibbs_step
 from ground.motion.dpgp.tuples import descriptor, prepare
 from ground.motion.gp_threads import single_threaded
 from ground.motion.moment_matching import PatternSupport
@@ -244,19 +261,22 @@ class _Completions:
     n_fallback: int = 0
 
 
-def _complete_gaps(model: DPGP, partials: list[PartialTrajectory], with_gaps: list[int],
-                   max_tries: int, keep: _Completions | None) -> int:
-    """Step 1 of Algorithm 2 for every track with gaps: draw its unobserved positions from
-    its pattern's flow and replace its flow tuples; returns the fallbacks used."""
+def resample_completions(model: DPGP, partials: Mapping[int, PartialTrajectory],
+                         max_tries: int = 50, keep: _Completions | None = None) -> int:
+    """Step 1 of Algorithm 2 for the tracks ``partials`` (model index → track): draw each
+    track's unobserved positions from the flow of its *current* pattern given the pattern's
+    other trajectories (:func:`_support_for`, the Gibbs conditional of the completion given
+    the assignments) and replace its flow tuples with those of the completed track; tracks
+    without gaps or without a pattern are left as they are. Returns the fallbacks used."""
     cfg, st = model.settings(), model.state_
     n_fallback = 0
-    for i in with_gaps:
-        if st.z[i] < 0:
+    for i, pt in partials.items():
+        if st.z[i] < 0 or pt.trajectory.observed.all():
             continue
-        xy, nf = complete(partials[i], _support_for(model, i), st.rng, max_tries,
+        xy, nf = complete(pt, _support_for(model, i), st.rng, max_tries,
                           cfg.prediction.include_noise)
         n_fallback += nf
-        tr = Trajectory(partials[i].trajectory.track_id, partials[i].trajectory.t, xy)
+        tr = Trajectory(pt.trajectory.track_id, pt.trajectory.t, xy)
         set_track_data(cfg, st, i, *prepare(tr, cfg.dt))
         if keep is not None:
             keep.xy[i].append(xy)
@@ -286,11 +306,11 @@ def fit_partial(model: DPGP, partials: Sequence[PartialTrajectory], n_completion
     model.initialise(init)
     n_total = max(model.sampler.n_sweeps, n_completions)
     kept = _Completions([], [[] for _ in partials])
-    with_gaps = [i for i, p in enumerate(partials) if not p.trajectory.observed.all()]
+    gaps = {i: p for i, p in enumerate(partials) if not p.trajectory.observed.all()}
     for sweep in range(n_total):
         last = sweep >= n_total - n_completions
-        kept.n_fallback += _complete_gaps(model, partials, with_gaps, max_tries,
-                                          kept if last else None)
+        kept.n_fallback += resample_completions(model, gaps, max_tries,
+                                                kept if last else None)
         model.sweep()
         if last:
             kept.models.append((_observed_loglik(model, partials), model.snapshot()))
@@ -304,31 +324,108 @@ def fit_partial(model: DPGP, partials: Sequence[PartialTrajectory], n_completion
     return model
 
 
-@single_threaded
-def add_partial(model: DPGP, pt: PartialTrajectory, max_tries: int = 50,
-                random_state: int | None = None, complete_tails: bool = False) -> DPGP:
-    """Online (§3.3.3): complete a new partial track with the flow field of its most likely
-    pattern (classified from its observed part), then :meth:`DPGP.add_trajectory`.
-    ``complete_tails`` as in :func:`fit_partial`; the draws come from the model's generator
-    unless ``random_state`` is given. Adds the fallbacks used to ``model.n_fallback_``."""
-    fitted = hasattr(model, "patterns_")
-    if random_state is not None or not fitted:
-        rng = np.random.default_rng(random_state)
-    else:
-        rng = model.state_.rng
-    if not complete_tails:
-        pt = observed_span(pt)
+def reassign_partial(model: DPGP, partials: Mapping[int, PartialTrajectory],
+                     max_tries: int = 50) -> int:
+    """A blocked Gibbs step for each partial track i: draw ``(z_i, completion_i)`` jointly
+    from ``p(z_i | observed part of i, rest) · p(completion_i | z_i, observed part, rest)``.
+
+    The first factor is eqs. 3.8–3.9 with eq. 3.3 on the track's observed runs alone: the
+    completion integrated out (eq. 3.3 "may be applied to trajectories that are only
+    partially complete", §3.2.2); the second is :func:`complete` from the new pattern's other
+    trajectories. Both factors are conditionals of the joint posterior of Algorithm 2, so the
+    step leaves it invariant, with one approximation: the negative information (the
+    rejection of completions the observer would have seen) is left out of the first factor
+    (it would weigh each pattern by the probability that its completions stay unseen).
+    Without this step a track sits in whatever pattern its current completion fits best: a
+    completion drawn where its pattern had little data carries eq. 3.5's prior variance,
+    fits only a pattern of its own, and the plain sweep (completion, then z given it) keeps it
+    there, because the next completion is drawn from that same singleton. Returns the
+    fallbacks used."""
+    cfg, st = model.settings(), model.state_
+    n_fallback = 0
+    for i in st.rng.permutation(sorted(partials)):
+        pt = partials[int(i)]
+        if st.z[i] < 0 or pt.trajectory.observed.all():
+            continue
+        set_track_data(cfg, st, int(i), *prepare(pt.trajectory, cfg.dt))
+        gibbs_step(cfg, st, int(i))
+        n_fallback += resample_completions(model, {int(i): pt}, max_tries)
+    return n_fallback
+
+
+def refit_partial(model: DPGP, max_tries: int = 50) -> DPGP:
+    """One online refit of Algorithm 2: the data scales and eq. 3.9 draws re-derived (as
+    :meth:`DPGP.add_trajectory`'s refit does), then ``sampler.n_sweeps`` times: one sweep of
+    Algorithm 1 over all trajectories (assignments given the current completions,
+    hyperparameters, α), then for every track in ``model.partial_tracks_`` the blocked step
+    :func:`reassign_partial` (its pattern from its observed part, then its gaps redrawn from
+    that pattern). Adds the fallbacks used to ``model.n_fallback_``; returns ``model``."""
+    cfg, st = model.settings(), model.state_
+    partials = {i: pt for i, pt in getattr(model, "partial_tracks_", {}).items()
+                if i < st.n_trajectories and st.ids[i] == str(pt.trajectory.track_id)}
+    finish_ingest(cfg, st)
+    n_fallback = 0
+    for _ in range(cfg.sampler.n_sweeps):
+        model.sweep()
+        n_fallback += reassign_partial(model, partials, max_tries)
+    model.publish()
+    model.n_fallback_ = getattr(model, "n_fallback_", 0) + n_fallback
+    return model
+
+
+def _add_without_refit(model: DPGP, trajectory: Trajectory) -> int:
+    """:meth:`DPGP.add_trajectory` with its scheduled refit left out (the caller runs it
+    with the completions resampled); returns the trajectory's index in the model."""
+    sampler = model.sampler
+    model.sampler = dataclasses.replace(sampler, refit_every=0)
+    try:
+        model.add_trajectory(trajectory)
+    finally:
+        model.sampler = sampler
+    return model.state_.n_trajectories - 1
+
+
+def _first_draw(model: DPGP, pt: PartialTrajectory, rng: np.random.Generator,
+                max_tries: int) -> Trajectory:
+    """The track a new partial track enters the model as: its gaps completed from the flow
+    of its most likely pattern (classified from its observed runs), or, with no learned
+    pattern to complete them from (or a new pattern most likely), its observed runs only (a
+    straight-line completion would cut corners the target did not cut)."""
     tr = pt.trajectory
-    if fitted and model.n_patterns_ > 0 and len(tr.observed_part()) >= 2:
-        post = model.pattern_posterior(tr)
-        j = int(np.argmax(post))
+    if hasattr(model, "patterns_") and model.n_patterns_ > 0 and len(tr.observed_part()) >= 2:
+        j = int(np.argmax(model.pattern_posterior(tr)))
         if j < model.n_patterns_:
             xy, nf = complete(pt, _population(model.pattern_support(j)), rng, max_tries,
                               model.prediction.include_noise)
             model.n_fallback_ = getattr(model, "n_fallback_", 0) + nf
-            model.completion_models_ = []
-            return model.add_trajectory(Trajectory(tr.track_id, tr.t, xy))
-    # no learned pattern to complete the gaps from: learn the observed runs only (a
-    # straight-line completion would cut corners the target did not cut)
-    model.completion_models_ = []
-    return model.add_trajectory(tr)
+            return Trajectory(tr.track_id, tr.t, xy)
+    return tr
+
+
+@single_threaded
+def add_partial(model: DPGP, pt: PartialTrajectory, max_tries: int = 50,
+                random_state: int | None = None, complete_tails: bool = False) -> DPGP:
+    """Online Algorithm 2 (§3.3.3; module docstring): the new track's gaps are drawn from
+    its most likely pattern (:func:`_first_draw`), the track is added with the online
+    assignment of §3.2.3 and kept in ``model.partial_tracks_``; when the model's refit is
+    due (every ``sampler.refit_every`` trajectories) :func:`refit_partial` runs it with every
+    kept track's completion redrawn before each sweep. ``complete_tails`` as in
+    :func:`fit_partial`; the draws come from the model's generator unless ``random_state``
+    is given. Adds the fallbacks used to ``model.n_fallback_``.
+
+    A track added with :meth:`DPGP.add_trajectory` directly (e.g. a fully observed one)
+    enters no registry; a refit that addition triggers is the model's own, with the kept
+    completions as they are (they are redrawn at the next refit run here)."""
+    rng = (model.state_.rng if random_state is None and hasattr(model, "patterns_")
+           else np.random.default_rng(random_state))
+    if not complete_tails:
+        pt = observed_span(pt)
+    i = _add_without_refit(model, _first_draw(model, pt, rng, max_tries))
+    if not pt.trajectory.observed.all():
+        if not hasattr(model, "partial_tracks_"):
+            model.partial_tracks_ = {}
+        model.partial_tracks_[i] = pt
+    every = model.sampler.refit_every
+    if every and model.state_.n_trajectories % every == 0:
+        refit_partial(model, max_tries)
+    return model
