@@ -9,7 +9,12 @@ against baselines measured in the same run:
 
 * training vs the k-means baseline (k = 50, 10 restarts) fitted on the same cycles;
 * the vectorised likelihood matrix (all trajectories × all behaviours, what one Gibbs sweep
-  uses) vs a naive per-trajectory, per-behaviour evaluation from the raw samples.
+  uses) vs a naive per-trajectory, per-behaviour evaluation from the raw samples;
+* the tracker update per cycle (classify + filter step) vs the same update with the life-stage
+  table built whole at every new age (the previous implementation), the two interleaved cycle
+  by cycle on one pack; wall time and this thread's CPU time (``time.thread_time``: what the
+  update itself costs on a machine other work shares), and the largest difference of their
+  remaining-life distributions.
 Also the tracker's state size (what the monitor journals per pack) against the full joint.
 Targets: training < 60 s, per-cycle update < 5 ms.
 """
@@ -22,6 +27,7 @@ import os
 import sys
 import tempfile
 import time
+from collections import OrderedDict
 
 import numpy as np
 
@@ -71,6 +77,50 @@ def naive_loglik(model: CoolingBehaviourModel, cycles, n_traj: int) -> np.ndarra
     return out
 
 
+class WholeTables:
+    """Baseline life-stage table: q(j | l, c) built whole (all M+1 behaviours) at each new age
+    and the last four kept, as before the table computed rows on demand."""
+
+    def __init__(self, st: StageTable) -> None:
+        self.st = st
+        self.cache: OrderedDict[int, np.ndarray] = OrderedDict()
+
+    def at(self, cycle: int) -> np.ndarray:
+        st = self.st
+        key = int(round(max(float(cycle), 0.0) / st.age_step))
+        if key not in self.cache:
+            c = key * st.age_step
+            near = np.abs(c - st._pair_age) <= 5 * st.sigma_age
+            wi = np.exp(-0.5 * ((c - st._pair_age) / st.sigma_age) ** 2)
+            joint = np.empty((st.n_behaviours + 1, st.size))
+            joint[:-1] = st._by_behaviour(near, wi[near]) + st._floor
+            joint[-1] = joint[:-1].sum(axis=0) * (st.alpha / st._n)
+            joint += 1e-300
+            self.cache[key] = joint / joint.sum(axis=0, keepdims=True)
+            while len(self.cache) > 4:
+                self.cache.popitem(last=False)
+        return self.cache[key]
+
+
+def time_trackers(model: CoolingBehaviourModel, cycles) -> tuple[RemainingLifeTracker, dict]:
+    """Per-cycle (wall, CPU) ms of the tracker and of the whole-table baseline, interleaved."""
+    tracker, base = RemainingLifeTracker(model), RemainingLifeTracker(model)
+    base._stages = WholeTables(StageTable.of(model))  # the previous implementation
+    out: dict[str, list[tuple[float, float]]] = {"new": [], "base": []}
+    diff = 0.0
+    for c in cycles:
+        for name, tr in (("new", tracker), ("base", base)):
+            t0, c0 = time.perf_counter(), time.thread_time()
+            tr.update(c.t, c.v, c.e, c.cycle)
+            out[name].append((time.perf_counter() - t0, time.thread_time() - c0))
+        diff = max(diff, float(np.abs(tracker.pmf - base.pmf).max()))
+    return tracker, {k: np.array(v) * 1e3 for k, v in out.items()} | {"diff": diff}
+
+
+def _pcts(x: np.ndarray) -> str:
+    return f"median {np.median(x):.2f} ms, p99 {np.percentile(x, 99):.2f} ms"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data")
@@ -110,18 +160,16 @@ def main() -> int:
           f", naive loop {t_naive * 1e3:.0f} ms (extrapolated from {n_naive} rows); speed-up "
           f"{t_naive / t_vec:.0f}x; max rel. difference {err:.1e}")
 
-    tracker = RemainingLifeTracker(model)
     pack = sorted({c.pack_id for c in cycles})[0]
     mine = [c for c in cycles if c.pack_id == pack]
-    times = []
-    for c in mine:
-        t0 = time.perf_counter()
-        tracker.update(c.t, c.v, c.e, c.cycle)
-        times.append(time.perf_counter() - t0)
-    times_ms = np.array(times) * 1e3
+    tracker, tt = time_trackers(model, mine)
+    times_ms = tt["new"][:, 0]
     print(f"tracker update per cycle (classify + filter, pack {pack}, {len(mine)} cycles): "
-          f"median {np.median(times_ms):.2f} ms, p99 {np.percentile(times_ms, 99):.2f} ms  "
-          f"[target < 5 ms]")
+          f"wall {_pcts(times_ms)}; CPU {_pcts(tt['new'][:, 1])}  [target < 5 ms]")
+    print(f"  baseline, whole life-stage table per age: wall {_pcts(tt['base'][:, 0])}; "
+          f"CPU {_pcts(tt['base'][:, 1])}; CPU p99 ratio "
+          f"{np.percentile(tt['base'][:, 1], 99) / np.percentile(tt['new'][:, 1], 99):.2f}x; "
+          f"largest pmf difference {tt['diff']:.1e}")
     state = json.dumps(tracker.to_state())
     dense = json.dumps(tracker.joint.tolist())
     print(f"tracker state: {len(state) / 1e3:.1f} KB JSON (the joint on its support); the full "
