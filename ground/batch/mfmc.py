@@ -304,12 +304,13 @@ class MFMC:
         """Stitch m episodes that play given action sequences open-loop (a time-indexed policy).
 
         ``actions`` is (m, L) labels or (m, L, d_a) values with L <= T; episode n plays its
-        first ``lengths[n]`` actions from ``start_states[n]``. Used to score MFMC against
-        logged episodes (:mod:`ground.batch.history`); m need not be p.
+        first ``lengths[n]`` actions from ``start_states[n]`` (its history starts at the pad,
+        0). Used to score MFMC against logged episodes (:mod:`ground.batch.history`); m need
+        not be p.
         """
         a = np.asarray(actions)
-        m = a.shape[0] if a.ndim else 0
         n = np.asarray(lengths, dtype=np.int64)
+        m = a.shape[0] if a.ndim else 0
         if a.ndim < 2 or n.shape != (m,) or a.shape[1] > self.horizon or np.any(n < 0) \
                 or np.any(n > a.shape[1]):
             raise InputError(f"mfmc: replay needs (m, L[, d_a]) actions with L <= T = "

@@ -63,7 +63,7 @@ def scan(args: argparse.Namespace) -> dict:
     histories = tuple(sorted(set(args.history)))
     variants = _variants(prob, data, histories)
     if len(histories) > 1:
-        choice = choose_history(data, histories, n_episodes=10, seed=args.seed).as_dict()
+        choice = choose_history(data, histories, seed=args.seed).as_dict()
     else:
         choice = {"k": histories[0], "candidates": list(histories)}
     main = "T500_data" if choice["k"] == 0 else f"T500_data_h{choice['k']}"
@@ -130,9 +130,9 @@ def _run(args: argparse.Namespace) -> int:
               f"{r['mfmc']:.1f} | {ag}")
     s = out["summary"]
     h = out["mfmc_history"]
-    if "mse" in h:
-        print(f"# MFMC history k = {h['k']} chosen from {h['candidates']} by held-out replay "
-              f"MSE {[round(v, 1) for v in h['mse']]}")
+    if "error" in h:
+        print(f"# MFMC history k = {h['k']} chosen from {h['candidates']} by held-out "
+              f"replay state error {[round(v, 4) for v in h['error']]}")
     print(f"# {s['n_within_90pct']} of {s['n_grid']} θ within 90 % of the best return "
           f"{s['best_return']:.1f}; ML {s['ml_return']:.1f}; Spearman(MFMC, truth) = "
           f"{s['spearman_mfmc_truth']:.2f}; MFMC's pick {s['mfmc_pick']} returns "
