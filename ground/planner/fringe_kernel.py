@@ -304,56 +304,54 @@ def _ranked_ev(js: np.ndarray, st: np.ndarray, K: int, min_prob: float, scratch:
 
 
 @njit(cache=True, inline="always")
-def _before(pa: float, ia: int, pb: float, ib: int) -> bool:
-    """Outcome (pa, ia) ranks before (pb, ib): more probable, ties to the lower index."""
-    return pa > pb or (pa == pb and ia < ib)
-
-
-@njit(cache=True, inline="always")
-def _outcome_value(js: np.ndarray, st: np.ndarray, us: tuple[int, int], c: int) -> float:
-    """Σ_t V̂_t of outcome ``c`` of the two uncertain targets ``us`` (bit 1: the first
-    unseen, bit 0: the second), the other targets in their certain state; in target order."""
+def _outcome_value(js: np.ndarray, st: np.ndarray, us: tuple[int, int, int], nu: int,
+                   c: int) -> float:
+    """Σ_t V̂_t of outcome ``c`` of the ``nu`` uncertain targets ``us`` (bit ``nu-1-i`` of
+    ``c`` set: ``us[i]`` unseen), the other targets in their certain state; in target
+    order."""
     vk = 0.0
+    i = 0
     for t in range(js.shape[0]):
         j = js[t]
-        if t == us[0]:
-            vk += st[j, 4] if c >> 1 else st[j, 3]
-        elif t == us[1]:
-            vk += st[j, 4] if c & 1 else st[j, 3]
+        if i < nu and t == us[i]:
+            vk += st[j, 4] if (c >> (nu - 1 - i)) & 1 else st[j, 3]
+            i += 1
         else:
             vk += st[j, 5]
     return vk
 
 
 @njit(cache=True, inline="always")
-def _two_uncertain_ev(js: np.ndarray, st: np.ndarray, us: tuple[int, int], min_prob: float
-                      ) -> float:
-    """:func:`_ranked_ev` for exactly two uncertain targets ``us`` and K = 3, on scalars:
-    the four positive outcomes (the same products), the least probable dropped (ties: the
-    higher index), the other three in rank order, then the same weights and sums."""
-    pa, pb = st[js[us[0]], 0], st[js[us[1]], 0]
-    p0, p1, p2, p3 = pa * pb, pa * (1.0 - pb), (1.0 - pa) * pb, (1.0 - pa) * (1.0 - pb)
-    # a sorting network on (probability, outcome) pairs: best first
-    a, ia, b, ib, c, ic, d, id_ = p0, 0, p1, 1, p2, 2, p3, 3
-    if _before(b, ib, a, ia):
-        a, ia, b, ib = b, ib, a, ia
-    if _before(d, id_, c, ic):
-        c, ic, d, id_ = d, id_, c, ic
-    if _before(c, ic, a, ia):
-        a, ia, c, ic = c, ic, a, ia
-    if _before(d, id_, b, ib):
-        b, ib, d, id_ = d, id_, b, ib
-    if _before(c, ic, b, ib):
-        b, ib, c, ic = c, ic, b, ib
+def _few_uncertain_ev(js: np.ndarray, st: np.ndarray, us: tuple[int, int, int], nu: int,
+                      min_prob: float) -> float:
+    """:func:`_ranked_ev` for two or three uncertain targets ``us`` and K = 3, on scalars:
+    the same products in the same order, the three best kept by strict comparisons (ties to
+    the lower index, as :func:`_top_k`), then the same weights and sums."""
+    p0 = st[js[us[0]], 0]
+    p1 = st[js[us[1]], 0]
+    p2 = st[js[us[2]], 0] if nu == 3 else 1.0
+    a, b, c = -1.0, -1.0, -1.0
+    ia, ib, ic = 0, 0, 0
+    for k in range(1 << nu):
+        x = (1.0 - p0) if (k >> (nu - 1)) & 1 else p0
+        x *= (1.0 - p1) if (k >> (nu - 2)) & 1 else p1
+        if nu == 3:
+            x *= (1.0 - p2) if k & 1 else p2
+        if x > a:
+            c, ic, b, ib, a, ia = b, ib, a, ia, x, k
+        elif x > b:
+            c, ic, b, ib = b, ib, x, k
+        elif x > c:
+            c, ic = x, k
     wa = a if a > min_prob else 0.0
     wb = b if b > min_prob else 0.0
     wc = c if c > min_prob else 0.0
     total = 0.0 + wa + wb + wc
     if total <= 0:
-        return _outcome_value(js, st, us, ia)
-    ev = 0.0 + (wa / total) * _outcome_value(js, st, us, ia)
-    ev += (wb / total) * _outcome_value(js, st, us, ib)
-    ev += (wc / total) * _outcome_value(js, st, us, ic)
+        return _outcome_value(js, st, us, nu, ia)
+    ev = 0.0 + (wa / total) * _outcome_value(js, st, us, nu, ia)
+    ev += (wb / total) * _outcome_value(js, st, us, nu, ib)
+    ev += (wc / total) * _outcome_value(js, st, us, nu, ic)
     return ev
 
 
@@ -369,7 +367,7 @@ def combine(pidx: np.ndarray, st: np.ndarray, par: np.ndarray, costs: np.ndarray
     .. math:: E[\\hat V] = \\sum_{t \\ne u} E_t + E_u
 
     with :math:`E_t` the pairs' expected terms (:func:`_pair_values`); otherwise
-    :func:`_ranked_ev`."""
+    :func:`_few_uncertain_ev` or :func:`_ranked_ev`."""
     N, A, T = pidx.shape[0], pidx.shape[1], pidx.shape[2]
     C = 1 << T
     K = min(int(par[8]), C)
@@ -383,7 +381,7 @@ def combine(pidx: np.ndarray, st: np.ndarray, par: np.ndarray, costs: np.ndarray
             r = costs[a]
             n_unc = 0                     # targets whose seen probability is not 0 or 1
             t_unc = -1
-            t_first = -1
+            us = (-1, -1, -1)             # the first three of them
             ev = 0.0
             for t in range(T):
                 j = pidx[n, a, t]                # scalar reads: no array views
@@ -391,16 +389,17 @@ def combine(pidx: np.ndarray, st: np.ndarray, par: np.ndarray, costs: np.ndarray
                 r += st[j, 1]
                 r += st[j, 2]
                 if st[j, 6] > 0:
+                    us = ((t, -1, -1) if n_unc == 0 else (us[0], t, -1) if n_unc == 1
+                          else (us[0], us[1], t) if n_unc == 2 else us)
                     n_unc += 1
-                    t_first = t if n_unc == 1 else t_first
                     t_unc = t
                 else:
                     ev += st[j, 5]
             R[n, a] = r
             if n_unc <= 1 and (1 << n_unc) <= K:
                 EV[n, a] = ev + st[pidx[n, a, t_unc], 5] if n_unc == 1 else ev
-            elif n_unc == 2 and K == 3:
-                EV[n, a] = _two_uncertain_ev(js, st, (t_first, t_unc), par[9])
+            elif n_unc <= 3 and K == 3:
+                EV[n, a] = _few_uncertain_ev(js, st, us, n_unc, par[9])
             else:
                 EV[n, a] = _ranked_ev(js, st, K, par[9], scratch)
     return R, EV
