@@ -10,9 +10,12 @@ file (optional extra ``ais``), split into trips by ``ground tracks-from-ais``'s 
 ``ground predict-eval --max-train N --seed 0`` draws them.
 
 For every size, one ``DPGP.fit`` at the default settings (preset ``default``, seed 0) runs in
-a fresh subprocess with this working tree, and one with the baseline revision's ``ground`` and
-``kestrel`` packages (``git archive REV``, on ``PYTHONPATH``); each prints its process CPU time
-and wall time, the number of patterns and flow tuples (``--jobs`` fits at a time). The
+a fresh subprocess with this working tree, and one baseline fit: by default (``--baseline-rev
+gibbs``) this tree with the exact Gibbs assignment step (``sampler.assignment=gibbs``, what the
+default was before the Metropolis–Hastings step), or with another revision's ``ground`` and
+``kestrel`` packages (``git archive REV``, on ``PYTHONPATH``). Each prints its process CPU time
+and wall time, the number of patterns and flow tuples, and for the MH step its acceptance
+counts (``--jobs`` fits at a time). The
 baseline is run only up to ``--baseline-max`` trips (it is the slow one); above that the
 table shows its time extrapolated from the two largest measured sizes by a power law, marked
 ``~``. The ratio column is baseline CPU / new CPU. The machine's 1-minute load average is
@@ -36,28 +39,31 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 DAYS = "2020-12-01,2020-12-02,2020-12-03,2020-12-04,2020-12-05"
-#: the last revision before the month-scale changes to the DPGP fit
-DEFAULT_BASELINE = "4b71da8"
+#: the baseline: this tree with the exact Gibbs step ("4b71da8": before the month-scale work)
+DEFAULT_BASELINE = "gibbs"
 
 WORKER = r"""
 import json, sys, time
 import numpy as np
 from kestrel.tracks.track_csv import read_tracks
 from ground.motion.dpgp import DPGP
-path, n, sweeps, test_path, n_test = sys.argv[1:6]
+path, n, sweeps, test_path, n_test, assignment = sys.argv[1:7]
 n, n_test = int(n), int(n_test)
 tracks = read_tracks(path)
 if n < len(tracks):
     idx = np.sort(np.random.default_rng(0).choice(len(tracks), size=n, replace=False))
     tracks = [tracks[i] for i in idx]
 over = {} if sweeps == "default" else {"sampler.n_sweeps": int(sweeps)}
+if assignment != "default":
+    over["sampler.assignment"] = assignment
 c0, w0 = time.process_time(), time.perf_counter()
 m = DPGP.from_preset("default", over, random_state=0).fit(tracks)
 cpu, wall = time.process_time() - c0, time.perf_counter() - w0
 pts = sum(len(x) for x in m.state_.X)
 import ground
 out = {"code": ground.__file__, "cpu": cpu, "wall": wall, "patterns": int(m.n_patterns_),
-       "tuples": int(pts), "trips": len(tracks)}
+       "tuples": int(pts), "trips": len(tracks),
+       "mh": dict(getattr(m.state_, "sampler_stats", {})), "assignment": assignment}
 if n_test > 0:
     from ground.motion.evaluate import evaluate_method, make_cuts, summarise
     test = read_tracks(test_path)
@@ -95,7 +101,7 @@ def baseline_tree(rev: str, into: Path) -> Path:
 
 
 def run_fit(pythonpath: Path | None, csv: Path, n: int, args: argparse.Namespace,
-            test: Path) -> dict:
+            test: Path, assignment: str = "default") -> dict:
     """One fit (and, with ``--test-trips``, its scores) in a fresh interpreter, started
     outside the working tree so that ``PYTHONPATH`` decides which ``ground`` it imports."""
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
@@ -103,8 +109,9 @@ def run_fit(pythonpath: Path | None, csv: Path, n: int, args: argparse.Namespace
         env["PYTHONPATH"] = str(pythonpath)
     else:
         env.pop("PYTHONPATH", None)
-    out = subprocess.run([sys.executable, "-c", WORKER, str(csv), str(n), args.sweeps,
-                          str(test), str(args.test_trips)],
+    out = subprocess.run(["nice", "-n", str(args.nice), sys.executable, "-c", WORKER,
+                          str(csv), str(n), args.sweeps, str(test), str(args.test_trips),
+                          assignment],
                          check=True, capture_output=True, text=True, env=env,
                          cwd=csv.parent / "run")
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -120,7 +127,8 @@ def extrapolate(sizes: list[int], cpus: list[float], n: int) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sizes", default="500,1000,2000,3000")
-    ap.add_argument("--baseline-rev", default=DEFAULT_BASELINE)
+    ap.add_argument("--baseline-rev", default=DEFAULT_BASELINE,
+                    help="'gibbs' (this tree, exact Gibbs step) or a git revision")
     ap.add_argument("--baseline-max", type=int, default=1000,
                     help="run the baseline only up to this many trips (extrapolate above)")
     ap.add_argument("--sweeps", default="default", help="Gibbs sweeps (default: the model's)")
@@ -129,24 +137,33 @@ def main() -> None:
                          "(3 cuts each, horizons 300 and 600 s): ADE, NLL, 95 %% coverage")
     ap.add_argument("--jobs", type=int, default=1,
                     help="fits run at the same time (CPU times are per fit either way)")
+    ap.add_argument("--nice", type=int, default=10, help="niceness of the fits")
+    ap.add_argument("--data", default=None,
+                    help="directory with ny_train5.csv and ny_test.csv (default: made here)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     sizes = sorted(int(s) for s in args.sizes.split(","))
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        csv = nyharbor_csv(Path(tmp) / "ny_train5.csv", DAYS)
-        test = nyharbor_csv(Path(tmp) / "ny_test.csv", "2020-12-07")
-        base = baseline_tree(args.baseline_rev, Path(tmp) / "baseline")
-        (Path(tmp) / "run").mkdir()
+        if args.data:
+            csv, test = Path(args.data) / "ny_train5.csv", Path(args.data) / "ny_test.csv"
+        else:
+            csv = nyharbor_csv(Path(tmp) / "ny_train5.csv", DAYS)
+            test = nyharbor_csv(Path(tmp) / "ny_test.csv", "2020-12-07")
+        gibbs = args.baseline_rev == "gibbs"
+        base = None if gibbs else baseline_tree(args.baseline_rev, Path(tmp) / "baseline")
+        run = csv.parent / "run"
+        run.mkdir(exist_ok=True)
         print(f"baseline {args.baseline_rev}; new = this working tree; sweeps {args.sweeps}")
         print(f"{'trips':>6} {'tuples':>7} {'base cpu s':>11} {'base K':>6} {'new cpu s':>10} "
               f"{'new wall s':>10} {'new K':>5} {'ratio':>6} {'load':>5}")
         # largest first, so that the slowest fits start first
-        jobs = [(tree, n) for n in sorted(sizes, reverse=True) for tree in (base, None)
-                if tree is None or n <= args.baseline_max]
+        jobs = [(is_base, n) for n in sorted(sizes, reverse=True) for is_base in (True, False)
+                if not is_base or n <= args.baseline_max]
         with ThreadPoolExecutor(max_workers=args.jobs) as ex:
-            futs = {(tree is not None, n): ex.submit(run_fit, tree, csv, n, args, test)
-                    for tree, n in jobs}
+            futs = {(is_base, n): ex.submit(run_fit, base if is_base else None, csv, n, args,
+                                            test, "gibbs" if is_base and gibbs else "default")
+                    for is_base, n in jobs}
             done = {}
             for f in as_completed(futs.values()):
                 key = next(k for k, v in futs.items() if v is f)
@@ -170,6 +187,12 @@ def main() -> None:
             print(f"{n:>6} {new['tuples']:>7} {b_txt:>11} {k_txt:>6} {new['cpu']:>10.1f} "
                   f"{new['wall']:>10.1f} {new['patterns']:>5} {ratio / new['cpu']:>5.1f}x "
                   f"{load:>5.1f}", flush=True)
+            mh = new.get("mh") or {}
+            if mh.get("steps"):
+                print(f"       new MH step: {mh.get('proposed', 0)} of {mh['steps']} proposals "
+                      f"left the current pattern, {mh.get('accepted', 0)} accepted "
+                      f"({mh.get('accepted', 0) / max(mh.get('proposed', 0), 1):.2f})",
+                      flush=True)
             for name, r in (("baseline", old), ("new", new)):
                 if r is not None and "ade" in r:
                     print(f"       {name}: ADE 300/600 s {r['ade']['300']:.0f} / "

@@ -537,8 +537,9 @@ def test_long_query_is_thinned_to_the_cap_consistently(n_max: int, monkeypatch) 
 
 
 def test_a_sweep_refits_only_the_patterns_whose_members_changed(monkeypatch) -> None:
-    """After a sweep the ML-II fit runs for a pattern iff its members changed during the sweep
-    or since its last fit; a trajectory whose tuples change marks its pattern for a refit."""
+    """After a sweep the ML-II fit runs for a pattern iff it was never fitted or at least a
+    fifth of its members (and one) differ from those of its last fit; a trajectory whose
+    tuples change marks its pattern for a refit."""
     trajs, _ = crossing_flows(6, seed=3)
     m = make(n_sweeps=2, random_state=0).fit(trajs)
     st, cfg = m.state_, m.settings()
@@ -547,14 +548,25 @@ def test_a_sweep_refits_only_the_patterns_whose_members_changed(monkeypatch) -> 
     monkeypatch.setattr(sm, "fit_hyper", lambda c, s, p: (fitted.append(id(p)),
                                                           real_fit(c, s, p)))
     for _ in range(3):
-        before = {lab: frozenset(p.members) for lab, p in st.patterns.items()}
-        sizes = {lab: p.fitted_size for lab, p in st.patterns.items()}
+        last = {lab: (p.fitted_members, p.fitted_size) for lab, p in st.patterns.items()}
         fitted.clear()
         sm.sweep(cfg, st)
         for lab, p in st.patterns.items():
-            changed = (before.get(lab) != frozenset(p.members)
-                       or sizes.get(lab, -1) != len(p.members))
+            fm, size = last.get(lab, (None, 0))
+            now = frozenset(p.members)
+            changed = (size <= 0 or fm is None
+                       or len(fm ^ now) >= max(1.0, 0.2 * len(now)))
             assert (id(p) in fitted) == changed
+    # the rule itself, on a pattern of 10 members fitted on members 0–9
+    pat = dataclasses.replace(next(iter(st.patterns.values())), members=list(range(10)),
+                              fitted_size=10, fitted_members=frozenset(range(10)))
+    assert not sm.needs_fit(pat, None)
+    pat.members = list(range(9))                 # one of ten changed: kept
+    assert not sm.needs_fit(pat, None)
+    pat.members = list(range(1, 9)) + [11, 12]   # 4 of 10 changed: refitted
+    assert sm.needs_fit(pat, None)
+    pat.fitted_members = None                    # read from a file: any change refits
+    assert sm.needs_fit(pat, None) and not sm.needs_fit(pat, frozenset(pat.members))
     lab = st.z[0]
     assert not sm.needs_fit(st.patterns[lab], frozenset(st.patterns[lab].members))
     lk.set_track_data(cfg, st, 0, st.X[0][:-1], st.Y[0][:-1])

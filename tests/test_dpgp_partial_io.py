@@ -120,6 +120,7 @@ def test_save_load_round_trip(tmp_path) -> None:
                 assert sorted(a[k].members) == sorted(b[k].members)
                 np.testing.assert_array_equal(a[k].log_hyp, b[k].log_hyp)
                 assert a[k].fitted_size == b[k].fitted_size
+                assert a[k].fitted_members == b[k].fitted_members
         elif f.metadata["io"] == "rng":
             assert a.bit_generator.state == b.bit_generator.state
         elif f.name in ("desc", "lnew"):
@@ -129,7 +130,7 @@ def test_save_load_round_trip(tmp_path) -> None:
             np.testing.assert_array_equal(a.rms, b.rms)
         elif f.metadata["io"] == "optional_array":
             np.testing.assert_array_equal(a, b)
-        elif f.name != "stack_cache":
+        elif f.name not in ("stack_cache", "sampler_stats"):
             assert a == b, f.name
     np.testing.assert_array_equal(m.assignments_, m2.assignments_)
     assert m2.alpha_ == m.alpha_ and m2.dt_ == m.dt_

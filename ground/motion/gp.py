@@ -116,9 +116,14 @@ def log_marginal_likelihood(
     Kinv, info = lapack.dpotri(L, lower=1)
     if info != 0:
         return -np.inf, np.zeros(4)
-    Kinv = np.tril(Kinv) + np.tril(Kinv, -1).T
+    # dpotri fills the lower triangle of K⁻¹ (the upper one keeps L's zeros). Every ∂K/∂θ_k
+    # is symmetric, so tr(K⁻¹ S) = Σ_ij (2 T − D)_ij S_ij with T = tril(K⁻¹), D its diagonal:
+    # the full inverse is never formed.
+    Kinv *= 2.0
+    add_to_diagonal(Kinv, -0.5 * np.diag(Kinv))
     # W = α αᵀ − K⁻¹ ;  ∂ log p/∂θ_k = ½ tr(W ∂K/∂θ_k)
-    W = np.outer(alpha, alpha) - Kinv
+    W = np.outer(alpha, alpha)
+    W -= Kinv
     WK = W * Ks
     g = np.empty(4)
     g[0] = WK.sum()                                   # ∂K/∂log σ_x = 2 K_s

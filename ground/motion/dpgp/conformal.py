@@ -63,7 +63,8 @@ def holdout_scores(predict: Callable[[Trajectory, np.ndarray], Prediction],
                    tracks: Sequence[Trajectory], horizons: np.ndarray
                    ) -> dict[float, np.ndarray]:
     """Mahalanobis² scores ``(x − x̂)ᵀ Σ⁻¹ (x − x̂)`` of ``predict`` on every held-out
-    track's cuts, by horizon (a horizon is scored at a cut when the track lasts that long)."""
+    track's cuts, by horizon (a horizon is scored at a cut when the track lasts that long and
+    the target was seen there, :func:`observed_at`; a cut must be an observed fix)."""
     out: dict[float, list[float]] = {float(h): [] for h in horizons}
     for tr in tracks:
         if len(tr) < 3:
@@ -75,6 +76,7 @@ def holdout_scores(predict: Callable[[Trajectory, np.ndarray], Prediction],
                 continue
             seen.add(k)
             hs = horizons[tr.t[k] + horizons <= tr.t[-1] + 1e-9]
+            hs = hs[observed_at(tr, tr.t[k] + hs)]
             if len(hs) == 0:
                 continue
             pred = predict(tr.until(float(tr.t[k])), hs)
@@ -84,18 +86,36 @@ def holdout_scores(predict: Callable[[Trajectory, np.ndarray], Prediction],
     return {h: np.asarray(v) for h, v in out.items()}
 
 
+def observed_at(tr: Trajectory, times: np.ndarray) -> np.ndarray:
+    """(T,) bool: the track's position at ``times`` is known, i.e. each time is an observed
+    fix or lies between two consecutive observed fixes (a partially observed track's unseen
+    fixes are placeholders, not truth)."""
+    t = np.asarray(times, float).reshape(-1)
+    j = np.clip(np.searchsorted(tr.t, t - 1e-9), 0, len(tr) - 1)
+    on_fix = np.abs(tr.t[j] - t) <= 1e-9
+    prev = np.maximum(j - 1, 0)
+    return np.where(on_fix, tr.observed[j], tr.observed[j] & tr.observed[prev])
+
+
+def fit_scores(scores: dict[float, np.ndarray], level: float
+               ) -> CovarianceCalibration | None:
+    """:meth:`CovarianceCalibration.fit` on the horizons with enough finite scores for
+    ``level`` (at least ``⌈level / (1 − level)⌉``); None when no horizon has enough."""
+    need = int(np.ceil(level / (1.0 - level)))
+    usable = {h: s for h, s in scores.items() if len(s) >= need and np.all(np.isfinite(s))}
+    if not usable:
+        return None
+    return CovarianceCalibration.fit(usable, level)
+
+
 def fit_calibration(predict: Callable[[Trajectory, np.ndarray], Prediction],
                     tracks: Sequence[Trajectory], step: float, level: float
                     ) -> CovarianceCalibration | None:
     """The stored scale: :func:`holdout_scores` at :func:`calibration_horizons`, each
     horizon with enough scores for ``level`` fitted by
     :meth:`CovarianceCalibration.fit`; None when no horizon has enough."""
-    scores = holdout_scores(predict, tracks, calibration_horizons(step, tracks))
-    need = int(np.ceil(level / (1.0 - level)))
-    usable = {h: s for h, s in scores.items() if len(s) >= need and np.all(np.isfinite(s))}
-    if not usable:
-        return None
-    return CovarianceCalibration.fit(usable, level)
+    return fit_scores(holdout_scores(predict, tracks, calibration_horizons(step, tracks)),
+                      level)
 
 
 def to_json(cal: CovarianceCalibration | None, n_tracks: int) -> dict[str, Any] | None:
@@ -107,8 +127,9 @@ def to_json(cal: CovarianceCalibration | None, n_tracks: int) -> dict[str, Any] 
 
 
 def from_json(doc: dict[str, Any] | None) -> CovarianceCalibration | None:
-    """Inverse of :func:`to_json`."""
-    if not doc:
+    """Inverse of :func:`to_json` (None for a record without a fitted scale, e.g. a mission's
+    score window before it has enough scores)."""
+    if not doc or "scale" not in doc:
         return None
     return CovarianceCalibration(np.asarray(doc["horizons_s"], float),
                                  np.asarray(doc["scale"], float),

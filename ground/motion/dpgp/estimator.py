@@ -43,6 +43,7 @@ from ground.motion.dpgp.prediction import (
     time_grid,
 )
 from ground.motion.dpgp.presets import preset_params
+from ground.motion.dpgp.proposal import SummaryStack
 from ground.motion.dpgp.recent import own_tuples, recent_posterior
 from ground.motion.dpgp.sampler import assign_sequential, sweep
 from ground.motion.dpgp.state import DPGPState
@@ -228,6 +229,7 @@ class DPGP:
     def publish(self) -> None:
         """Expose the learned attributes with patterns ordered by size (largest first)."""
         st = self.state_
+        st.record_fits()
         labs = sorted(st.patterns, key=lambda k: (-len(st.patterns[k].members),
                                                   min(st.patterns[k].members)))
         st.order = labs
@@ -248,8 +250,9 @@ class DPGP:
         for tr in trajectories:
             self._ingest(cfg, tr)
         finish_ingest(cfg, self.state_)
+        bank = SummaryStack.empty()
         for i in range(self.state_.n_trajectories):
-            assign_sequential(cfg, self.state_, i)
+            assign_sequential(cfg, self.state_, i, bank)
             self.state_.history_n_patterns.append(len(self.state_.patterns))
         self.publish()
         return self

@@ -118,4 +118,5 @@ def fit_hyper(cfg: Settings, st: DPGPState, p: Pattern) -> None:
         new_lh[d], _ = optimize_output(X, Y[:, d], np.array(starts), b, maxiter=100, mult=m)
     p.log_hyp = new_lh
     p.fitted_size = len(p.members)
+    p.fitted_members = frozenset(p.members)
     p.invalidate()

@@ -104,6 +104,9 @@ class KernelOptions:
         return _from_dict(cls, "kernel", d)
 
 
+ASSIGNMENTS = ("mh", "gibbs")
+
+
 @dataclass(frozen=True)
 class SamplerOptions:
     """The Gibbs sampler of Algorithm 1 (§3.2.2) and its online schedule (§3.2.3).
@@ -123,18 +126,32 @@ class SamplerOptions:
     n_mc : int
         Monte Carlo draws of the hyperparameter prior for the new-pattern integral of
         eq. 3.9 (the thesis gives no number; 20 is kestrel's choice).
+    assignment : "mh" or "gibbs"
+        How a sweep resamples each ``z_i``. ``"gibbs"``: the thesis's Gibbs step, a draw from
+        the exact conditional of eqs. 3.8–3.9, which evaluates eq. 3.3 under every pattern
+        (O(N · K) per sweep). ``"mh"`` (default, kestrel's choice for cost): a
+        Metropolis–Hastings step with the same target, proposing from a cheap approximation
+        of that conditional and accepting with eq. 3.3 of only the current and the proposed
+        pattern (:mod:`ground.motion.dpgp.mh`); the chain's stationary distribution is the
+        same, only its mixing per sweep differs. With ``"mh"`` the initialisation's
+        sequential assignment also evaluates eq. 3.3 only for the patterns the
+        approximation ranks first.
     """
 
     n_sweeps: int = 5
     refit_every: int = 10
     n_split_merge: int = 10
     n_mc: int = 20
+    assignment: str = "mh"
 
     def __post_init__(self) -> None:
         _int_at_least("sampler.n_sweeps", self.n_sweeps, 0)
         _int_at_least("sampler.refit_every", self.refit_every, 0)
         _int_at_least("sampler.n_split_merge", self.n_split_merge, 0)
         _int_at_least("sampler.n_mc", self.n_mc, 1)
+        if self.assignment not in ASSIGNMENTS:
+            raise ValueError(f"sampler.assignment must be 'mh' or 'gibbs', "
+                             f"got {self.assignment!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -30,7 +30,10 @@ from ground.motion.dpgp.likelihoods import (
     query_stride,
     self_hyp,
 )
+from ground.motion.dpgp.mh import candidate_assign, mh_scan
+from ground.motion.dpgp.moves import move, new_pattern
 from ground.motion.dpgp.options import Settings
+from ground.motion.dpgp.proposal import SummaryStack
 from ground.motion.dpgp.state import DPGPState, Pattern
 from ground.motion.gp import OutputFactor
 from ground.motion.gp_threads import single_threaded
@@ -38,42 +41,7 @@ from kestrel.dirichlet import resample_concentration
 
 SM_CAP = 600      # points per marginal likelihood in a split–merge move (thinning above)
 SM_EPS = 0.02     # anchor-proposal probabilities are kept in [ε, 1 − ε]
-
-
-def new_pattern(cfg: Settings, st: DPGPState, i: int, how: str) -> int:
-    """Create a pattern for trajectory i with hyperparameters drawn from the eq. 3.9 samples
-    weighted by their likelihood (``how="sample"``) or the best one (``"max"``)."""
-    ls = st.lnew_s[i]
-    if how == "max":
-        s = int(np.argmax(ls))
-    else:
-        w = np.exp(ls - ls.max())
-        s = int(st.rng.choice(cfg.sampler.n_mc, p=w / w.sum()))
-    lab = st.next_label
-    st.next_label += 1
-    lh = np.log(st.mc_hyp[s])
-    if cfg.kernel.shared_noise and st.log_sn is not None:
-        lh[:, 1] = st.log_sn
-    st.patterns[lab] = Pattern([], lh)
-    return lab
-
-
-def move(st: DPGPState, i: int, lab: int) -> None:
-    """Reassign trajectory i to pattern ``lab`` (−1: none); an emptied pattern is removed."""
-    old = st.z[i]
-    if old == lab:
-        return
-    if old >= 0:
-        p = st.patterns[old]
-        p.members.remove(i)
-        p.invalidate()
-        if not p.members:
-            del st.patterns[old]
-    if lab >= 0:
-        p = st.patterns[lab]
-        p.members.append(i)
-        p.invalidate()
-    st.z[i] = lab
+REFIT_CHANGE = 0.2   # refit a pattern when this fraction of its members changed (needs_fit)
 
 
 def gibbs_step(cfg: Settings, st: DPGPState, i: int) -> None:
@@ -101,25 +69,45 @@ def resample_alpha(cfg: Settings, st: DPGPState) -> None:
 
 
 def needs_fit(p: Pattern, before: frozenset[int] | None) -> bool:
-    """Whether a pattern's hyperparameters are refitted after a sweep: its members changed
-    during the sweep (``before``: the members at its start, None for a pattern the sweep
-    created) or since its last fit (``fitted_size``; a changed trajectory sets it to −1)."""
-    return before != frozenset(p.members) or p.fitted_size != len(p.members)
+    """Whether a pattern's hyperparameters are refitted after a sweep: it was never fitted or
+    a member's data changed (``fitted_size`` 0 or −1), or at least ``REFIT_CHANGE`` of its
+    members (and at least one) differ from those of its last fit. Without a record of those
+    (a model read from a file): its members changed during the sweep (``before``: the
+    members at its start, None for a pattern the sweep created) or its size since the fit."""
+    members = frozenset(p.members)
+    if p.fitted_size <= 0:
+        return True
+    if p.fitted_members is None:
+        return before != members or p.fitted_size != len(members)
+    return len(p.fitted_members ^ members) >= max(1.0, REFIT_CHANGE * len(members))
 
 
 @single_threaded
 def sweep(cfg: Settings, st: DPGPState) -> None:
     """One sweep of Algorithm 1: assignments, split–merge moves, hyperparameters, then α.
 
+    The assignments are resampled by the Gibbs step (:func:`gibbs_step`,
+    ``sampler.assignment="gibbs"``) or by the Metropolis–Hastings step with the same target
+    (:func:`~ground.motion.dpgp.mh.mh_scan`, ``"mh"``).
+
     Approximation (cost): the ML-II fit of §3.2.2 after the sweep is rerun only for the
-    patterns whose members changed (:func:`needs_fit`). A pattern with the same members has
-    the same data and the same maximum-likelihood hyperparameters as at its last fit (the
-    pooled σ_n is fixed once pooled), so the thesis's "always set them to their maximum
-    likelihood values" holds up to the optimiser's tolerance and, for a pattern above
-    ``approximations.max_fit_points``, the random subset its last fit used."""
+    patterns whose members changed by at least ``REFIT_CHANGE`` = 20 % since their last fit
+    (:func:`needs_fit`; kestrel's choice). A pattern with the same members has the same data
+    and the same maximum-likelihood hyperparameters as at its last fit (the pooled σ_n is
+    fixed once pooled), so the thesis's "always set them to their maximum likelihood values"
+    holds up to the optimiser's tolerance and, for a pattern above
+    ``approximations.max_fit_points``, the random subset its last fit used; a pattern of n
+    members that gained or lost fewer than n/5 keeps hyperparameters fitted to most of its
+    data (the same amortisation the online rule of §3.2.3 uses with its powers of two). Each
+    fit costs O(min(n, max_fit_points)³) per optimiser step, and with K growing with N the
+    refits of every changed pattern were the largest part of a sweep."""
     before = {lab: frozenset(p.members) for lab, p in st.patterns.items()}
-    for i in st.rng.permutation(len(st.X)):
-        gibbs_step(cfg, st, int(i))
+    order = st.rng.permutation(len(st.X))
+    if cfg.sampler.assignment == "mh":
+        mh_scan(cfg, st, order, SummaryStack.empty())
+    else:
+        for i in order:
+            gibbs_step(cfg, st, int(i))
     for _ in range(cfg.sampler.n_split_merge):
         split_merge(cfg, st)
     for lab, p in st.patterns.items():
@@ -130,13 +118,21 @@ def sweep(cfg: Settings, st: DPGPState) -> None:
     resample_alpha(cfg, st)
 
 
-def assign_sequential(cfg: Settings, st: DPGPState, i: int) -> None:
-    """Online assignment (§3.2.3): most likely pattern by eqs. 3.8–3.9."""
+def assign_sequential(cfg: Settings, st: DPGPState, i: int,
+                      bank: SummaryStack | None = None) -> None:
+    """Online assignment (§3.2.3): most likely pattern by eqs. 3.8–3.9; with a ``bank`` of
+    pattern summaries and ``sampler.assignment="mh"`` among the patterns the approximation
+    ranks first (:func:`~ground.motion.dpgp.mh.candidate_assign`)."""
     if len(st.X[i]) == 0:
         return
-    labels, lw = log_weights(cfg, st, st.X[i], st.Y[i], st.desc[i], None, float(st.lnew[i]))
-    k = int(np.argmax(lw))
-    lab = new_pattern(cfg, st, i, "max") if k == len(labels) else labels[k]
+    if bank is not None and cfg.sampler.assignment == "mh":
+        best = candidate_assign(cfg, st, i, bank)
+    else:
+        labels, lw = log_weights(cfg, st, st.X[i], st.Y[i], st.desc[i], None,
+                                 float(st.lnew[i]))
+        k = int(np.argmax(lw))
+        best = -1 if k == len(labels) else labels[k]
+    lab = new_pattern(cfg, st, i, "max") if best < 0 else best
     move(st, i, lab)
     p = st.patterns[lab]
     n = len(p.members)

@@ -65,11 +65,14 @@ class Pattern:
     support: PatternSupport | None = None
     fitted_size: int = 0                # size at the last hyperparameter fit
     bbox: np.ndarray | None = None      # (4,) x0, y0, x1, y1 of all member points
+    summary: Any = None                 # proposal.Summary of the MH assignment step
+    fitted_members: frozenset[int] | None = None   # members at the last fit (not stored)
 
     def invalidate(self) -> None:
         self.cache = None
         self.support = None
         self.bbox = None
+        self.summary = None
 
     def copy(self) -> Pattern:
         """A pattern sharing the (read-only) caches, with its own member list."""
@@ -93,6 +96,8 @@ class DPGPState:
     resample_dt: float | None = _io("json", default=None)   # resampling step (None: raw)
     history_n_patterns: list[int] = _io("json", factory=list)
     calibration: dict[str, Any] | None = _io("json", default=None)   # conformal.to_json
+    # [label, members at its last hyperparameter fit ...] per pattern (written by publish)
+    fit_record: list[list[int]] = _io("json", factory=list)
     scale: DataScale | None = _io("scale", default=None)
     mc_hyp: np.ndarray = _io("array", factory=lambda: np.zeros((0, 2, 4)))
     lnew_s: np.ndarray = _io("array", factory=lambda: np.zeros((0, 0)))
@@ -102,6 +107,7 @@ class DPGPState:
     lnew: np.ndarray = _io("derived", factory=lambda: np.zeros(0))
     order: list[int] = _io("derived", factory=list)          # labels in patterns_ order
     stack_cache: dict[tuple[int, ...], StackedSupports] = _io("derived", factory=dict)
+    sampler_stats: dict[str, int] = _io("derived", factory=dict)   # MH step counts (mh.py)
 
     @classmethod
     def empty(cls, random_state: int | None, alpha: float, dt: float, n_mc: int
@@ -122,6 +128,16 @@ class DPGPState:
         self.lnew = (logsumexp(self.lnew_s, axis=1) - np.log(n_mc)) if n else np.zeros(0)
         self.order = []
         self.stack_cache = {}
+        self.sampler_stats = {}
+        for rec in self.fit_record:
+            if rec and int(rec[0]) in self.patterns:
+                self.patterns[int(rec[0])].fitted_members = frozenset(int(k) for k in rec[1:])
+
+    def record_fits(self) -> None:
+        """Copy every pattern's members at its last fit into :attr:`fit_record` (stored, so
+        that a model read back refits the same patterns as the one that wrote it)."""
+        self.fit_record = [[int(lab), *sorted(int(k) for k in p.fitted_members)]
+                           for lab, p in self.patterns.items() if p.fitted_members is not None]
 
     def copy(self) -> DPGPState:
         """An independent copy (the read-only arrays and pattern caches are shared)."""
@@ -137,7 +153,7 @@ class DPGPState:
                 kw[f.name] = v.copy()
             elif kind == "rng":
                 kw[f.name] = copy.deepcopy(v)
-            elif f.name == "stack_cache":
+            elif f.name in ("stack_cache", "sampler_stats"):
                 kw[f.name] = {}
             elif isinstance(v, np.ndarray):
                 kw[f.name] = v.copy()
