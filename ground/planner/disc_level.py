@@ -29,9 +29,9 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ground.belief.disc import chol2
+from ground.belief.disc import MIN_VAR, chol2
 from ground.planner.problem import PlanningProblem
-from ground.planner.search_arrays import dense_unique, moments, unique_rows
+from ground.planner.search_arrays import dense_unique, unique_rows
 
 
 @dataclass
@@ -125,6 +125,87 @@ def pair_sums(ub: np.ndarray, rel: np.ndarray, cols: np.ndarray, g2: np.ndarray,
     return out
 
 
+@njit(cache=True, inline="always")
+def _moments_into(st: np.ndarray, mb: np.ndarray, Pb: np.ndarray, need_cov: bool,
+                  out: np.ndarray, k: int, col: int) -> None:
+    """out[k, col:col + 6] = mean (2) and covariance (4) from the sums ``st`` = (n, Σx, Σy[,
+    Σxx, Σxy, Σyy]) of points relative to the belief mean ``mb`` (2,); no points: the belief
+    (``mb``, ``Pb``) itself — :func:`~ground.planner.search_arrays.moments`, the same
+    expressions in the same order."""
+    n = st[0]
+    ok = n > 0
+    nn = n if ok else 1.0
+    mu0 = st[1] / nn
+    mu1 = st[2] / nn
+    out[k, col] = mb[0] + mu0 if ok else mb[0]
+    out[k, col + 1] = mb[1] + mu1 if ok else mb[1]
+    if not need_cov:
+        return
+    if ok:
+        c01 = st[4] / nn - mu0 * mu1
+        out[k, col + 2] = (st[3] / nn - mu0 * mu0) + MIN_VAR
+        out[k, col + 3] = c01 + 0.0
+        out[k, col + 4] = c01 + 0.0
+        out[k, col + 5] = (st[5] / nn - mu1 * mu1) + MIN_VAR
+    else:
+        out[k, col + 2] = Pb[0, 0] + MIN_VAR
+        out[k, col + 3] = Pb[0, 1] + 0.0
+        out[k, col + 4] = Pb[1, 0] + 0.0
+        out[k, col + 5] = Pb[1, 1] + MIN_VAR
+
+
+@njit(cache=True)
+def pair_moments(ub: np.ndarray, rel: np.ndarray, belief: tuple, sums: tuple,
+                 flags: tuple[bool, bool]) -> np.ndarray:
+    """(Q, 14) per pair: p_obs, p_int, the seen part's mean (2) and covariance (4), the
+    unseen part's mean (2) and covariance (4) (covariances only with ``need_cov``, the
+    unseen part only with ``negative_information``: ``flags`` = (need_cov,
+    negative_information)).
+
+    ``belief`` = (means (U, 2), covariances (U, 2, 2)) of the beliefs, ``ub`` (Q,) the
+    belief of each pair and ``rel`` (Q, 2) its position minus the belief's mean; ``sums`` =
+    (cols (U, n_cols, S) the points' x, y [, xx, xy, yy] relative to the belief's mean,
+    g2 (U, S) their squared norms, tot (U, 1 + n_cols) their count and sums, (r_obs²,
+    r_int²)). The distance is numpy's expression, so each point's inside test is the same;
+    the sums are numpy's (:func:`_numpy_sum`)."""
+    mb, Pb = belief
+    cols, g2, tot, radii2 = sums
+    need_cov, negative = flags
+    Q = ub.shape[0]
+    n_cols, S = cols.shape[1], cols.shape[2]
+    out = np.empty((Q, 14))
+    w = np.empty(S)
+    buf = np.empty(S)
+    st_in = np.empty(1 + n_cols)
+    st_out = np.empty(1 + n_cols)
+    r_obs2, r_int2 = radii2
+    for k in range(Q):
+        u = ub[k]
+        r0, r1 = rel[k, 0], rel[k, 1]
+        rr = r0 * r0 + r1 * r1
+        n_int = 0
+        for s in range(S):
+            d2 = g2[u, s] - 2.0 * (r0 * cols[u, 0, s] + r1 * cols[u, 1, s]) + rr
+            w[s] = 1.0 if d2 <= r_obs2 else 0.0
+            n_int += 1 if d2 <= r_int2 else 0
+        st_in[0] = _numpy_sum(w)
+        for c in range(n_cols):
+            if st_in[0] == 0.0:
+                st_in[1 + c] = 0.0         # nothing inside: every sum is 0
+                continue
+            for s in range(S):
+                buf[s] = w[s] * cols[u, c, s]
+            st_in[1 + c] = _numpy_sum(buf)
+        out[k, 0] = st_in[0] / S
+        out[k, 1] = n_int / S
+        _moments_into(st_in, mb[u], Pb[u], need_cov, out, k, 2)
+        if negative:
+            for c in range(1 + n_cols):
+                st_out[c] = tot[u, c] - st_in[c]
+            _moments_into(st_out, mb[u], Pb[u], need_cov, out, k, 8)
+    return out
+
+
 def seen_q(q: np.ndarray, p_obs: np.ndarray, p_int: np.ndarray) -> np.ndarray:
     """P(not intercepted) after a *seen* outcome: :math:`q (1 - p_{int}/p_{obs})` (the
     target was inside r_obs; the part of it inside r_int was intercepted)."""
@@ -166,26 +247,27 @@ def disc_stats(pb: PlanningProblem, z: np.ndarray, beliefs: tuple, h1: np.ndarra
         if need_moments and need_cov:
             cols += [cols[0] ** 2, cols[0] * cols[1], cols[1] ** 2]
         rel = uh[uhh] - mu_b[ub]                                # (Q, 2)
-        sums = pair_sums(ub, np.ascontiguousarray(rel),
-                         np.ascontiguousarray(np.stack(cols, axis=1)),
-                         np.ascontiguousarray((xs**2).sum(-1)), (spec.r_obs**2, spec.r_int**2))
-        pq_obs, pq_int = sums[:, 1] / S, sums[:, 0] / S
-        p_int[:, :, t] = pq_int[pinv].reshape(N, A)
-        p_obs[:, :, t] = pq_obs[pinv].reshape(N, A)
-        out["pp"].append(np.stack([pq_obs, pq_int], axis=1))
-        out["pbel"].append((mu_b[ub], P_b[ub], q_b[ub]))
+        stacked = np.ascontiguousarray(np.stack(cols, axis=1))
+        g2 = np.ascontiguousarray((xs**2).sum(-1))
+        radii2 = (spec.r_obs**2, spec.r_int**2)
         if not need_moments:
-            continue
-        st_in = sums[:, 1:]                                     # (n, Σx, Σy[, Σxx, ...])
-        st_tot = np.stack([np.full(len(xs), float(S))] + [c.sum(axis=1) for c in cols],
-                          axis=1)                               # (U, 3|6)
-        mb, Pb = mu_b[ub], P_b[ub]
-        mi, ci = moments(st_in, mb, Pb, need_cov)
-        out["m_in"].append(mi)
-        out["C_in"].append(ci)
-        mo, co = (moments(st_tot[ub] - st_in, mb, Pb, need_cov) if pb.negative_information
-                  else (None, None))
-        out["m_out"].append(mo)
-        out["C_out"].append(co)
+            sums = pair_sums(ub, np.ascontiguousarray(rel), stacked, g2, radii2)
+            pq = np.stack([sums[:, 1] / S, sums[:, 0] / S], axis=1)
+        else:
+            st_tot = np.stack([np.full(len(xs), float(S))] + [c.sum(axis=1) for c in cols],
+                              axis=1)                           # (U, 3|6)
+            pm = pair_moments(ub, np.ascontiguousarray(rel), (mu_b, P_b),
+                              (stacked, g2, st_tot, radii2),
+                              (need_cov, pb.negative_information))
+            pq = pm[:, :2]
+            out["m_in"].append(pm[:, 2:4])
+            out["C_in"].append(pm[:, 4:8].reshape(-1, 2, 2) if need_cov else None)
+            neg = pb.negative_information
+            out["m_out"].append(pm[:, 8:10] if neg else None)
+            out["C_out"].append(pm[:, 10:14].reshape(-1, 2, 2) if neg and need_cov else None)
+        p_obs[:, :, t] = pq[:, 0][pinv].reshape(N, A)
+        p_int[:, :, t] = pq[:, 1][pinv].reshape(N, A)
+        out["pp"].append(pq)
+        out["pbel"].append((mu_b[ub], P_b[ub], q_b[ub]))
     return DiscStats(p_obs, p_int, out["m_in"], out["C_in"], out["m_out"], out["C_out"], pair,
                      out["pp"], out["pbel"], uh, hinv.reshape(N, A))
