@@ -4,13 +4,17 @@ JSON (issue contract)::
 
     {"planner": ..., "scenario": ..., "runs": [[episode rewards...], ...],
      "mean_reward": ..., "ci95": ..., "decision_ms_p50": ..., "decision_ms_p95": ...,
-     "patterns": [[n patterns after each episode...], ...]}
+     "patterns": [[n patterns after each episode...], ...],
+     "calibration": {"horizon_steps": [...], "final_scale": [per run {"horizons_s",
+                     "scale", "n"} or null, ...]}}
 
 ``mean_reward`` is the mean episode reward over all runs and episodes; ``ci95`` the half-width
 of the 95% confidence interval of that mean from the run means (Student t, R − 1 degrees of
 freedom — the thesis's "95% confidence interval of the mean from five repeated runs"); with a
 single run it is computed from the episodes instead. ``patterns`` entries are ``null`` for
-models without patterns. Written atomically.
+models without patterns. ``calibration``: the horizons (in steps) a DPGP planner's online
+split-conformal scale is scored at (:mod:`ground.missions.calibration`) and each run's scale
+after its last episode (null: none fitted, or not a DPGP planner). Written atomically.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
+from ground.missions.calibration import HORIZON_STEPS
 from ground.missions.runner import EpisodeResult
 from kestrel.atomic import write_json_atomic as _write_json_atomic
 
@@ -51,6 +56,9 @@ def summarise(planner: str, scenario: str, runs: list[list[EpisodeResult]]) -> d
         "decision_ms_p50": float(np.percentile(dms, 50)) if len(dms) else None,
         "decision_ms_p95": float(np.percentile(dms, 95)) if len(dms) else None,
         "patterns": [[e.n_patterns for e in run] for run in runs],
+        "calibration": {"horizon_steps": list(HORIZON_STEPS),
+                        "final_scale": [run[-1].calibration if run else None
+                                        for run in runs]},
         "steps": int(sum(e.steps for run in runs for e in run)),
         "wall_s": float(sum(e.wall_s for run in runs for e in run)),
     }

@@ -4,7 +4,9 @@ The loop (thesis §3.3.1) per step: the planner's beliefs take the observation (
 exact positions; negative information for the others), the forward search picks a move, the
 transport applies it and returns the next observation and the step's reward. After each
 episode the observed parts of the targets' tracks are added to the motion model (online
-learning, §3.2.3/§3.3.3; Algorithm 2 for the gaps).
+learning, §3.2.3/§3.3.3; Algorithm 2 for the gaps), and a DPGP model's split-conformal
+covariance scale is refitted on its held-out scores of those tracks
+(:mod:`ground.missions.calibration`).
 
 A *transport* is anything with the mission-environment interface — ``config`` (a
 :class:`kestrel.mission.definition.MissionConfig`), ``reset(episode) -> Observation``,
@@ -25,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from ground.missions.calibration import episode_scores, scale_record, store_scale
 from ground.planner.policies import (
     PredictorOptions,
     SearchPlanner,
@@ -61,6 +64,7 @@ class EpisodeResult:
     n_patterns: int | None = None
     steps: int = 0
     wall_s: float = 0.0
+    calibration: dict[str, list[float]] | None = None   # the DPGP's scale after learning
 
 
 def action_vectors(transport: Any, actions: Sequence[Any]) -> tuple[np.ndarray, np.ndarray]:
@@ -122,7 +126,12 @@ def fly_episode(transport: Any, planner: SearchPlanner, episode: int,
                 beliefs={tid: (b.mean, b.cov) for tid, b in planner.tracker.beliefs.items()},
                 forecasts=forecasts, reward=float(reward), cumulative=res.total,
                 n_patterns=planner.n_patterns, decision_ms=planner.decision_ms[-1]))
+    # held-out scores of the model before it learns the episode, the scale after
+    step = float(planner.geometry.dt_s)
+    scores = episode_scores(planner, step)
     planner.end_episode()
+    if scores and store_scale(planner, scores, step):
+        res.calibration = scale_record(planner)
     res.decision_ms = planner.decision_ms[n_dec0:]
     res.n_patterns = planner.n_patterns
     res.steps = len(res.rewards)
