@@ -469,6 +469,7 @@ def test_mission_preset_is_rho_004_with_plain_gibbs() -> None:
 
     m = DPGP.from_preset("mission", {"sampler.n_sweeps": 2}, random_state=4)
     assert m.kernel.track_effect == 0.04 and m.sampler.n_split_merge == 0
+    assert m.sampler.assignment == "gibbs" and m.sampler.refit_change == 0.0
     assert m.sampler.n_sweeps == 2 and m.random_state == 4
     assert DPGP.from_preset("default").get_params() == DPGP().get_params()
     assert set(PRESETS) == {"default", "mission"}
@@ -560,13 +561,13 @@ def test_a_sweep_refits_only_the_patterns_whose_members_changed(monkeypatch) -> 
     # the rule itself, on a pattern of 10 members fitted on members 0–9
     pat = dataclasses.replace(next(iter(st.patterns.values())), members=list(range(10)),
                               fitted_size=10, fitted_members=frozenset(range(10)))
-    assert not sm.needs_fit(pat, None)
+    assert not sm.needs_fit(pat, None, 0.2)
     pat.members = list(range(9))                 # one of ten changed: kept
-    assert not sm.needs_fit(pat, None)
+    assert not sm.needs_fit(pat, None, 0.2) and sm.needs_fit(pat, None, 0.0)
     pat.members = list(range(1, 9)) + [11, 12]   # 4 of 10 changed: refitted
-    assert sm.needs_fit(pat, None)
-    pat.fitted_members = None                    # read from a file: any change refits
-    assert sm.needs_fit(pat, None) and not sm.needs_fit(pat, frozenset(pat.members))
+    assert sm.needs_fit(pat, None, 0.2)
+    pat.fitted_members = None                    # no record: any change refits
+    assert sm.needs_fit(pat, None, 0.2) and not sm.needs_fit(pat, frozenset(pat.members), 0.2)
     lab = st.z[0]
     assert not sm.needs_fit(st.patterns[lab], frozenset(st.patterns[lab].members))
     lk.set_track_data(cfg, st, 0, st.X[0][:-1], st.Y[0][:-1])

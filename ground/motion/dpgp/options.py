@@ -136,6 +136,13 @@ class SamplerOptions:
         same, only its mixing per sweep differs. With ``"mh"`` the initialisation's
         sequential assignment also evaluates eq. 3.3 only for the patterns the
         approximation ranks first.
+    refit_change : float
+        After a sweep the ML-II fit (§3.2.2, "always set to their maximum likelihood
+        values") is rerun for a pattern whose members changed by at least this fraction since
+        its last fit (and by one at least); 0 refits every pattern whose members changed at
+        all. Kestrel deviation for cost: each fit is O(min(n, max_fit_points)³) per optimiser
+        step, and with the number of patterns growing with the data the refits were the
+        largest part of a sweep. Default 0.2, kestrel's choice (docs/results/ch3.md).
     """
 
     n_sweeps: int = 5
@@ -143,12 +150,15 @@ class SamplerOptions:
     n_split_merge: int = 10
     n_mc: int = 20
     assignment: str = "mh"
+    refit_change: float = 0.2
 
     def __post_init__(self) -> None:
         _int_at_least("sampler.n_sweeps", self.n_sweeps, 0)
         _int_at_least("sampler.refit_every", self.refit_every, 0)
         _int_at_least("sampler.n_split_merge", self.n_split_merge, 0)
         _int_at_least("sampler.n_mc", self.n_mc, 1)
+        if not (isinstance(self.refit_change, numbers.Real) and 0.0 <= self.refit_change < 1.0):
+            raise ValueError(f"sampler.refit_change must be in [0, 1), got {self.refit_change!r}")
         if self.assignment not in ASSIGNMENTS:
             raise ValueError(f"sampler.assignment must be 'mh' or 'gibbs', "
                              f"got {self.assignment!r}")

@@ -49,8 +49,10 @@ PRESETS: dict[str, Preset] = {
         "thesis's plain Gibbs sweeps. In missions the model learns one partially observed "
         "track per episode and refits every few episodes; the larger ρ lets a one-pattern "
         "world stay one pattern from the first episodes, and plain Gibbs keeps every refit "
-        "cheap (no split–merge moves).",
-        {"kernel.track_effect": 0.04, "sampler.n_split_merge": 0}),
+        "cheap (no split–merge moves). With a handful of patterns the exact Gibbs step costs "
+        "no more than the Metropolis–Hastings one, and every changed pattern is refitted.",
+        {"kernel.track_effect": 0.04, "sampler.n_split_merge": 0,
+         "sampler.assignment": "gibbs", "sampler.refit_change": 0.0}),
 }
 
 

@@ -41,7 +41,6 @@ from kestrel.dirichlet import resample_concentration
 
 SM_CAP = 600      # points per marginal likelihood in a split–merge move (thinning above)
 SM_EPS = 0.02     # anchor-proposal probabilities are kept in [ε, 1 − ε]
-REFIT_CHANGE = 0.2   # refit a pattern when this fraction of its members changed (needs_fit)
 
 
 def gibbs_step(cfg: Settings, st: DPGPState, i: int) -> None:
@@ -68,18 +67,19 @@ def resample_alpha(cfg: Settings, st: DPGPState) -> None:
     st.alpha = resample_concentration(st.alpha, len(st.patterns), n, cfg.alpha_prior, st.rng)
 
 
-def needs_fit(p: Pattern, before: frozenset[int] | None) -> bool:
-    """Whether a pattern's hyperparameters are refitted after a sweep: it was never fitted or
-    a member's data changed (``fitted_size`` 0 or −1), or at least ``REFIT_CHANGE`` of its
-    members (and at least one) differ from those of its last fit. Without a record of those
-    (a model read from a file): its members changed during the sweep (``before``: the
-    members at its start, None for a pattern the sweep created) or its size since the fit."""
+def needs_fit(p: Pattern, before: frozenset[int] | None, change: float = 0.0) -> bool:
+    """Whether a pattern's hyperparameters are refitted after a sweep. ``change`` = 0: its
+    members changed during the sweep (``before``: the members at its start, None for a
+    pattern the sweep created) or since its last fit (``fitted_size``; a changed trajectory
+    sets it to −1). ``change`` > 0 (``sampler.refit_change``): it was never fitted or a
+    member's data changed, or at least that fraction of its members (and at least one)
+    differ from those of its last fit; without a record of those, the rule of 0."""
     members = frozenset(p.members)
+    if change <= 0 or p.fitted_members is None:
+        return before != members or p.fitted_size != len(members)
     if p.fitted_size <= 0:
         return True
-    if p.fitted_members is None:
-        return before != members or p.fitted_size != len(members)
-    return len(p.fitted_members ^ members) >= max(1.0, REFIT_CHANGE * len(members))
+    return len(p.fitted_members ^ members) >= max(1.0, change * len(members))
 
 
 @single_threaded
@@ -91,16 +91,15 @@ def sweep(cfg: Settings, st: DPGPState) -> None:
     (:func:`~ground.motion.dpgp.mh.mh_scan`, ``"mh"``).
 
     Approximation (cost): the ML-II fit of §3.2.2 after the sweep is rerun only for the
-    patterns whose members changed by at least ``REFIT_CHANGE`` = 20 % since their last fit
-    (:func:`needs_fit`; kestrel's choice). A pattern with the same members has the same data
+    patterns whose members changed since their last fit, by at least ``sampler.refit_change``
+    of them when that is > 0 (:func:`needs_fit`). A pattern with the same members has the same data
     and the same maximum-likelihood hyperparameters as at its last fit (the pooled σ_n is
     fixed once pooled), so the thesis's "always set them to their maximum likelihood values"
     holds up to the optimiser's tolerance and, for a pattern above
-    ``approximations.max_fit_points``, the random subset its last fit used; a pattern of n
-    members that gained or lost fewer than n/5 keeps hyperparameters fitted to most of its
-    data (the same amortisation the online rule of §3.2.3 uses with its powers of two). Each
-    fit costs O(min(n, max_fit_points)³) per optimiser step, and with K growing with N the
-    refits of every changed pattern were the largest part of a sweep."""
+    ``approximations.max_fit_points``, the random subset its last fit used; with
+    ``refit_change`` = 0.2 a pattern of n members that gained or lost fewer than n/5 keeps
+    hyperparameters fitted to most of its data (the amortisation the online rule of §3.2.3
+    makes with its powers of two)."""
     before = {lab: frozenset(p.members) for lab, p in st.patterns.items()}
     order = st.rng.permutation(len(st.X))
     if cfg.sampler.assignment == "mh":
@@ -111,7 +110,7 @@ def sweep(cfg: Settings, st: DPGPState) -> None:
     for _ in range(cfg.sampler.n_split_merge):
         split_merge(cfg, st)
     for lab, p in st.patterns.items():
-        if needs_fit(p, before.get(lab)):
+        if needs_fit(p, before.get(lab), cfg.sampler.refit_change):
             fit_hyper(cfg, st, p)
     if cfg.kernel.shared_noise:
         pool_noise(st)
