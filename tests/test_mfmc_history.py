@@ -90,10 +90,11 @@ def _random_chain(lag: bool, n: int = 120, length: int = 15) -> Transitions:
 
 
 def test_held_out_replay_chooses_history_on_the_lag_chain_and_none_on_a_markov_one():
+    # noise-free chains: the right matching state replays every held-out episode exactly
     lagged = choose_history(_random_chain(True), (0, 1, 2, 4), seed=1)
-    assert lagged.k == 1 and lagged.error[1] < 0.5 * lagged.error[0]
+    assert lagged.k == 1 and lagged.error[1] == 0.0 < lagged.error[0]
     markov = choose_history(_random_chain(False), (0, 1, 2, 4), seed=1)
-    assert markov.k == 0 and markov.n_heldout == 30
+    assert markov.k == 0 and markov.error[0] == 0.0 and markov.n_heldout == 30
     with pytest.raises(InputError, match="held-out"):
         choose_history(_random_chain(False, n=3), (0, 1), seed=1)
 
