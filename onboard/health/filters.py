@@ -207,8 +207,10 @@ def hmm_step(lm: LifeModel, q: np.ndarray | AgeRows, state: HmmState | None, del
     top = float(np.max(evidence))
     rows = np.flatnonzero(evidence >= EVIDENCE_FLOOR * top) if top > 0 \
         else np.arange(len(evidence))
+    q_rows = q[rows]
+    alive = survival_prior(lm.total_pmf, int(cycle))
     # restart: q(j | l) p(l | alive at c)
-    restart = q[rows] * survival_prior(lm.total_pmf, int(cycle))[None, :]
+    restart = q_rows * alive[None, :]
     pred = restart
     if state is not None:
         shifted = shift_survivors(state.block, int(delta))
@@ -217,7 +219,7 @@ def hmm_step(lm: LifeModel, q: np.ndarray | AgeRows, state: HmmState | None, del
             shifted = shifted / tot
             stay = persistence ** int(delta)
             # â(j, l) = λ^Δ ã(j, l) + (1 − λ^Δ) q(j | l) Σ_k ã(k, l)
-            pred = (1 - stay) * q[rows] * shifted.sum(axis=0, keepdims=True)
+            pred = (1 - stay) * q_rows * shifted.sum(axis=0, keepdims=True)
             pos = np.minimum(np.searchsorted(state.rows, rows), len(state.rows) - 1)
             hit = state.rows[pos] == rows
             pred[hit] += stay * shifted[pos[hit]]
@@ -228,7 +230,7 @@ def hmm_step(lm: LifeModel, q: np.ndarray | AgeRows, state: HmmState | None, del
         tot = a.sum()
         if tot > 0 and np.isfinite(tot):
             return HmmState(rows, a / tot)
-    full = q[np.arange(len(q))] * survival_prior(lm.total_pmf, int(cycle))[None, :]
+    full = q[np.arange(len(q))] * alive[None, :]
     return HmmState(np.arange(len(q)), full / full.sum())
 
 
