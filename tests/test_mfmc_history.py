@@ -93,6 +93,7 @@ def test_held_out_replay_chooses_history_on_the_lag_chain_and_none_on_a_markov_o
     # noise-free chains: the right matching state replays every held-out episode exactly
     lagged = choose_history(_random_chain(True), (0, 1, 2, 4), seed=1)
     assert lagged.k == 1 and lagged.error[1] == 0.0 < lagged.error[0]
+    assert lagged.excess_se[0] > 0.0 and lagged.as_dict()["candidates"] == (0, 1, 2, 4)
     markov = choose_history(_random_chain(False), (0, 1, 2, 4), seed=1)
     assert markov.k == 0 and markov.error[0] == 0.0 and markov.n_heldout == 30
     with pytest.raises(InputError, match="held-out"):
