@@ -156,13 +156,14 @@ def pair_index(bid: np.ndarray, hid: np.ndarray, order: np.ndarray, n_pos: int
     """Distinct (belief, position) pairs of a level, grouped by belief.
 
     bid (N, T) global belief id of each node's target; hid (N, A) position id after each
-    action; order (T, N) the nodes sorted by ``bid[:, t]``. Returns pidx (N, A, T) pair of
-    each (node, action, target) and, per pair, its belief and position ids (Q,) — pairs of
-    one belief are consecutive. A mark table over positions, reset after each belief's
-    group, finds the distinct pairs in O(N A T) without a sort."""
+    action; order (T, N) the nodes sorted by ``bid[:, t]``. Returns pidx (T, N, A) pair of
+    each (target, node, action) — target-major and 32-bit, so that a node's row is written
+    in one piece — and, per pair, its belief and position ids (Q,) — pairs of one belief are
+    consecutive. A mark table over positions, reset after each belief's group, finds the
+    distinct pairs in O(N A T) without a sort."""
     N, A = hid.shape[0], hid.shape[1]
     T = bid.shape[1]
-    pidx = np.empty((N, A, T), dtype=np.int64)
+    pidx = np.empty((T, N, A), dtype=np.int32)
     pair_b = np.empty(N * A * T, dtype=np.int64)
     pair_h = np.empty(N * A * T, dtype=np.int64)
     slot = np.full(n_pos, -1, dtype=np.int64)
@@ -185,7 +186,7 @@ def pair_index(bid: np.ndarray, hid: np.ndarray, order: np.ndarray, n_pos: int
                         Q += 1
                         touched[n_touched] = h
                         n_touched += 1
-                    pidx[n, a, t] = slot[h]
+                    pidx[t, n, a] = slot[h]
                 j += 1
             for k in range(n_touched):
                 slot[touched[k]] = -1
@@ -368,7 +369,7 @@ def combine(pidx: np.ndarray, st: np.ndarray, par: np.ndarray, costs: np.ndarray
 
     with :math:`E_t` the pairs' expected terms (:func:`_pair_values`); otherwise
     :func:`_few_uncertain_ev` or :func:`_ranked_ev`."""
-    N, A, T = pidx.shape[0], pidx.shape[1], pidx.shape[2]
+    T, N, A = pidx.shape[0], pidx.shape[1], pidx.shape[2]
     C = 1 << T
     K = min(int(par[8]), C)
     R = np.empty((N, A))
@@ -384,7 +385,7 @@ def combine(pidx: np.ndarray, st: np.ndarray, par: np.ndarray, costs: np.ndarray
             us = (-1, -1, -1)             # the first three of them
             ev = 0.0
             for t in range(T):
-                j = pidx[n, a, t]                # scalar reads: no array views
+                j = pidx[t, n, a]                # scalar reads: no array views
                 js[t] = j
                 r += st[j, 1]
                 r += st[j, 2]
@@ -397,7 +398,7 @@ def combine(pidx: np.ndarray, st: np.ndarray, par: np.ndarray, costs: np.ndarray
                     ev += st[j, 5]
             R[n, a] = r
             if n_unc <= 1 and (1 << n_unc) <= K:
-                EV[n, a] = ev + st[pidx[n, a, t_unc], 5] if n_unc == 1 else ev
+                EV[n, a] = ev + st[js[t_unc], 5] if n_unc == 1 else ev
             elif n_unc <= 3 and K == 3:
                 EV[n, a] = _few_uncertain_ev(js, st, us, n_unc, par[9])
             else:
