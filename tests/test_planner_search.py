@@ -300,3 +300,60 @@ def test_city_fringe_value_is_the_value_of_staying():
     assert res.action == 0
     assert res.q_values[0] == pytest.approx(0.0, abs=1e-9)
     assert np.all(res.q_values[1:] < -0.5)
+
+
+def _near_problem(T: int = 3, D: int = 2, seed: int = 4) -> PlanningProblem:
+    """Targets close to the helicopter with wide beliefs: two or three of them uncertain
+    after most moves, so the fringe ranks outcomes."""
+    rng = np.random.default_rng(seed)
+    return PlanningProblem(
+        heli=[0.0, 0.0], actions=ACTIONS5, means=rng.uniform(-60, 60, (T, 2)),
+        covs=np.array([np.eye(2) * s for s in rng.uniform(1500, 4000, T)]), q=np.ones(T),
+        dm=rng.normal(0, 15, (D, T, 2)), dP=np.tile(np.eye(2) * 80.0, (D, T, 1, 1)),
+        reward=RewardSpec(r_obs=80.0, r_int=30.0, penalise_intercept_step=False),
+        action_costs=np.array([0.0, -1, -1, -1, -1]))
+
+
+@pytest.mark.parametrize("K", [2, 3, 5])
+def test_compiled_fringe_ranks_outcomes_as_numpy(K):
+    """Two or three uncertain targets: the compiled fringe's scalar ranking (K = 3) and its
+    general ranking (other K) keep the numpy level's outcomes, ties included."""
+    pb = _near_problem()
+    fast = ForwardSearch(max_depth=2, budget_ms=None, params=SearchParams(max_branches=K))
+    slow = ForwardSearch(max_depth=2, budget_ms=None, params=SearchParams(max_branches=K))
+    slow.compiled_fringe = False
+    a, b = fast.plan(pb), slow.plan(pb)
+    assert np.allclose(a.q_values, b.q_values, rtol=1e-13, atol=1e-10)
+    assert a.nodes == b.nodes and a.fringe_bound == 0.0
+
+
+def test_all_outcomes_fringe_is_within_its_bound():
+    """``fringe_outcomes="all"``: every joint outcome at the fringe, compiled and numpy and
+    node by node alike; the root Q-values move from the K = 3 search's by no more than the
+    bound the search reports, and the bound is not vacuous here (outcomes are dropped)."""
+    pb = _near_problem()
+    kept = ForwardSearch(max_depth=2, budget_ms=None, params=SearchParams(max_branches=3))
+    p_all = SearchParams(max_branches=3, fringe_outcomes="all")
+    fast = ForwardSearch(max_depth=2, budget_ms=None, params=p_all)
+    slow = ForwardSearch(max_depth=2, budget_ms=None, params=p_all)
+    slow.compiled_fringe = False
+    a, b, k = fast.plan(pb), slow.plan(pb), kept.plan(pb)
+    assert np.allclose(a.q_values, b.q_values, rtol=1e-13, atol=1e-10)
+    assert a.fringe_bound == pytest.approx(b.fringe_bound, rel=1e-12)
+    assert np.allclose(a.q_values, expectimax_reference(pb, 2, p_all), atol=1e-8)
+    dq = np.abs(a.q_values - k.q_values).max()
+    assert 0 < dq <= a.fringe_bound
+    assert a.fringe_bound < np.ptp(k.q_values) * 10    # finite and of the Q-values' scale
+    with pytest.raises(ValueError, match="fringe_outcomes"):
+        ForwardSearch(params=SearchParams(fringe_outcomes="some"))
+
+
+def test_compiled_sums_follow_numpy_order():
+    """The disc level's compiled sums equal numpy's ``sum`` bit for bit (its eight running
+    sums, combined pairwise), at the lengths the integration points take."""
+    from ground.planner.disc_level import _numpy_sum
+
+    rng = np.random.default_rng(0)
+    for n in (1, 7, 8, 9, 31, 32, 33, 64, 100, 128):
+        x = rng.normal(0, 1e3, n) * rng.choice([1e-8, 1.0, 1e8], n)
+        assert _numpy_sum(x) == x.sum()

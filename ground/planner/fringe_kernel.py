@@ -48,13 +48,14 @@ from ground.planner.search_arrays import unique_rows
 #: columns of the per-pair values: p_obs; the two reward terms X, Y of :func:`_pair_values`;
 #: the fringe heuristic's term for the seen and for the unseen state; the pair's expected term
 #: E (the certain state's term, or the seen / unseen mixture when p_obs is in (0, 1)); and a
-#: 0/1 flag for "p_obs is in (0, 1)"
-NST = 7
+#: 0/1 flag for "p_obs is in (0, 1)"; the expectation over both states,
+#: p_obs V̂(seen) + (1 - p_obs) V̂(unseen) (the all-outcomes fringe)
+NST = 8
 
 #: positions of the scalar parameters in the ``par`` array of the kernels
 PAR = ("r_obs2", "r_int2", "step_penalty", "intercept_bonus", "track_bonus", "delta",
        "track_only_after", "negative_information", "max_branches", "min_prob", "v", "weight",
-       "r_int", "r_obs")
+       "r_int", "r_obs", "all_outcomes")
 
 
 @njit(cache=True)
@@ -139,6 +140,7 @@ def _pair_values(stats: tuple, h: tuple[float, float], qt: float, par: np.ndarra
     out[k, 3] = vs
     out[k, 4] = vu
     out[k, 6] = 0.0
+    out[k, 7] = p_obs * vs + (1.0 - p_obs) * vu
     if p_obs >= 1.0:
         out[k, 5] = vs
     elif p_obs <= 0.0:
@@ -358,8 +360,13 @@ def _few_uncertain_ev(js: np.ndarray, st: np.ndarray, us: tuple[int, int, int], 
 
 @njit(cache=True)
 def combine(pidx: np.ndarray, st: np.ndarray, par: np.ndarray, costs: np.ndarray
-            ) -> tuple[np.ndarray, np.ndarray]:
-    """(R, E[V̂]) both (N, A) from the pair values (module docstring).
+            ) -> tuple[np.ndarray, np.ndarray, float]:
+    """(R, E[V̂]) both (N, A) from the pair values (module docstring), and the bound of
+    the all-outcomes fringe (0 without it).
+
+    With ``all_outcomes`` the expectation runs over every joint outcome, which is a sum of
+    the pairs' two-state expectations, :math:`E[\\hat V] = \\sum_t p_t \\hat v_t(s) + (1 -
+    p_t) \\hat v_t(u)` — the approximation of :func:`_all_outcomes_bound`.
 
     When every target but at most one (``u``) is seen with probability exactly 0 or 1, at
     most two outcomes have a positive probability and both are among the K kept
@@ -372,6 +379,8 @@ def combine(pidx: np.ndarray, st: np.ndarray, par: np.ndarray, costs: np.ndarray
     T, N, A = pidx.shape[0], pidx.shape[1], pidx.shape[2]
     C = 1 << T
     K = min(int(par[8]), C)
+    if par[14] > 0:
+        return _all_outcomes(pidx, st, costs, K)
     R = np.empty((N, A))
     EV = np.empty((N, A))
     scratch = (np.empty(C), np.empty(K, dtype=np.int64), np.empty(K),
@@ -403,15 +412,56 @@ def combine(pidx: np.ndarray, st: np.ndarray, par: np.ndarray, costs: np.ndarray
                 EV[n, a] = _few_uncertain_ev(js, st, us, n_unc, par[9])
             else:
                 EV[n, a] = _ranked_ev(js, st, K, par[9], scratch)
-    return R, EV
+    return R, EV, 0.0
+
+
+@njit(cache=True)
+def _all_outcomes(pidx: np.ndarray, st: np.ndarray, costs: np.ndarray, K: int
+                  ) -> tuple[np.ndarray, np.ndarray, float]:
+    """:func:`combine` with the expectation over all outcomes, and its bound.
+
+    Against the K most probable outcomes renormalised (the search's branching), the
+    difference of one (node, action) is :math:`(1 - W_K)\\,(E_{dropped} - E_{kept})`
+    with :math:`W_K` the kept mass; outcome values differ only through the targets whose
+    sighting is uncertain (``u``), so :math:`|E_{dropped} - E_{kept}| \\le \\sum_{t \\in u}
+    |\\hat v_t(s) - \\hat v_t(u)|`, and the K best of the :math:`L = 2^{|u|}` positive
+    outcomes hold at least K / L of the mass: the bound is
+    :math:`\\max (1 - K/L)_+ \\sum_{t \\in u} |\\hat v_t(s) - \\hat v_t(u)|` over the level
+    (0 when :math:`L \\le K`: nothing is dropped)."""
+    T, N, A = pidx.shape[0], pidx.shape[1], pidx.shape[2]
+    R = np.empty((N, A))
+    EV = np.empty((N, A))
+    bound = 0.0
+    for n in range(N):
+        for a in range(A):
+            r = costs[a]
+            ev = 0.0
+            n_unc = 0
+            spread = 0.0
+            for t in range(T):
+                j = pidx[t, n, a]
+                r += st[j, 1]
+                r += st[j, 2]
+                ev += st[j, 7]
+                if st[j, 6] > 0:
+                    n_unc += 1
+                    spread += abs(st[j, 3] - st[j, 4])
+            R[n, a] = r
+            EV[n, a] = ev
+            L = 1 << n_unc
+            if L > K:
+                bound = max(bound, (1.0 - K / L) * spread)
+    return R, EV, bound
 
 
 def fringe_level(pb: PlanningProblem, d: int, nodes: NodeIds, z: np.ndarray,
-                 settings: tuple[int, float, float]) -> tuple[np.ndarray, np.ndarray]:
+                 settings: tuple[int, float, float, bool]
+                 ) -> tuple[np.ndarray, np.ndarray, float]:
     """(R, E[V̂]) (N, A) of the fringe level at depth index ``d`` for the N ``nodes``
     (:class:`~ground.planner.level_ids.NodeIds`: positions and per-target belief ids) of a
-    partial-information interception problem; ``settings`` = (max_branches,
-    min_branch_prob, heuristic_weight) of the search.
+    partial-information interception problem, and the all-outcomes bound of
+    :func:`combine`; ``settings`` = (max_branches, min_branch_prob, heuristic_weight,
+    all_outcomes) of the search.
 
     The sample-point work is done once per distinct (belief of target t, helicopter
     position) pair (:func:`pair_index`, :func:`pair_stats`), as the numpy levels do; the
@@ -448,11 +498,11 @@ def fringe_level(pb: PlanningProblem, d: int, nodes: NodeIds, z: np.ndarray,
     return combine(pidx, st, par, np.ascontiguousarray(pb.action_costs, dtype=float))
 
 
-def _par(pb: PlanningProblem, settings: tuple[int, float, float]) -> np.ndarray:
+def _par(pb: PlanningProblem, settings: tuple[int, float, float, bool]) -> np.ndarray:
     """The scalars of :data:`PAR` for ``pb`` and the search ``settings``."""
     spec = pb.reward
     v = max(float(np.max(np.linalg.norm(pb.actions, axis=1))), 1e-9)
-    K, min_prob, weight = settings
+    K, min_prob, weight, all_outcomes = settings
     named = {"r_obs2": spec.r_obs**2, "r_int2": spec.r_int**2,
              "step_penalty": spec.step_penalty, "intercept_bonus": spec.intercept_bonus,
              "track_bonus": spec.track_bonus,
@@ -460,7 +510,7 @@ def _par(pb: PlanningProblem, settings: tuple[int, float, float]) -> np.ndarray:
              "track_only_after": float(spec.track_only_after_intercept),
              "negative_information": float(pb.negative_information),
              "max_branches": float(K), "min_prob": min_prob, "v": v, "weight": weight,
-             "r_int": spec.r_int, "r_obs": spec.r_obs}
+             "r_int": spec.r_int, "r_obs": spec.r_obs, "all_outcomes": float(all_outcomes)}
     return np.array([named[k] for k in PAR])
 
 
@@ -482,7 +532,8 @@ def warm_up() -> None:
                          dP=np.zeros((1, 1, 2, 2)), reward=RewardSpec(r_obs=2.0, r_int=1.0))
     z = np.zeros((8, 2))
     nodes = node_ids(pb.heli[None], pb.means[None], pb.covs[None], pb.q[None])
-    fringe_level(pb, 0, nodes, z, (2, 1e-6, 1.0))
+    fringe_level(pb, 0, nodes, z, (2, 1e-6, 1.0, False))
+    fringe_level(pb, 0, nodes, z, (2, 1e-6, 1.0, True))
     # the materialised levels' kernels (disc sums, child ids) on the same problem
     st = disc_stats(pb, z, (pb.means[None], pb.covs[None], pb.q[None]), pb.move(pb.heli[None]),
                     (True, True))

@@ -73,6 +73,8 @@ def expectimax_reference(problem: PlanningProblem, depth: int,
             r = problem.action_costs[ai] + float(step_reward(spec, h1, m1, P1, q, p_obs, p_int))
             probs = outcome_probs(p_obs, table, full)
             idx, w = select_branches(probs, max_branches, min_branch_prob)
+            if p.fringe_outcomes == "all" and d == depth - 1:
+                idx, w = np.arange(len(probs)), probs      # every outcome at the fringe
             ev = 0.0
             for c, wc in zip(idx, w, strict=True):
                 if wc <= 0:

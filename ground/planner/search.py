@@ -80,7 +80,13 @@ class SearchParams:
     disc statistics; ``heuristic_weight``: weight of the leaf heuristic;
     ``min_branch_prob``: outcomes less probable than this are pruned; ``stay_steps``: steps
     of the stay policy whose value is the cell reward's fringe value (:func:`stay_terms`;
-    kestrel's choice, 10: γ^10 ≈ 0.6 of the first step's weight at γ = 0.95).
+    kestrel's choice, 10: γ^10 ≈ 0.6 of the first step's weight at γ = 0.95);
+    ``fringe_outcomes``: ``"kept"`` (the ``max_branches`` most probable outcomes at every
+    level, the search of thesis §3.3.1) or ``"all"`` — at the fringe level only, the
+    expectation over every joint outcome (a sum over targets of two-state expectations: no
+    ranking). ``"all"`` is an approximation of the ``"kept"`` search (kestrel's, for deep
+    searches): it moves the root Q-values by at most :attr:`SearchResult.fringe_bound`,
+    computed per decision.
     """
 
     max_branches: int = 4
@@ -90,6 +96,7 @@ class SearchParams:
     min_branch_prob: float = 1e-6
     seed: int = 0
     stay_steps: int = 10
+    fringe_outcomes: str = "kept"
 
 
 def outcome_table(n_targets: int, full_information: bool) -> np.ndarray:
@@ -234,7 +241,11 @@ class SearchResult:
     """Outcome of one decision.
 
     action : index into ``problem.actions``; q_values : (A,) root action values at ``depth``;
-    depth : deepest completed depth; nodes : belief nodes expanded.
+    depth : deepest completed depth; nodes : belief nodes expanded; fringe_bound : with
+    ``SearchParams(fringe_outcomes="all")``, the most the root Q-values can differ from the
+    ``"kept"`` search's (:math:`\\gamma^D` times the fringe level's bound,
+    :func:`~ground.planner.fringe_kernel.combine`: expectimax backups do not increase a
+    uniform error); 0 otherwise.
     """
 
     action: int
@@ -242,6 +253,7 @@ class SearchResult:
     q_values: np.ndarray
     depth: int
     nodes: int
+    fringe_bound: float = 0.0
 
 
 @dataclass
@@ -285,6 +297,8 @@ class ForwardSearch:
             raise ValueError("budget_ms must be positive")
         if not 0 < p.gamma <= 1:
             raise ValueError("gamma must be in (0, 1]")
+        if p.fringe_outcomes not in ("kept", "all"):
+            raise ValueError(f"fringe_outcomes must be 'kept' or 'all', got {p.fringe_outcomes!r}")
         self.max_depth = max_depth
         self.budget_ms = budget_ms
         self.params = p
@@ -390,9 +404,11 @@ class ForwardSearch:
         return b["R"], parent, wk, (hc, mc, Pc, qc)
 
     def _expand_last(self, pb: PlanningProblem, d: int, nodes: tuple | NodeIds
-                     ) -> tuple[np.ndarray, np.ndarray]:
+                     ) -> tuple[np.ndarray, np.ndarray, float]:
         """The fringe level without materialising its children: (R, E[V̂]) both (N, A),
-        for N ``nodes`` given as arrays (heli, m, P, q) or as :class:`~.level_ids.NodeIds`.
+        for N ``nodes`` given as arrays (heli, m, P, q) or as :class:`~.level_ids.NodeIds`,
+        and the bound of the all-outcomes expectation (``fringe_outcomes="all"``; 0
+        otherwise).
 
         The heuristic :func:`leaf_value` is a sum of per-target terms and a child's target
         ``t`` is in one of two states (seen / unseen), so
@@ -409,20 +425,21 @@ class ForwardSearch:
             heli, m, P, q = nodes
             N, T = m.shape[0], m.shape[1]
         A = len(pb.actions)
+        all_outcomes = self.params.fringe_outcomes == "all"
         if T == 0:
-            return np.broadcast_to(pb.action_costs, (N, A)).copy(), np.zeros((N, A))
+            return np.broadcast_to(pb.action_costs, (N, A)).copy(), np.zeros((N, A)), 0.0
         if self.compiled_fringe and not (pb.full_information or pb.reward.kind == "cell"):
             ids = nodes if isinstance(nodes, NodeIds) else node_ids(*nodes)
             return fringe_level(pb, d, ids, self.z_, (
                 self.params.max_branches, self.params.min_branch_prob,
-                self.params.heuristic_weight))
+                self.params.heuristic_weight, all_outcomes))
         b = self._branch(pb, d, heli, m, P, q, need_cov=False)
         m1, h1, st, w, idx = b["m1"], b["h1"], b["st"], b["w"], b["idx"]
         if b["full"]:
             v = leaf_terms(pb, h1, np.broadcast_to(m1[:, None], (N, A, T, 2)),
                            q[:, None] * (1.0 - b["p_int"]), self.params,
                            covs=b["P1"][:, None], depth=d + 1).sum(axis=-1)
-            return b["R"], w.sum(axis=-1) * v
+            return b["R"], w.sum(axis=-1) * v, 0.0
         assert st is not None
         m_seen = np.empty((N, A, T, 2))
         m_uns = np.empty((N, A, T, 2))
@@ -433,9 +450,17 @@ class ForwardSearch:
         q_seen = seen_q(b["q"][:, None], b["p_obs"], b["p_int"])
         v_seen = leaf_terms(pb, h1, m_seen, q_seen, self.params)            # (N, A, T)
         v_uns = leaf_terms(pb, h1, m_uns, np.broadcast_to(q[:, None], (N, A, T)), self.params)
+        if all_outcomes:
+            p = b["p_obs"]
+            unc = (p > 0) & (p < 1)
+            L = 2.0 ** unc.sum(axis=-1)
+            K = min(self.params.max_branches, 2**T)
+            spread = np.where(unc, np.abs(v_seen - v_uns), 0.0).sum(axis=-1)
+            bound = float(np.max(np.where(L > K, (1.0 - K / L) * spread, 0.0)))
+            return b["R"], (p * v_seen + (1.0 - p) * v_uns).sum(axis=-1), bound
         seen = b["table"][idx]                                               # (N, A, K, T)
         vk = np.where(seen, v_seen[:, :, None], v_uns[:, :, None]).sum(axis=-1)
-        return b["R"], (w * vk).sum(axis=-1)
+        return b["R"], (w * vk).sum(axis=-1), 0.0
 
     def _backup(self, levels: list[_Level], v_leaf: np.ndarray | None, A: int,
                 last: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
@@ -484,9 +509,10 @@ class ForwardSearch:
             ts = self.clock()
             if d == D - 1:
                 # the fringe: children are leaves, only their expected value is needed
-                R, ev = self._expand_last(problem, d, cur)
+                R, ev, bound = self._expand_last(problem, d, cur)
                 nodes += n_cur
                 qv = self._backup(levels, None, A, last=(R, ev))
+                bound *= self.params.gamma ** (d + 1)
             else:
                 # the fringe's nodes stay ids when the compiled fringe will read them
                 R, parent, w, inv, cur = self._expand(
@@ -503,6 +529,8 @@ class ForwardSearch:
             self._record(costs, (n_cur if d == D - 1 else levels[-1].n,
                                  (self.clock() - ts) * 1e3))
             a = int(np.argmax(qv))
-            best = SearchResult(a, float(qv[a]), qv, d + 1, nodes)
+            best = SearchResult(a, float(qv[a]), qv, d + 1, nodes,
+                                bound if d == D - 1 else 0.0)
         assert best is not None
-        return SearchResult(best.action, best.value, best.q_values, best.depth, nodes)
+        return SearchResult(best.action, best.value, best.q_values, best.depth, nodes,
+                            best.fringe_bound)
