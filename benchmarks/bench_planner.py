@@ -11,6 +11,10 @@ Measures, on decision problems recorded while flying BLOCKS (three targets, 17 g
 
    * ``numpy fringe`` — the same search with the fringe level in numpy instead of the
      compiled kernel (:mod:`ground.planner.fringe_kernel`); its Q-values are compared too;
+   * ``all-outcomes fringe`` — the search with ``SearchParams(fringe_outcomes="all")`` (the
+     fringe's expectation over every joint outcome, an approximation): its largest Q-value
+     change against ``new`` is printed with the largest bound the search reported, and
+     the decisions whose chosen action changed;
 
    * ``reference`` — the same expectimax written node by node
      (:func:`ground.planner.reference.expectimax_reference`), depth 3, search only;
@@ -34,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import importlib.util
 import os
 import subprocess
@@ -59,6 +64,15 @@ class NumpyFringe(ForwardSearch):
     """The same search with the numpy fringe level (the baseline of the compiled one)."""
 
     compiled_fringe = False
+
+
+class AllOutcomesFringe(ForwardSearch):
+    """The same search with the all-outcomes fringe (``fringe_outcomes="all"``)."""
+
+    def __init__(self, max_depth: int = 3, budget_ms: float | None = 80.0,
+                 params: SearchParams | None = None) -> None:
+        p = params if params is not None else SearchParams()
+        super().__init__(max_depth, budget_ms, dataclasses.replace(p, fringe_outcomes="all"))
 
 
 def _search_k3(cls, depth: int):
@@ -173,6 +187,8 @@ def time_impls(sub: list, impls: list, depth: int) -> dict:
                   "cpu": np.array([f[1] + c for (_, _, c), f in rs]),
                   "search": np.array([c for (_, _, c), _ in rs]),
                   "q": [r.q_values for (r, _, _), _ in rs],
+                  "action": np.array([r.action for (r, _, _), _ in rs]),
+                  "bound": np.array([getattr(r, "fringe_bound", 0.0) for (r, _, _), _ in rs]),
                   "nodes": np.array([r.nodes for (r, _, _), _ in rs])}
             for lab, rs in rows.items()}
 
@@ -190,11 +206,18 @@ def print_rows(name: str, depth: int, res: dict) -> None:
                  for a, b in zip(new["q"], r["q"], strict=True))
         s50 = np.percentile(r["search"], 50) / np.percentile(new["search"], 50)
         s95 = np.percentile(r["search"], 95) / np.percentile(new["search"], 95)
+        note = ""
+        if r["bound"].max() > 0:
+            adq = np.array([np.max(np.abs(a - b)) for a, b in zip(new["q"], r["q"], strict=True)])
+            inside = int(np.sum(adq <= r["bound"] * (1 + 1e-9) + 1e-9))
+            note = (f"; max abs. dQ {adq.max():.3g}, max bound {r['bound'].max():.3g}, within "
+                    f"its bound on {inside}; chosen action changed on "
+                    f"{int(np.sum(r['action'] != new['action']))}")
         print(f"| {name} | {depth} | {lab} | {np.percentile(r['wall'], 50):.1f} / "
               f"{np.percentile(r['wall'], 95):.1f} | {np.percentile(r['cpu'], 50):.1f} / "
               f"{np.percentile(r['cpu'], 95):.1f} | {np.percentile(r['search'], 50):.1f} / "
               f"{np.percentile(r['search'], 95):.1f} | {np.median(r['nodes']):.0f} | "
-              f"x{s50:.1f} / x{s95:.1f} | {same}/{len(r['q'])} (max rel. dQ {dq:.0e}) |")
+              f"x{s50:.2f} / x{s95:.2f} | {same}/{len(r['q'])} (max rel. dQ {dq:.0e}{note}) |")
 
 
 def reference_baseline(name: str, probs: list, n: int) -> None:
@@ -248,7 +271,8 @@ def main() -> None:
     args = ap.parse_args()
     n_prob = 30 if args.quick else 80
     old = load_search_at(args.baseline_rev) if args.baseline_rev else None
-    impls = [("new", ForwardSearch), ("numpy fringe", NumpyFringe)] + (
+    impls = [("new", ForwardSearch), ("all-outcomes fringe", AllOutcomesFringe),
+             ("numpy fringe", NumpyFringe)] + (
         [(f"rev {args.baseline_rev}", old.ForwardSearch)] if old is not None else [])
     env = MissionEnv("blocks", seed=11)
     env.reset(0)
