@@ -357,3 +357,19 @@ def test_compiled_sums_follow_numpy_order():
     for n in (1, 7, 8, 9, 31, 32, 33, 64, 100, 128):
         x = rng.normal(0, 1e3, n) * rng.choice([1e-8, 1.0, 1e8], n)
         assert _numpy_sum(x) == x.sum()
+
+
+def test_compiled_moments_equal_numpy_moments():
+    """The disc level's compiled moments are :func:`~ground.planner.search_arrays.moments`
+    bit for bit, with points inside and with none (the belief itself)."""
+    from ground.planner.disc_level import _moments_into
+    from ground.planner.search_arrays import moments
+
+    rng = np.random.default_rng(1)
+    st = np.column_stack([np.array([0.0, 3.0, 32.0, 1.0]), rng.normal(0, 50, (4, 5))])
+    mb, Pb = rng.normal(0, 100, (4, 2)), np.array([np.eye(2) * s for s in (10.0, 2.0, 5.0, 1.0)])
+    mean, cov = moments(st, mb, Pb, True)
+    out = np.zeros((4, 14))
+    for k in range(4):
+        _moments_into(st[k], mb[k], Pb[k], True, out, k, 2)
+    assert np.array_equal(out[:, 2:4], mean) and np.array_equal(out[:, 4:8], cov.reshape(4, 4))

@@ -116,6 +116,9 @@ def moments(st: np.ndarray, mb: np.ndarray, Pb: np.ndarray, need_cov: bool
              ) -> tuple[np.ndarray, np.ndarray | None]:
     """Mean (Q, 2) and covariance (Q, 2, 2) from sums ``st`` = (n, Σx, Σy[, Σxx, Σxy, Σyy])
     of points relative to the belief mean ``mb``; parts with no points keep ``(mb, Pb)``.
+    The numpy form of the compiled moments of :mod:`ground.planner.disc_level` (tested
+    equal bit for bit), kept for that test and for the searches of earlier revisions that
+    ``benchmarks/bench_planner.py --baseline-rev`` loads.
 
     .. math:: \\mu = \\bar x,\\qquad C = \\overline{x x^T} - \\mu \\mu^T + \\epsilon I
     """
