@@ -209,7 +209,9 @@ def print_rows(name: str, depth: int, res: dict) -> None:
         note = ""
         if r["bound"].max() > 0:
             adq = np.array([np.max(np.abs(a - b)) for a, b in zip(new["q"], r["q"], strict=True)])
-            inside = int(np.sum(adq <= r["bound"] * (1 + 1e-9) + 1e-9))
+            # within the bound up to float rounding (relative 1e-12, as "same Q-values")
+            tol = np.array([1e-12 * max(1.0, float(np.max(np.abs(a)))) for a in new["q"]])
+            inside = int(np.sum(adq <= r["bound"] + tol))
             note = (f"; max abs. dQ {adq.max():.3g}, max bound {r['bound'].max():.3g}, within "
                     f"its bound on {inside}; chosen action changed on "
                     f"{int(np.sum(r['action'] != new['action']))}")

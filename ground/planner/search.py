@@ -243,7 +243,7 @@ class SearchResult:
     action : index into ``problem.actions``; q_values : (A,) root action values at ``depth``;
     depth : deepest completed depth; nodes : belief nodes expanded; fringe_bound : with
     ``SearchParams(fringe_outcomes="all")``, the most the root Q-values can differ from the
-    ``"kept"`` search's (:math:`\\gamma^D` times the fringe level's bound,
+    ``"kept"`` search's, up to float rounding (:math:`\\gamma^D` times the fringe level's bound,
     :func:`~ground.planner.fringe_kernel.combine`: expectimax backups do not increase a
     uniform error); 0 otherwise.
     """
