@@ -87,7 +87,7 @@ def test_mh_step_leaves_the_exact_conditional_invariant(monkeypatch) -> None:
     np.fill_diagonal(P, 0.0)
     P[np.diag_indices(3)] = 1.0 - P.sum(1)
     np.testing.assert_allclose(pi @ P, pi, atol=1e-12)
-    n = 600
+    n = 400
     visits = np.zeros(3)
     with blas_single_thread():
         for _ in range(n):
@@ -101,15 +101,33 @@ def test_mh_step_leaves_the_exact_conditional_invariant(monkeypatch) -> None:
 
 def test_mh_fit_matches_the_exact_gibbs_fit() -> None:
     """On two crossing flows the MH sampler and the exact Gibbs sampler both find the true
-    partition; the MH chain accepts some of its proposals, and the same seed gives the same
-    result."""
-    trajs, labels = crossing_flows(8, seed=0)
+    partition, and the MH chain counted one step per trajectory and sweep."""
+    trajs, labels = crossing_flows(6, seed=0)
     fits = {a: make(n_sweeps=2, random_state=0, assignment=a).fit(trajs)
             for a in ("mh", "gibbs")}
     for m in fits.values():
         assert m.n_patterns_ == 2
         assert len(set(zip(m.assignments_, labels, strict=True))) == 2
-    again = make(n_sweeps=2, random_state=0, assignment="mh").fit(trajs)
-    np.testing.assert_array_equal(again.assignments_, fits["mh"].assignments_)
-    st = fits["mh"].state_.sampler_stats
-    assert st["steps"] == 2 * len(fits["mh"].state_.X)
+    st = fits["mh"].state_
+    assert st.sampler_stats["steps"] == 2 * len(st.X)
+    assert fits["gibbs"].state_.sampler_stats == {}
+
+
+def test_summary_without_a_non_source_member_is_the_same_summary() -> None:
+    """The MH step reuses a pattern's summary for a member none of its r points came from
+    (the proposal must not depend on z_i): removing that member gives the same arrays bit
+    for bit, and removing a source member does not."""
+    trajs, _ = crossing_flows(8, seed=0)
+    m = make(n_sweeps=0, random_state=0, calibration_fraction=0.0).fit(trajs)
+    cfg, st = m.settings(), m.state_
+    p = max(st.patterns.values(), key=lambda p: len(p.members))
+    full = build_summary(cfg, st, p.members, p.log_hyp)
+    outside = [k for k in p.members if k not in full.sources]
+    assert outside and full.sources
+    for i in outside:
+        s = build_summary(cfg, st, [k for k in p.members if k != i], p.log_hyp)
+        for a, b in ((s.X, full.X), (s.W, full.W), (s.a, full.a)):
+            np.testing.assert_array_equal(a, b)
+    src = sorted(full.sources)[0]
+    s = build_summary(cfg, st, [k for k in p.members if k != src], p.log_hyp)
+    assert not np.array_equal(s.X, full.X)

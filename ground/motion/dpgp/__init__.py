@@ -11,6 +11,9 @@ The package is split by job:
 - :mod:`~ground.motion.dpgp.tuples` — a track's flow tuples (§3.1.1) and descriptors;
 - :mod:`~ground.motion.dpgp.likelihoods` — eq. 3.3 under a pattern, eq. 3.9 under a new one;
 - :mod:`~ground.motion.dpgp.sampler` — Algorithm 1: Gibbs sweeps, split–merge, α;
+- :mod:`~ground.motion.dpgp.mh` and :mod:`~ground.motion.dpgp.proposal` — the
+  Metropolis–Hastings assignment step of a sweep and its cheap approximate proposal;
+- :mod:`~ground.motion.dpgp.moves` — creating a pattern, moving a trajectory;
 - :mod:`~ground.motion.dpgp.hyperparameters` — ML-II of each pattern, pooled σ_n (§3.2.3);
 - :mod:`~ground.motion.dpgp.prediction` — classification and prediction (§3.2.2);
 - :mod:`~ground.motion.dpgp.state` — the learned state, one dataclass;

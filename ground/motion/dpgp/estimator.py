@@ -245,7 +245,9 @@ class DPGP:
     @single_threaded
     def initialise(self, trajectories: Sequence[Trajectory]) -> DPGP:
         """Algorithm 1's initialisation: a fresh state, then every trajectory assigned in turn
-        to its most likely pattern (the online rule of §3.2.3); no sweeps."""
+        to its most likely pattern (the online rule of §3.2.3; with ``sampler.assignment=
+        "mh"`` the most likely among the new pattern and the patterns a cheap approximation
+        ranks first, :func:`~ground.motion.dpgp.mh.candidate_assign`); no sweeps."""
         cfg = self._new_state(trajectories)
         for tr in trajectories:
             self._ingest(cfg, tr)

@@ -83,8 +83,9 @@ def approx_log_weights(cfg: Settings, st: DPGPState, bank: SummaryStack, i: int,
     cur = st.z[i]
     if leave_out and cur in bank.slots and cur in labels:
         p = st.patterns[cur]
-        s = build_summary(cfg, st, [k for k in p.members if k != i], p.log_hyp)
-        ll[labels.index(cur)] = approx_logliks(cfg, X, Y, s)[0]
+        if i in bank.held[cur].sources:   # else the summary without i is the same one
+            s = build_summary(cfg, st, [k for k in p.members if k != i], p.log_hyp)
+            ll[labels.index(cur)] = approx_logliks(cfg, X, Y, s)[0]
     lnew = bank.new_loglik(cfg, st, i)
     return np.append(np.log(counts) + TEMPERATURE * ll,
                      np.log(st.alpha) + TEMPERATURE * lnew)

@@ -6,7 +6,8 @@ The exact conditional of eqs. 3.8–3.9 needs eq. 3.3 for every (trajectory, pat
 ``q ≤ QUERY_CAP`` query tuples), so a sweep costs O(N · K) of them. Here each pattern is
 summarised once by a *subset of data* (R&W §8.3.1; Quiñonero-Candela & Rasmussen 2005):
 ``SUMMARY_POINTS`` = r of its points, chosen by farthest-point selection in length-scale units
-so that they cover its support, and the exact GP posterior given those r points alone::
+so that they cover its support (from every member's candidate points), and the exact GP
+posterior given those r points alone::
 
     K_r = k(X_r, X_r) (1 + ρ δ) + σ_n² I = L Lᵀ,   W = L⁻¹,   a = K_r⁻¹ y_r.
 
@@ -25,8 +26,10 @@ trajectory i's own pattern is rebuilt without i, so that the proposal for z_i is
 the other assignments z_−i only (what makes the acceptance of :mod:`~ground.motion.dpgp.mh`
 exact).
 
-The sizes r = 24 and q' = 10 are kestrel's choices (the thesis has no such approximation); a
-pattern of fewer than r points is padded with points at infinity, which carry no weight.
+The candidates of the selection are every k-th point of each member, at most ``PER_TRACK`` = 8
+per trajectory. The sizes r = 24, q' = 10 and 8 are kestrel's choices (the thesis has no such
+approximation); a pattern of fewer than r points is padded with points at infinity, which
+carry no weight.
 """
 
 from __future__ import annotations
@@ -44,7 +47,7 @@ from ground.motion.gp_lapack import add_to_diagonal, chol, tsolve
 
 SUMMARY_POINTS = 24       # r: points per pattern summary
 PROPOSAL_QUERY = 10       # q': query tuples per approximate likelihood
-SELECT_FROM = 2000        # farthest-point selection runs on at most this many points
+PER_TRACK = 8             # candidate points per member trajectory (every k-th)
 FAR_AWAY = 1e15           # position of padding points (kernel values exactly 0)
 
 
@@ -57,21 +60,24 @@ def proposal_stride(m: int) -> int:
 class Summary:
     """Subset-of-data summary of one pattern: r points ``X (r, 2)``, per output the inverse
     Cholesky factor ``W (2, r, r)`` of their noisy kernel matrix and ``a = K_r⁻¹ y (2, r)``,
-    and the hyperparameters ``hyp (2, 4)``."""
+    the hyperparameters ``hyp (2, 4)``, and the trajectories the r points came from."""
 
     X: np.ndarray
     W: np.ndarray
     a: np.ndarray
     hyp: np.ndarray
+    sources: frozenset[int]
 
 
 def farthest_points(Z: np.ndarray, r: int) -> np.ndarray:
     """Indices of ``r`` rows of ``Z (n, 2)`` chosen greedily, each the farthest from those
-    already chosen, starting from the row nearest the mean (deterministic)."""
+    already chosen (the first occurrence on ties), starting from the row of smallest first
+    coordinate. Deterministic, and unchanged by removing rows that were not chosen (no
+    removed row was ever the maximiser), which :func:`build_summary` relies on."""
     n = len(Z)
     if n <= r:
         return np.arange(n)
-    first = int(np.argmin(((Z - Z.mean(0)) ** 2).sum(1)))
+    first = int(np.argmin(Z[:, 0]))
     sel = [first]
     d = ((Z - Z[first]) ** 2).sum(1)
     for _ in range(r - 1):
@@ -81,12 +87,31 @@ def farthest_points(Z: np.ndarray, r: int) -> np.ndarray:
     return np.array(sel)
 
 
+def _candidates(st: DPGPState, members: Sequence[int]
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every k-th point of each member (at most ``PER_TRACK`` per trajectory, k set by that
+    trajectory's length alone), in sorted member order: positions, derivatives, trajectory."""
+    idx = sorted(members)
+    parts = [(st.X[k][::_track_stride(len(st.X[k]))], st.Y[k][::_track_stride(len(st.X[k]))],
+              k) for k in idx]
+    if not parts:
+        return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, int)
+    return (np.concatenate([x for x, _, _ in parts]), np.concatenate([y for _, y, _ in parts]),
+            np.concatenate([np.full(len(x), k) for x, _, k in parts]))
+
+
+def _track_stride(m: int) -> int:
+    return max(1, -(-int(m) // PER_TRACK))
+
+
 def build_summary(cfg: Settings, st: DPGPState, members: Sequence[int],
                   log_hyp: np.ndarray) -> Summary:
     """The :class:`Summary` of the trajectories ``members`` as one pattern with ``log_hyp``
-    (a function of the member *set*: members are taken in sorted order)."""
+    (a function of the member *set*). The candidates of a member depend on that member
+    alone and the selection ignores candidates it does not choose, so the summary of
+    ``members`` without a trajectory that none of the r points came from is this summary."""
     r = SUMMARY_POINTS
-    X, Y, g = st.gather_groups(sorted(members), SELECT_FROM)
+    X, Y, g = _candidates(st, members)
     hyp = np.exp(log_hyp)
     w = hyp[:, 2:].mean(0)
     sel = farthest_points(X / w, r)
@@ -108,7 +133,7 @@ def build_summary(cfg: Settings, st: DPGPState, members: Sequence[int],
         W[d, :n, :n] = Wd
         W[d, n:, n:] = np.eye(r - n)
         a[d, :n] = Wd.T @ (Wd @ Yr[:, d])
-    return Summary(Xp, W, a, hyp)
+    return Summary(Xp, W, a, hyp, frozenset(int(k) for k in gr))
 
 
 def pattern_summary(cfg: Settings, st: DPGPState, p: Pattern) -> Summary:

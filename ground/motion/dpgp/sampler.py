@@ -5,8 +5,10 @@ A sweep resamples every assignment ``z_i`` from eq. 3.8 (an existing pattern, we
 size × eq. 3.3) or eq. 3.9 (a new pattern, weight ∝ α × the new-pattern integral, Monte
 Carlo over the hyperparameter prior); a new pattern's hyperparameters are drawn from those
 prior samples weighted by their likelihood (importance resampling: the posterior given that
-trajectory). Then ``sampler.n_split_merge`` split–merge moves (:func:`split_merge`), every
-pattern's hyperparameters set to maximum likelihood
+trajectory). With ``sampler.assignment="mh"`` (the default) each ``z_i`` is instead updated
+by a Metropolis–Hastings step with that conditional as its target
+(:mod:`~ground.motion.dpgp.mh`). Then ``sampler.n_split_merge`` split–merge moves
+(:func:`split_merge`), every pattern's hyperparameters set to maximum likelihood
 (:mod:`~ground.motion.dpgp.hyperparameters`), σ_n pooled (§3.2.3) and α resampled by the
 auxiliary-variable method of Escobar & West (1995, §6, eqs. 13–14), the "standard Gibbs
 sampling technique" of Rasmussen (2000) the thesis cites
