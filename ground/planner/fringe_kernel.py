@@ -153,17 +153,21 @@ def _pair_values(stats: tuple, h: tuple[float, float], qt: float, par: np.ndarra
 
 
 @njit(cache=True)
-def pair_index(bid: np.ndarray, hid: np.ndarray, order: np.ndarray, n_pos: int
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def pair_index(bid: np.ndarray, moves: tuple[np.ndarray, np.ndarray], order: np.ndarray,
+               n_pos: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Distinct (belief, position) pairs of a level, grouped by belief.
 
-    bid (N, T) global belief id of each node's target; hid (N, A) position id after each
-    action; order (T, N) the nodes sorted by ``bid[:, t]``. Returns pidx (T, N, A) pair of
+    bid (N, T) global belief id of each node's target; ``moves`` = (hnode (N,) the
+    distinct position of each node, hmove (Hn, A) the position id after each action from
+    each distinct position: a table small enough to stay in cache while the nodes are
+    visited out of order); order (T, N) the nodes sorted by ``bid[:, t]``. Returns pidx
+    (T, N, A) pair of
     each (target, node, action) — target-major and 32-bit, so that a node's row is written
     in one piece — and, per pair, its belief and position ids (Q,) — pairs of one belief are
     consecutive. A mark table over positions, reset after each belief's group, finds the
     distinct pairs in O(N A T) without a sort."""
-    N, A = hid.shape[0], hid.shape[1]
+    hnode, hmove = moves
+    N, A = bid.shape[0], hmove.shape[1]
     T = bid.shape[1]
     pidx = np.empty((T, N, A), dtype=np.int32)
     pair_b = np.empty(N * A * T, dtype=np.int64)
@@ -179,8 +183,9 @@ def pair_index(bid: np.ndarray, hid: np.ndarray, order: np.ndarray, n_pos: int
             j = i
             while j < N and bid[order[t, j], t] == b:
                 n = order[t, j]
+                hn = hnode[n]
                 for a in range(A):
-                    h = hid[n, a]
+                    h = hmove[hn, a]
                     if slot[h] < 0:
                         slot[h] = Q
                         pair_b[Q] = b
@@ -477,7 +482,7 @@ def fringe_level(pb: PlanningProblem, d: int, nodes: NodeIds, z: np.ndarray,
     A = h1u.shape[1]
     pf, pinv = unique_rows(h1u.reshape(-1, 2))
     hpos = np.ascontiguousarray(h1u.reshape(-1, 2)[pf])       # (H, 2)
-    hid = np.ascontiguousarray(pinv.reshape(-1, A)[hinv])     # (N, A)
+    moves = (np.ascontiguousarray(hinv), np.ascontiguousarray(pinv.reshape(-1, A)))
     bid = np.empty((N, T), dtype=np.int64)
     order = np.empty((T, N), dtype=np.int64)
     bms, bPs, bqs = [], [], []
@@ -493,7 +498,7 @@ def fringe_level(pb: PlanningProblem, d: int, nodes: NodeIds, z: np.ndarray,
     beliefs = (np.ascontiguousarray(np.concatenate(bms)), chol2(np.concatenate(bPs)),
                np.ascontiguousarray(np.concatenate(bqs), dtype=float))
     par = _par(pb, settings)
-    pidx, pair_b, pair_h = pair_index(bid, hid, order, len(hpos))
+    pidx, pair_b, pair_h = pair_index(bid, moves, order, len(hpos))
     st = pair_stats(pair_b, pair_h, beliefs, hpos, np.ascontiguousarray(z), par)
     return combine(pidx, st, par, np.ascontiguousarray(pb.action_costs, dtype=float))
 
