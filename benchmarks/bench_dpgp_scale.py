@@ -11,8 +11,9 @@ file (optional extra ``ais``), split into trips by ``ground tracks-from-ais``'s 
 
 For every size, one ``DPGP.fit`` at the default settings (preset ``default``, seed 0) runs in
 a fresh subprocess with this working tree, and one baseline fit: by default (``--baseline-rev
-gibbs``) this tree with the exact Gibbs assignment step (``sampler.assignment=gibbs``, what the
-default was before the Metropolis–Hastings step), or with another revision's ``ground`` and
+gibbs``) this tree with the exact Gibbs assignment step and every changed pattern refitted
+(``sampler.assignment=gibbs``, ``sampler.refit_change=0``: the fit before the
+Metropolis–Hastings step), or with another revision's ``ground`` and
 ``kestrel`` packages (``git archive REV``, on ``PYTHONPATH``). Each prints its process CPU time
 and wall time, the number of patterns and flow tuples, and for the MH step its acceptance
 counts (``--jobs`` fits at a time). The
@@ -54,8 +55,8 @@ if n < len(tracks):
     idx = np.sort(np.random.default_rng(0).choice(len(tracks), size=n, replace=False))
     tracks = [tracks[i] for i in idx]
 over = {} if sweeps == "default" else {"sampler.n_sweeps": int(sweeps)}
-if assignment != "default":
-    over["sampler.assignment"] = assignment
+if assignment == "gibbs":   # the fit before the MH step: exact Gibbs, every change refitted
+    over.update({"sampler.assignment": "gibbs", "sampler.refit_change": 0.0})
 c0, w0 = time.process_time(), time.perf_counter()
 m = DPGP.from_preset("default", over, random_state=0).fit(tracks)
 cpu, wall = time.process_time() - c0, time.perf_counter() - w0
