@@ -43,7 +43,9 @@ is vectorised over the nodes of a level, and three exact reductions keep the wor
   next level — a node's value depends on its state alone (clipped moves, unchanged beliefs);
 * the fringe level is not materialised: :func:`leaf_value` is a sum over targets and each
   target is either seen or unseen, so the expected fringe value of an action needs the
-  heuristic only for the two states of each target (:meth:`ForwardSearch._expand_last`).
+  heuristic only for the two states of each target (:meth:`ForwardSearch._expand_last`);
+  nor is the level above it: its children stay (position, belief id per target)
+  (:mod:`.level_ids`), which the compiled fringe reads directly.
 
 :func:`ground.planner.reference.expectimax_reference` is the same recursion written node by
 node (the brute-force reference for tests and the benchmark baseline).
