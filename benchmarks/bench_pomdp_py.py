@@ -13,7 +13,7 @@ Needs the ``pomdp`` extra (``pip install 'kestrel[pomdp]'``).
 Run: ``nice -n 10 .venv/bin/python benchmarks/bench_pomdp_py.py --scenario blocks
 [--runs 5] [--episodes 1] [--max-steps 30] [--budgets 10,30,100[,none]] [--depth 3]
 [--solvers kestrel,pouct,pomcp] [--sims] [--json OUT]`` (``none``: no time limit, kestrel
-only)
+only; solver ``kestrel-all``: kestrel with the all-outcomes fringe)
 """
 
 from __future__ import annotations

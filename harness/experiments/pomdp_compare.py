@@ -9,6 +9,8 @@ rewards; only ``planner.search`` differs:
 
 * ``kestrel`` — :class:`~ground.planner.search.ForwardSearch` (anytime, ``depth`` levels,
   ``max_branches`` = 3 outcomes per AND node);
+* ``kestrel-all`` — the same with the all-outcomes fringe
+  (``SearchParams(fringe_outcomes="all")``, an approximation with a per-decision bound);
 * ``pouct`` / ``pomcp`` — :class:`~ground.planner.pomdp_py_search.PomdpPySearch`;
 * ``<solver>@sims`` — pomdp_py with no time limit and as many simulations per decision as
   the unbudgeted kestrel search of the same decision evaluates (node, action) pairs.
@@ -51,6 +53,10 @@ class CompareSettings:
     n_train: int = 30
     seed: int = 11
     extra: dict = field(default_factory=dict)
+
+
+#: kestrel's solvers and the fringe expectation each uses (``SearchParams.fringe_outcomes``)
+KESTREL = {"kestrel": "kept", "kestrel-all": "all"}
 
 
 class FrozenPlanner(SearchPlanner):
@@ -101,16 +107,17 @@ def _search(name: str, s: CompareSettings, budget: float | None, seed: int) -> A
     base = name.split("@")[0]
     if name.endswith("@sims"):
         return EqualSims(base, s.depth, s.max_branches, seed)
-    if base == "kestrel":
+    if base in KESTREL:
         return ForwardSearch(max_depth=s.depth, budget_ms=budget,
-                             params=SearchParams(max_branches=s.max_branches, seed=seed))
+                             params=SearchParams(max_branches=s.max_branches, seed=seed,
+                                                 fringe_outcomes=KESTREL[base]))
     return PomdpPySearch(base, max_depth=s.depth, budget_ms=budget, seed=seed)
 
 
 def _unbudgeted(name: str) -> bool:
-    """Solvers that run with no time limit: kestrel's complete search, pomdp_py at
+    """Solvers that run with no time limit: kestrel's complete searches, pomdp_py at
     kestrel's simulation count."""
-    return name == "kestrel" or name.endswith("@sims")
+    return name in KESTREL or name.endswith("@sims")
 
 
 def _fitted_predictor(s: CompareSettings, env: MissionEnv, seed: int) -> Any:
@@ -160,6 +167,7 @@ def run_compare(s: CompareSettings, log: Any = None) -> dict:
                             f"decision p50 {np.median(res.decision_ms):6.1f} ms")
     # the forward search's own choices (fringe values, stay steps, integration points)
     kestrel = asdict(SearchParams(max_branches=s.max_branches, seed=s.seed))
+    kestrel["fringe_outcomes"] = {n: KESTREL[n] for n in s.solvers if n in KESTREL}
     return {"settings": asdict(s), "kestrel_search": kestrel, "rows": rows}
 
 
