@@ -1,6 +1,14 @@
 """Online DPGP learning from partially observed BLOCKS tracks, without the planner.
 
     python benchmarks/online_partial_replay.py VARIANT SEED EPISODES [KEY=VALUE,...]
+    python benchmarks/online_partial_replay.py fly SEED EPISODES OUT.json
+    python benchmarks/online_partial_replay.py tracks OUT.json
+
+``fly`` flies a BLOCKS mission with the DPGP planner (``make_planner``, lockstep) and saves
+every track it learns from, at each episode's end (observed flags and observer positions,
+JSON); ``tracks`` learns those tracks again as the planner does
+(``DPGPPredictor.learn``: the first with ``fit``, tracks with gaps with Algorithm 2),
+printing the pattern count after each episode, as the flight's own counts are printed.
 
 VARIANT: ``add_partial`` (Algorithm 2 online, as the mission planner learns) or ``observed``
 (observed runs only, no completion), each with the suffix ``_nowait`` for tracks that end
@@ -17,6 +25,7 @@ partition, 0 = chance) and the wall time.
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 
@@ -65,7 +74,66 @@ def episode_tracks(trs: list[Trajectory], labels: list[str], grid: np.ndarray,
     return out
 
 
+def fly(seed: int, n_ep: int, out: str) -> None:
+    """Fly ``n_ep`` BLOCKS episodes with the DPGP planner; save its tracks to ``out``."""
+    from firmware_sim.world.mission_env import MissionEnv
+    from ground.missions.runner import fly_episode
+    from ground.planner.policies import geometry_from_config, make_planner
+
+    env = MissionEnv("blocks", seed=seed)
+    planner = make_planner("dpgp", geometry_from_config(env.config), seed=seed)
+    learn, recs, totals, counts = planner.end_episode, [], [], []
+
+    def end_episode() -> None:
+        for tid, b in planner.tracker.beliefs.items():
+            tr = b.log.trajectory(tid)
+            recs.append({"episode": len(totals), "id": str(tid), "t": tr.t.tolist(),
+                         "xy": tr.xy.tolist(), "observed": tr.observed.tolist(),
+                         "observer_xy": np.asarray(b.log.observer_xy).tolist()})
+        learn()
+
+    planner.end_episode = end_episode
+    for e in range(n_ep):
+        res = fly_episode(env, planner, e)
+        totals.append(res.total)
+        counts.append(res.n_patterns)
+        print(e, res.total, res.n_patterns, flush=True)
+    with open(out, "w") as f:
+        json.dump({"seed": seed, "r_obs": float(env.config.r_obs_m), "totals": totals,
+                   "patterns": counts, "tracks": recs}, f)
+    print(f"flown seed {seed}: mean reward {np.mean(totals):.1f}, patterns {counts}")
+
+
+def relearn(path: str) -> None:
+    """Learn the tracks saved by :func:`fly` as the planner does."""
+    with open(path) as f:
+        doc = json.load(f)
+    model = DPGP.from_preset("mission", None, random_state=doc["seed"])
+    n, counts, t0 = 0, [], time.time()
+    for e in sorted({r["episode"] for r in doc["tracks"]}):
+        for r in (r for r in doc["tracks"] if r["episode"] == e):
+            tr = Trajectory(r["id"], np.asarray(r["t"]), np.asarray(r["xy"]).reshape(-1, 2),
+                            np.asarray(r["observed"], bool))
+            if tr.observed.sum() < 2:
+                continue
+            if n == 0:
+                model.fit([tr])
+            elif tr.observed.all():
+                model.add_trajectory(tr)
+            else:
+                dpgp_add_partial(model, tr, np.asarray(r["observer_xy"]), doc["r_obs"])
+            n += 1
+        counts.append(model.n_patterns_)
+        print(e, model.n_patterns_, flush=True)
+    print(f"{path}: patterns per episode {counts} (flown: {doc['patterns']}), "
+          f"wall {time.time() - t0:.0f} s")
+
+
 def main() -> None:
+    if sys.argv[1] == "fly":
+        return fly(int(sys.argv[2]), int(sys.argv[3]), sys.argv[4])
+    if sys.argv[1] == "tracks":
+        return relearn(sys.argv[2])
     variant, seed, n_ep = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
     if variant not in VARIANTS:
         raise SystemExit(f"VARIANT must be one of {', '.join(VARIANTS)}")
