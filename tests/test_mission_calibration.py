@@ -1,5 +1,6 @@
 """A mission's online DPGP gets a split-conformal scale from held-out (not yet learned)
-tracks, stored in its state, applied by propagate, kept across a reload."""
+tracks, stored in its state, applied by propagate, kept across a reload (with the partial
+tracks online Algorithm 2 keeps)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from ground.missions.calibration import HORIZON_STEPS, episode_scores, store_sca
 from ground.missions.model_state import load_planner_model, save_planner_model
 from ground.motion.dpgp import DPGP
 from ground.motion.dpgp.conformal import observed_at
+from ground.motion.partial import PartialTrajectory
 from kestrel.tracks.trajectory import Trajectory
 
 STEP = 10.0
@@ -83,7 +85,12 @@ def test_mission_scale_is_fitted_on_held_out_tracks_stored_and_reloaded(tmp_path
     np.testing.assert_allclose(calibrated, raw * cal.scale_at(STEP * np.arange(1, 3))[:, None,
                                                                                       None])
 
-    # the mission state's model file keeps it
+    # the mission state's model file keeps it, and the partial tracks kept with the model
+    seen = np.ones(len(T), bool)
+    seen[5:9] = False
+    kept = PartialTrajectory(Trajectory("2-1", T, tracks[1].xy, seen), np.ones((len(T), 2)),
+                             250.0)
+    model.partial_tracks_ = {10: kept}
     path = save_planner_model(planner, tmp_path, episodes=3)
     again = SimpleNamespace(name="dpgp", predictor=SimpleNamespace(model=None, n_learned_=0))
     load_planner_model(again, path, 9)
@@ -91,3 +98,8 @@ def test_mission_scale_is_fitted_on_held_out_tracks_stored_and_reloaded(tmp_path
     assert back.state_.calibration["online"] == doc["online"]
     np.testing.assert_allclose(back.calibration_.scale, cal.scale)
     np.testing.assert_allclose(back.propagate(x0, P0, None, STEP, 2)[1], calibrated)
+    got = back.partial_tracks_[10]
+    assert got.trajectory.track_id == "2-1" and got.r_obs == 250.0
+    np.testing.assert_array_equal(got.trajectory.observed, seen)
+    np.testing.assert_allclose(got.trajectory.xy, kept.trajectory.xy)
+    np.testing.assert_allclose(got.observer_xy, kept.observer_xy)

@@ -9,7 +9,9 @@ mission progress file (``ground.link.progress.MissionProgress``) and the progres
 Formats (never pickle):
 
 * ``dpgp`` — :func:`ground.motion.model_io.save_model` (NPZ with a JSON header; the loaded
-  model predicts exactly as the saved one and keeps learning).
+  model predicts exactly as the saved one and keeps learning), and next to it
+  ``…-partial.json``, the partial tracks whose completions online Algorithm 2 redraws at
+  every refit (:func:`ground.motion.partial.add_partial`).
 * ``markov`` — the Markov model is a deterministic function of its training trajectories
   (``MarkovModel.add_trajectory`` refits on all of them), so its file is those trajectories:
   versioned JSON ``{"format": "kestrel-markov-tracks", "version": 1, "params": {...},
@@ -30,6 +32,7 @@ from kestrel.atomic import write_atomic
 from kestrel.cli import InputError
 
 MARKOV_FORMAT = "kestrel-markov-tracks"
+PARTIAL_FORMAT = "kestrel-dpgp-partial-tracks"
 MARKOV_VERSION = 1
 
 
@@ -54,7 +57,9 @@ def save_planner_model(planner: Any, state_dir: str | os.PathLike[str],
     if planner.name == "dpgp":
         from ground.motion.model_io import save_model
 
-        return save_model(model, d / f"model_dpgp{tag}.npz")
+        path = save_model(model, d / f"model_dpgp{tag}.npz")
+        _write_atomic(_partials_path(path), json.dumps(_partials_doc(model)))
+        return path
     if planner.name == "markov":
         trs = [{"track_id": str(tr.track_id), "t": np.asarray(tr.t, float).tolist(),
                 "xy": np.asarray(tr.xy, float).tolist(),
@@ -87,8 +92,9 @@ def persist_learning(planner: Any, prog: Any, state_dir: str | os.PathLike[str],
     prog.extra["model_n_learned"] = int(planner.predictor.n_learned_)
     prog.extra["model_episodes"] = int(episodes)
     prog.save()
+    keep = {path.name, _partials_path(path).name}
     for old in Path(state_dir).glob("model_*"):
-        if old.name != path.name and old.suffix in (".npz", ".json"):
+        if old.name not in keep and old.suffix in (".npz", ".json"):
             old.unlink(missing_ok=True)
     return path
 
@@ -102,6 +108,7 @@ def load_planner_model(planner: Any, path: str | os.PathLike[str], n_learned: in
         from ground.motion.model_io import load_model
 
         planner.predictor.model = load_model(p)
+        _load_partials(planner.predictor.model, _partials_path(p))
     elif planner.name == "markov":
         from ground.motion.baselines import MarkovModel
         from kestrel.tracks.trajectory import Trajectory
@@ -128,3 +135,44 @@ def load_planner_model(planner: Any, path: str | os.PathLike[str], n_learned: in
 
 def _write_atomic(path: Path, text: str) -> Path:
     return write_atomic(path, text)
+
+
+def _partials_path(model_path: Path) -> Path:
+    """The file next to a DPGP model file that keeps its partial tracks."""
+    return model_path.with_name(model_path.stem + "-partial.json")
+
+
+def _partials_doc(model: Any) -> dict[str, Any]:
+    """The partial tracks online Algorithm 2 keeps with the model
+    (``model.partial_tracks_``, :func:`ground.motion.partial.add_partial`), which the model
+    file does not hold: versioned JSON ``{"format": PARTIAL_FORMAT, "version": 1,
+    "tracks": [{"index", "track_id", "t", "xy", "observed", "observer_xy", "r_obs"}, ...]}``."""
+    tracks = [{"index": int(i), "track_id": str(pt.trajectory.track_id),
+               "t": pt.trajectory.t.tolist(), "xy": pt.trajectory.xy.tolist(),
+               "observed": pt.trajectory.observed.tolist(),
+               "observer_xy": pt.observer_xy.tolist(), "r_obs": float(pt.r_obs)}
+              for i, pt in sorted(getattr(model, "partial_tracks_", {}).items())]
+    return {"format": PARTIAL_FORMAT, "version": 1, "tracks": tracks}
+
+
+def _load_partials(model: Any, path: Path) -> None:
+    """Restore ``model.partial_tracks_`` from :func:`_partials_doc`'s file (none: a model
+    saved without partial tracks). :class:`InputError` on a malformed file."""
+    if not path.exists():
+        return
+    from ground.motion.partial import PartialTrajectory
+    from kestrel.tracks.trajectory import Trajectory
+
+    try:
+        doc = json.loads(path.read_text())
+        if not isinstance(doc, dict) or doc.get("format") != PARTIAL_FORMAT:
+            raise ValueError(f"not a {PARTIAL_FORMAT} file")
+        model.partial_tracks_ = {
+            int(r["index"]): PartialTrajectory(
+                Trajectory(r["track_id"], np.asarray(r["t"], float),
+                           np.asarray(r["xy"], float).reshape(-1, 2),
+                           np.asarray(r["observed"], bool)),
+                np.asarray(r["observer_xy"], float).reshape(-1, 2), float(r["r_obs"]))
+            for r in doc["tracks"]}
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise InputError(f"{path}: {exc}") from None

@@ -408,14 +408,17 @@ def add_partial(model: DPGP, pt: PartialTrajectory, max_tries: int = 50,
     """Online Algorithm 2 (§3.3.3; module docstring): the new track's gaps are drawn from
     its most likely pattern (:func:`_first_draw`), the track is added with the online
     assignment of §3.2.3 and kept in ``model.partial_tracks_``; when the model's refit is
-    due (every ``sampler.refit_every`` trajectories) :func:`refit_partial` runs it with every
-    kept track's completion redrawn before each sweep. ``complete_tails`` as in
-    :func:`fit_partial`; the draws come from the model's generator unless ``random_state``
-    is given. Adds the fallbacks used to ``model.n_fallback_``.
+    due (every ``sampler.refit_every`` trajectories) :func:`refit_partial` runs it, every
+    sweep followed by the blocked step that redraws each kept track's pattern and
+    completion. ``complete_tails`` as in :func:`fit_partial`; the draws come from the
+    model's generator unless ``random_state`` is given. Adds the fallbacks used to
+    ``model.n_fallback_``.
 
-    A track added with :meth:`DPGP.add_trajectory` directly (e.g. a fully observed one)
-    enters no registry; a refit that addition triggers is the model's own, with the kept
-    completions as they are (they are redrawn at the next refit run here)."""
+    A track added with :meth:`DPGP.add_trajectory` directly (e.g. a fully observed one, or
+    the planner's first) enters no registry; a refit that addition triggers is the model's
+    own, with the kept completions as they are (they are redrawn at the next refit run
+    here). ``partial_tracks_`` is not in the model file (:mod:`ground.motion.model_io`); the
+    mission state keeps it next to it (:mod:`ground.missions.model_state`)."""
     rng = (model.state_.rng if random_state is None and hasattr(model, "patterns_")
            else np.random.default_rng(random_state))
     if not complete_tails:
