@@ -214,7 +214,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--halvings", type=int, default=None, help="RBMS step sizes")
     p.add_argument("--history", type=int, nargs="+", default=None,
                    help="candidate action-history lengths k of MFMC's matching state, chosen "
-                        "by held-out replay error (default 0 1 2 4 8; 0 = plain MFMC)")
+                        "by held-out replay error (default 0: plain MFMC; e.g. 0 1 2 4 8)")
     p.add_argument("--json", default=None, help="write results here")
     p.add_argument("--plots", default=None, help="write PNG plots into this directory")
     add_executor_options(p, what="runs (panel a: knob × seed; panel b: seeds)")

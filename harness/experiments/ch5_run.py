@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ground.batch.history import DEFAULT_CANDIDATES, choose_history
+from ground.batch.history import choose_history
 from ground.batch.mfmc import MFMC, MFMCConfig
 from ground.batch.planning import plan, value_iteration
 from ground.batch.rbms import RBMS, RBMSConfig
@@ -33,7 +33,8 @@ METHODS = ("ml", "ml_trimmed", "rbms", "tabular", "true")
 class Settings:
     """Sizes of one run. p = 10 is the thesis's (§5.3); the rest are our choices.
 
-    ``history`` are the candidate action-history lengths of MFMC's matching state and
+    ``history`` are the candidate action-history lengths of MFMC's matching state (default
+    ``(0,)``: plain MFMC, Alg. 4; e.g. ``DEFAULT_CANDIDATES`` for a rig with hidden lags) and
     ``history_heldout`` the share of episodes held out to choose among them.
     """
 
@@ -44,7 +45,7 @@ class Settings:
     step_fraction: float = 0.25
     min_scale_fraction: float = 0.1
     patience: int = 30
-    history: tuple[int, ...] = DEFAULT_CANDIDATES
+    history: tuple[int, ...] = (0,)
     history_heldout: float = 0.25
 
     def as_dict(self) -> dict:
