@@ -97,10 +97,6 @@ def _override(preset: Preset, args: argparse.Namespace) -> Preset:
         settings = replace(settings, restarts=settings.restarts if args.restarts is None
                            else args.restarts, halvings=settings.halvings
                            if args.halvings is None else args.halvings)
-    if args.history is not None:
-        if any(k < 0 for k in args.history):
-            raise InputError("--history lengths must be >= 0")
-        settings = replace(settings, history=tuple(sorted(set(args.history))))
     knobs = preset.knobs if args.knobs is None else tuple(args.knobs)
     sizes = preset.sizes if args.sizes is None else tuple(args.sizes)
     if any(n < 1 for n in sizes) or (args.episodes is not None and args.episodes < 1):
@@ -169,8 +165,6 @@ def _print(result: dict) -> None:
         for m, cis in panel["summary"].items():
             cells = [f"{c['mean']:.1f} [{c['lo']:.1f}, {c['hi']:.1f}]" for c in cis]
             print(" | ".join([m] + cells))
-        ks = [r["mfmc_history"]["k"] for r in panel["runs"] if "mfmc_history" in r]
-        print(f"# MFMC action history k per run: {ks}")
 
 
 def _save_data(args: argparse.Namespace) -> int:
@@ -212,9 +206,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--episodes", type=int, default=None, help="panel a episodes per data set")
     p.add_argument("--restarts", type=int, default=None, help="RBMS random restarts")
     p.add_argument("--halvings", type=int, default=None, help="RBMS step sizes")
-    p.add_argument("--history", type=int, nargs="+", default=None,
-                   help="candidate action-history lengths k of MFMC's matching state, chosen "
-                        "by held-out replay error (default 0: plain MFMC; e.g. 0 1 2 4 8)")
     p.add_argument("--json", default=None, help="write results here")
     p.add_argument("--plots", default=None, help="write PNG plots into this directory")
     add_executor_options(p, what="runs (panel a: knob × seed; panel b: seeds)")

@@ -16,27 +16,20 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ground.batch.history import choose_history
-from ground.batch.mfmc import MFMC, MFMCConfig
+from ground.batch.mfmc import MFMC
 from ground.batch.planning import plan, value_iteration
 from ground.batch.rbms import RBMS, RBMSConfig
 from ground.batch.tabular import tabular_matrices
 from ground.batch.transitions import Transitions
 from harness.experiments.ch5_problems import Problem
 from harness.experiments.ch5_stats import true_return
-from kestrel.cli import InputError
 
 METHODS = ("ml", "ml_trimmed", "rbms", "tabular", "true")
 
 
 @dataclass(frozen=True)
 class Settings:
-    """Sizes of one run. p = 10 is the thesis's (§5.3); the rest are our choices.
-
-    ``history`` are the candidate action-history lengths of MFMC's matching state (default
-    ``(0,)``: plain MFMC, Alg. 4; e.g. ``DEFAULT_CANDIDATES`` for a rig with hidden lags) and
-    ``history_heldout`` the share of episodes held out to choose among them.
-    """
+    """Sizes of one run. p = 10 is the thesis's (§5.3); the rest are our choices."""
 
     p: int = 10
     n_rollouts: int = 1000
@@ -45,8 +38,6 @@ class Settings:
     step_fraction: float = 0.25
     min_scale_fraction: float = 0.1
     patience: int = 30
-    history: tuple[int, ...] = (0,)
-    history_heldout: float = 0.25
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -61,33 +52,12 @@ def _score(problem: Problem, policy, mfmc: MFMC, starts: np.ndarray, n_rollouts:
     return res
 
 
-def mfmc_for(data: Transitions, seed: int, settings: Settings, horizon: int
-             ) -> tuple[MFMC, dict]:
-    """MFMC with the history length chosen from ``settings.history`` and the choice's record.
-
-    With one candidate it is used as given; when the data are too few to hold episodes out,
-    k = 0 is used and the reason recorded.
-    """
-    if len(settings.history) == 1:
-        k = int(settings.history[0])
-        record: dict = {"k": k, "candidates": [k]}
-    else:
-        try:
-            choice = choose_history(data, settings.history, n_episodes=settings.p,
-                                    heldout_fraction=settings.history_heldout, seed=seed)
-            k, record = choice.k, choice.as_dict()
-        except InputError as exc:
-            k, record = 0, {"k": 0, "candidates": list(settings.history), "error": str(exc)}
-    return MFMC(data, settings.p, horizon, config=MFMCConfig(history=k)), record
-
-
 def run_methods(problem: Problem, data: Transitions, seed: int, settings: Settings,
-                methods: Sequence[str] = METHODS) -> tuple[dict, dict]:
-    """Each method's θ (where it has one), true return, mean length and MFMC estimate, and
-    the record of MFMC's history choice."""
+                methods: Sequence[str] = METHODS) -> dict:
+    """Each method's θ (where it has one), true return, mean length and MFMC estimate."""
     rng = np.random.default_rng(seed + 7919)
     starts = problem.starts(settings.p, rng)
-    mfmc, history = mfmc_for(data, seed, settings, problem.task.horizon)
+    mfmc = MFMC(data, settings.p, problem.task.horizon)
     roll_seed = seed + 104_729
 
     def planner(theta: np.ndarray):
@@ -129,4 +99,4 @@ def run_methods(problem: Problem, data: Transitions, seed: int, settings: Settin
         res["seconds"] = time.perf_counter() - t0
         res.update(extra)
         out[name] = res
-    return out, history
+    return out

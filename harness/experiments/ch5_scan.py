@@ -6,11 +6,11 @@ as the rig does. This command plans a policy for every θ = (m_c, m_p, l) on a s
 values (and for θ_ML), and reports for each its true return and mean time upright (real
 rollouts), its MFMC score from the same batch data (Alg. 4, p = 10, T = 500) and, where the
 rig has a true model (cart-pole), the share of grid nodes where its greedy action equals the
-true-model policy's. MFMC matches on the action history that ``rbms`` would choose from the
-data (:func:`ground.batch.history.choose_history`); each candidate history length, T = 150
-and Δ over the grid's ranges are also scored as variants. The summary gives how many θ keep
-≥ 90 % of the best return, ML's place, and the Spearman rank correlation between MFMC and
-the truth over the class (per variant too).
+true-model policy's. Given candidate action-history lengths (``--history``), MFMC matches
+on the one chosen from the data (:func:`ground.batch.history.choose_history`) and scores
+each candidate as a variant; T = 150 and Δ over the grid's ranges are variants too. The
+summary gives how many θ keep ≥ 90 % of the best return, ML's place, and the Spearman rank
+correlation between MFMC and the truth over the class (per variant too).
 """
 
 from __future__ import annotations
@@ -155,8 +155,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="values of each of m_c, m_p, l (default 0.2 1 5)")
     p.add_argument("--rollouts", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--history", type=int, nargs="+", default=list(DEFAULT_CANDIDATES),
+    p.add_argument("--history", type=int, nargs="+", default=[0],
                    help="candidate MFMC action-history lengths, chosen by held-out replay "
-                        "error and each scored as a variant (default 0 1 2 4 8; 0 = plain)")
+                        "error and each scored as a variant (default 0 = plain; e.g. "
+                        f"{' '.join(map(str, DEFAULT_CANDIDATES))})")
     p.add_argument("--json", default=None)
     p.set_defaults(func=_run)

@@ -48,8 +48,7 @@ def _one(problem: Problem, data, x: float, seed: int, settings: Settings,
     """One run; too little data for MFMC (p·T > |D|) is recorded, not fatal to the sweep."""
     row = {"x": x, "seed": seed, "n_transitions": len(data)}
     try:
-        row["methods"], row["mfmc_history"] = run_methods(problem, data, seed, settings,
-                                                          methods)
+        row["methods"] = run_methods(problem, data, seed, settings, methods)
     except InputError as exc:
         row["error"] = str(exc)
     return row
