@@ -51,3 +51,4 @@ def test_batch_refuses_what_it_does_not_handle():
     assert not supports_batch(lip)
     with pytest.raises(InputError):
         PolicyBatchMFMC(lip)
+    assert not supports_batch(MFMC(mfmc.data, 2, 10, config=MFMCConfig(history=1)))

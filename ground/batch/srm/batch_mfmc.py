@@ -29,9 +29,11 @@ from kestrel.cli import InputError
 
 
 def supports_batch(estimator: object) -> bool:
-    """True when ``estimator`` is an MFMC this module can evaluate policies in batches with."""
+    """True when ``estimator`` is an MFMC this module can evaluate policies in batches with
+    (continuous actions, no bound terms, matching on the state alone: a history-augmented
+    MFMC is evaluated policy by policy)."""
     return (isinstance(estimator, MFMC) and not estimator.data.discrete
-            and estimator.config.lipschitz is None)
+            and estimator.config.lipschitz is None and estimator.config.history == 0)
 
 
 def _ranks(groups: np.ndarray) -> np.ndarray:
