@@ -82,8 +82,17 @@ def test_mission_scale_is_fitted_on_held_out_tracks_stored_and_reloaded(tmp_path
     _, raw = model.propagate(x0, P0, None, STEP, 2)
     model.state_.calibration = doc
     _, calibrated = model.propagate(x0, P0, None, STEP, 2)
-    np.testing.assert_allclose(calibrated, raw * cal.scale_at(STEP * np.arange(1, 3))[:, None,
-                                                                                      None])
+    c = cal.scale_at(STEP * np.arange(1, 3))[:, None, None]
+    np.testing.assert_allclose(calibrated, P0 + c * (raw - P0))
+    # an uncertain belief keeps its own covariance; only the forecast's growth is scaled, so
+    # a filter predicting one step at a time does not compound c(dt) on its covariance
+    P1 = 400.0 * np.eye(2)
+    model.state_.calibration = None
+    _, raw1 = model.propagate(x0, P1, None, STEP, 1)
+    model.state_.calibration = doc
+    _, cal1 = model.propagate(x0, P1, None, STEP, 1)
+    np.testing.assert_allclose(cal1 - P1, c[0] * (raw1 - P1), rtol=1e-9, atol=1e-9)
+    assert not np.allclose(cal1, c[0] * raw1)
 
     # the mission state's model file keeps it, and the partial tracks kept with the model
     seen = np.ones(len(T), bool)

@@ -86,3 +86,24 @@ class CovarianceCalibration:
     def apply(self, cov: np.ndarray, taus: np.ndarray) -> np.ndarray:
         """``cov (T, 2, 2)`` scaled by :meth:`scale_at` of ``taus (T,)``."""
         return np.asarray(cov, float) * self.scale_at(taus)[:, None, None]
+
+    def apply_increment(self, cov: np.ndarray, start_cov: np.ndarray,
+                        taus: np.ndarray) -> np.ndarray:
+        """Forecast covariances ``cov (T, 2, 2)`` of a belief that started with covariance
+        ``start_cov (2, 2)``, with only the forecast's own growth scaled.
+
+        The scales were fitted on forecasts from a known position (the last fix), so they
+        calibrate the covariance a forecast *adds*, Q(τ) = Σ(τ) − Σ(0). A belief that is
+        already uncertain (a target unseen for a while, whose filter has been predicting step
+        by step) keeps its own covariance and gets the calibrated growth on top:
+
+            Σ̃(τ) = Σ(0) + c(τ) · (Σ(τ) − Σ(0))
+
+        (first order in the flow's Jacobian, which carries Σ(0) forward as Σ(0) where the
+        field is smooth). Scaling the whole of Σ(τ) instead would multiply the filter's
+        covariance by c(Δt) at every predict step, so an unseen target's uncertainty would
+        grow like c(Δt)ⁿ. From a point start (Σ(0) → 0) this is :meth:`apply`.
+        """
+        cov = np.asarray(cov, float)
+        start = np.asarray(start_cov, float).reshape(1, 2, 2)
+        return start + self.scale_at(taus)[:, None, None] * (cov - start)

@@ -474,17 +474,23 @@ class DPGP:
         Cost: components below the weight floor are dropped (renormalised); the others are
         propagated together in one batched pass per step
         (:func:`~ground.motion.moment_matching.propagate_stacked`) from padded per-pattern
-        constants built once and cached until a pattern changes."""
+        constants built once and cached until a pattern changes.
+
+        With a stored calibration only the covariance the forecast adds is scaled,
+        Σ̃(τ) = Σ(0) + c(τ)(Σ(τ) − Σ(0))
+        (:meth:`~ground.motion.calibration.CovarianceCalibration.apply_increment`): the
+        scales were fitted from a fix, and a filter that predicts step by step must not
+        multiply its own covariance by c(Δt) at every step."""
         self._check_fitted()
         if not dt > 0 or n_steps < 0:
             raise ValueError("dt must be > 0 and n_steps >= 0")
+        start = np.asarray(cov, float).reshape(2, 2)
         means, covs = propagate_grid(self.settings(), self.state_,
-                                     np.asarray(mean, float).reshape(2),
-                                     np.asarray(cov, float).reshape(2, 2), weights,
+                                     np.asarray(mean, float).reshape(2), start, weights,
                                      np.full(int(n_steps), float(dt)))
         cal = self.calibration_
         if cal is not None and len(covs):
-            covs = cal.apply(covs, float(dt) * np.arange(1, len(covs) + 1))
+            covs = cal.apply_increment(covs, start, float(dt) * np.arange(1, len(covs) + 1))
         return means, covs
 
     @single_threaded
