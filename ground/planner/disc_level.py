@@ -91,6 +91,23 @@ def _numpy_sum(x: np.ndarray) -> float:
     return res
 
 
+@njit(cache=True, inline="always")
+def _inside_disc(w: np.ndarray, cols: np.ndarray, g2: np.ndarray, u: int, rel: np.ndarray,
+                 radii2: tuple[float, float]) -> int:
+    """w[s] = 1 for belief ``u``'s points within r_obs of the position ``rel`` (relative to
+    the belief's mean), else 0; returns how many lie within r_int. The squared distance is
+    numpy's expression |g|² − 2 r·g + |r|², so each point's test is the same as there."""
+    r0, r1 = rel[0], rel[1]
+    rr = r0 * r0 + r1 * r1
+    r_obs2, r_int2 = radii2
+    n_int = 0
+    for s in range(w.shape[0]):
+        d2 = g2[u, s] - 2.0 * (r0 * cols[u, 0, s] + r1 * cols[u, 1, s]) + rr
+        w[s] = 1.0 if d2 <= r_obs2 else 0.0
+        n_int += 1 if d2 <= r_int2 else 0
+    return n_int
+
+
 @njit(cache=True)
 def pair_sums(ub: np.ndarray, rel: np.ndarray, cols: np.ndarray, g2: np.ndarray,
               radii2: tuple[float, float]) -> np.ndarray:
@@ -104,16 +121,9 @@ def pair_sums(ub: np.ndarray, rel: np.ndarray, cols: np.ndarray, g2: np.ndarray,
     out = np.zeros((Q, 2 + n_cols))
     w = np.empty(S)
     buf = np.empty(S)
-    r_obs2, r_int2 = radii2
     for k in range(Q):
         u = ub[k]
-        r0, r1 = rel[k, 0], rel[k, 1]
-        rr = r0 * r0 + r1 * r1
-        n_int = 0
-        for s in range(S):
-            d2 = g2[u, s] - 2.0 * (r0 * cols[u, 0, s] + r1 * cols[u, 1, s]) + rr
-            w[s] = 1.0 if d2 <= r_obs2 else 0.0
-            n_int += 1 if d2 <= r_int2 else 0
+        n_int = _inside_disc(w, cols, g2, u, rel[k], radii2)
         out[k, 0] = n_int
         out[k, 1] = _numpy_sum(w)
         if out[k, 1] == 0.0:
@@ -178,16 +188,9 @@ def pair_moments(ub: np.ndarray, rel: np.ndarray, belief: tuple, sums: tuple,
     buf = np.empty(S)
     st_in = np.empty(1 + n_cols)
     st_out = np.empty(1 + n_cols)
-    r_obs2, r_int2 = radii2
     for k in range(Q):
         u = ub[k]
-        r0, r1 = rel[k, 0], rel[k, 1]
-        rr = r0 * r0 + r1 * r1
-        n_int = 0
-        for s in range(S):
-            d2 = g2[u, s] - 2.0 * (r0 * cols[u, 0, s] + r1 * cols[u, 1, s]) + rr
-            w[s] = 1.0 if d2 <= r_obs2 else 0.0
-            n_int += 1 if d2 <= r_int2 else 0
+        n_int = _inside_disc(w, cols, g2, u, rel[k], radii2)
         st_in[0] = _numpy_sum(w)
         for c in range(n_cols):
             if st_in[0] == 0.0:
