@@ -293,6 +293,7 @@ def test_fit_holds_out_tracks_and_stores_a_conformal_scale(tmp_path) -> None:
     p = m2.propagate(np.zeros(2), np.eye(2), None, 5.0, 3)[1]
     m2.state_.calibration = None
     q = m2.propagate(np.zeros(2), np.eye(2), None, 5.0, 3)[1]
-    np.testing.assert_allclose(p, q * cal.scale_at(5.0 * np.arange(1, 4))[:, None, None])
+    c = cal.scale_at(5.0 * np.arange(1, 4))[:, None, None]   # the forecast's growth scaled
+    np.testing.assert_allclose(p, np.eye(2) + c * (q - np.eye(2)))
     assert len(holdout_split(70, 0.0, 100, 0)[1]) == 0             # calibration_fraction=0
     assert len(holdout_split(60, 0.1, 100, 0)[1]) == 0             # 6 < 7: none held out
