@@ -22,14 +22,20 @@ from kestrel.mission.rewards import GridShareReward, InterceptTrackReward
 ACTIONS5 = np.array([[0, 0], [50, 0], [-50, 0], [0, 50], [0, -50]], float)
 
 
-def tiny_problem(T: int = 2, D: int = 3, seed: int = 0, full: bool = False) -> PlanningProblem:
+def tiny_problem(T: int = 2, D: int = 3, seed: int = 0, full: bool = False, *,
+                 spread: float = 120.0, var: tuple[float, float] = (200.0, 3000.0),
+                 drift: tuple[float, float] = (20.0, 50.0),
+                 action_costs: np.ndarray | None = None) -> PlanningProblem:
+    """Random beliefs within ``spread`` m of the helicopter, variances in ``var``, forecast
+    steps of sd ``drift[0]`` m and variance ``drift[1]`` m² per step."""
     rng = np.random.default_rng(seed)
+    extra = {} if action_costs is None else {"action_costs": action_costs}
     return PlanningProblem(
-        heli=[0.0, 0.0], actions=ACTIONS5, means=rng.uniform(-120, 120, (T, 2)),
-        covs=np.array([np.eye(2) * s for s in rng.uniform(200, 3000, T)]), q=np.ones(T),
-        dm=rng.normal(0, 20, (D, T, 2)), dP=np.tile(np.eye(2) * 50.0, (D, T, 1, 1)),
+        heli=[0.0, 0.0], actions=ACTIONS5, means=rng.uniform(-spread, spread, (T, 2)),
+        covs=np.array([np.eye(2) * s for s in rng.uniform(*var, T)]), q=np.ones(T),
+        dm=rng.normal(0, drift[0], (D, T, 2)), dP=np.tile(np.eye(2) * drift[1], (D, T, 1, 1)),
         reward=RewardSpec(r_obs=80.0, r_int=30.0, penalise_intercept_step=False),
-        full_information=full)
+        full_information=full, **extra)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -305,13 +311,8 @@ def test_city_fringe_value_is_the_value_of_staying():
 def _near_problem(T: int = 3, D: int = 2, seed: int = 4) -> PlanningProblem:
     """Targets close to the helicopter with wide beliefs: two or three of them uncertain
     after most moves, so the fringe ranks outcomes."""
-    rng = np.random.default_rng(seed)
-    return PlanningProblem(
-        heli=[0.0, 0.0], actions=ACTIONS5, means=rng.uniform(-60, 60, (T, 2)),
-        covs=np.array([np.eye(2) * s for s in rng.uniform(1500, 4000, T)]), q=np.ones(T),
-        dm=rng.normal(0, 15, (D, T, 2)), dP=np.tile(np.eye(2) * 80.0, (D, T, 1, 1)),
-        reward=RewardSpec(r_obs=80.0, r_int=30.0, penalise_intercept_step=False),
-        action_costs=np.array([0.0, -1, -1, -1, -1]))
+    return tiny_problem(T, D, seed, spread=60.0, var=(1500.0, 4000.0), drift=(15.0, 80.0),
+                        action_costs=np.array([0.0, -1, -1, -1, -1]))
 
 
 @pytest.mark.parametrize("K", [2, 3, 5])
